@@ -1,0 +1,274 @@
+"""Frame bundles on disk (shared/spec/BUNDLE.md): validated reader, atomic writer.
+
+A bundle is read whole or refused: every file is checked before anything is
+returned, and each refusal names the file and what is wrong with it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+MIN_SIZE = (1280, 720)  # the Azure Kinect's smallest colour mode
+MAX_SIZE = (3840, 2160)
+RIGID_TOL = 1e-4  # |R^T R - I| and |det R - 1|; handeye.json is written with 9 decimals
+
+
+class BundleError(ValueError):
+    """A bundle that cannot be used; ``file`` is the offending file's name."""
+
+    def __init__(self, file: str, problem: str):
+        super().__init__(f"{file}: {problem}")
+        self.file = file
+        self.problem = problem
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    # OpenCV order k1 k2 p1 p2 k3 k4 k5 k6 (rational model); zeros = none
+    distortion: tuple[float, ...] = (0.0,) * 8
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def dist_coeffs(self) -> np.ndarray:
+        return np.asarray(self.distortion, dtype=np.float64)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "width": self.width, "height": self.height,
+            "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
+            "distortion": {"model": "rational", "coeffs": list(self.distortion)},
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class FrameBundle:
+    color_bgr: np.ndarray  # (H, W, 3) uint8
+    depth_mm: np.ndarray  # (H, W) uint16, 0 = no measurement
+    camera: CameraIntrinsics
+    T_base_camera: np.ndarray  # (4, 4) float64
+    meta: dict[str, Any] = field(default_factory=dict)
+    raw_depth_mm: tuple[np.ndarray, ...] = ()
+    truth: dict[str, np.ndarray] | None = None  # body/ribs/spine as bool, depth_true as uint16
+    path: str | None = None
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.camera.width, self.camera.height
+
+
+# ---------------------------------------------------------------- reading
+
+
+def _read_json(folder: Path, name: str) -> Any:
+    p = folder / name
+    if not p.is_file():
+        raise BundleError(name, "missing")
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise BundleError(name, f"malformed JSON ({exc})") from None
+
+
+def _number(name: str, obj: dict, key: str, positive: bool = False) -> float:
+    v = obj.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise BundleError(name, f"'{key}' must be a finite number, got {v!r}")
+    if positive and v <= 0:
+        raise BundleError(name, f"'{key}' must be positive, got {v!r}")
+    return float(v)
+
+
+def parse_camera(obj: Any, name: str = "camera.json") -> CameraIntrinsics:
+    if not isinstance(obj, dict):
+        raise BundleError(name, "must be a JSON object")
+    w, h = obj.get("width"), obj.get("height")
+    for key, v in (("width", w), ("height", h)):
+        if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+            raise BundleError(name, f"'{key}' must be a positive integer, got {v!r}")
+    dist = obj.get("distortion", {"model": "rational", "coeffs": [0.0] * 8})
+    if not isinstance(dist, dict) or dist.get("model") != "rational":
+        raise BundleError(name, "'distortion' must be {\"model\": \"rational\", \"coeffs\": [8 numbers]}")
+    coeffs = dist.get("coeffs")
+    if (not isinstance(coeffs, list) or len(coeffs) != 8
+            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in coeffs)):
+        raise BundleError(name, f"'distortion.coeffs' must be 8 finite numbers, got {coeffs!r}")
+    return CameraIntrinsics(
+        width=w, height=h,
+        fx=_number(name, obj, "fx", positive=True), fy=_number(name, obj, "fy", positive=True),
+        cx=_number(name, obj, "cx"), cy=_number(name, obj, "cy"),
+        distortion=tuple(float(c) for c in coeffs),
+    )
+
+
+def parse_handeye(obj: Any, name: str = "handeye.json") -> np.ndarray:
+    if not isinstance(obj, dict) or "T_base_camera" not in obj:
+        raise BundleError(name, "must be an object with 'T_base_camera'")
+    try:
+        T = np.array(obj["T_base_camera"], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise BundleError(name, "'T_base_camera' must be a 4x4 array of numbers") from None
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise BundleError(name, f"'T_base_camera' must be a finite 4x4 array, got shape {T.shape}")
+    check_rigid(T, name)
+    return T
+
+
+def check_rigid(T: np.ndarray, name: str = "handeye.json") -> None:
+    R = T[:3, :3]
+    ortho = float(np.abs(R.T @ R - np.eye(3)).max())
+    det = float(np.linalg.det(R))
+    if ortho > RIGID_TOL or abs(det - 1.0) > RIGID_TOL:
+        raise BundleError(name, f"'T_base_camera' is not a rigid transform (|RᵀR−I|={ortho:.2e}, det={det:.6f})")
+    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+        raise BundleError(name, f"'T_base_camera' last row must be 0 0 0 1, got {T[3].tolist()}")
+
+
+def _read_png(folder: Path, name: str, dtype: type, channels: int, size: tuple[int, int] | None) -> np.ndarray:
+    p = folder / name
+    if not p.is_file():
+        raise BundleError(name, "missing")
+    with open(p, "rb") as f:
+        head = f.read(8)
+    if head != b"\x89PNG\r\n\x1a\n":
+        raise BundleError(name, "not a PNG file")
+    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise BundleError(name, "unreadable PNG (truncated or corrupt)")
+    got_ch = 1 if img.ndim == 2 else img.shape[2]
+    if img.dtype != dtype:
+        bits = {np.uint8: 8, np.uint16: 16}
+        raise BundleError(name, f"wrong bit depth: {img.dtype.itemsize * 8}-bit, expected {bits[dtype]}-bit")
+    if got_ch != channels:
+        raise BundleError(name, f"wrong channel count: {got_ch}, expected {channels}")
+    if size is not None and (img.shape[1], img.shape[0]) != size:
+        raise BundleError(name, f"size {img.shape[1]}x{img.shape[0]} does not match {size[0]}x{size[1]}")
+    return img
+
+
+def read_bundle(folder: str | os.PathLike, with_truth: bool = True) -> FrameBundle:
+    """Read and validate a bundle folder; raises BundleError naming the file."""
+    root = Path(folder)
+    if not root.is_dir():
+        raise BundleError(str(folder), "not a bundle folder")
+    camera = parse_camera(_read_json(root, "camera.json"))
+    size = (camera.width, camera.height)
+    if not (MIN_SIZE[0] <= size[0] <= MAX_SIZE[0] and MIN_SIZE[1] <= size[1] <= MAX_SIZE[1]):
+        raise BundleError("camera.json", f"size {size[0]}x{size[1]} outside the Kinect colour modes "
+                                         f"{MIN_SIZE[0]}x{MIN_SIZE[1]}..{MAX_SIZE[0]}x{MAX_SIZE[1]}")
+    T = parse_handeye(_read_json(root, "handeye.json"))
+    color = _read_png(root, "color.png", np.uint8, 3, size)
+    depth = _read_png(root, "depth.png", np.uint16, 1, size)
+    raw = tuple(_read_png(root, p.name, np.uint16, 1, size) for p in sorted(root.glob("depth_[0-9][0-9].png")))
+    meta: dict[str, Any] = {}
+    if (root / "meta.json").exists():
+        meta = _read_json(root, "meta.json")
+        if not isinstance(meta, dict):
+            raise BundleError("meta.json", "must be a JSON object")
+    truth = None
+    if with_truth and (root / "truth").is_dir():
+        truth = read_masks(root / "truth", size, prefix="truth/")
+        if (root / "truth" / "depth_true.png").exists():
+            truth["depth_true"] = _read_png(root / "truth", "depth_true.png", np.uint16, 1, size)
+    return FrameBundle(color, depth, camera, T, meta, raw, truth, str(folder))
+
+
+MASK_NAMES = ("body", "ribs", "spine")
+
+
+def read_masks(folder: str | os.PathLike, size: tuple[int, int] | None = None, prefix: str = "") -> dict[str, np.ndarray]:
+    """Read body/ribs/spine masks (8-bit, 0 or 255) as bool arrays."""
+    root = Path(folder)
+    out = {}
+    for name in MASK_NAMES:
+        try:
+            img = _read_png(root, f"{name}.png", np.uint8, 1, size)
+        except BundleError as exc:
+            raise BundleError(prefix + exc.file, exc.problem) from None
+        out[name] = img > 127
+    return out
+
+
+# ---------------------------------------------------------------- writing
+
+
+def _write_png(path: Path, img: np.ndarray) -> None:
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise OSError(f"could not encode {path.name}")
+    _write_bytes(path, buf.tobytes())
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    with open(path, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_bundle(bundle: FrameBundle, folder: str | os.PathLike) -> Path:
+    """Write atomically: a temp folder beside the target, fsync, then rename.
+
+    A crash leaves either no bundle or a whole one, never half of one. An
+    existing target is refused rather than overwritten (captures are evidence).
+    """
+    dest = Path(folder)
+    if dest.exists():
+        raise FileExistsError(f"bundle folder already exists: {dest}")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    h, w = bundle.depth_mm.shape
+    if bundle.color_bgr.shape != (h, w, 3) or bundle.color_bgr.dtype != np.uint8:
+        raise ValueError("color_bgr must be (H, W, 3) uint8 matching depth")
+    if bundle.depth_mm.dtype != np.uint16:
+        raise ValueError("depth_mm must be uint16")
+    if (bundle.camera.width, bundle.camera.height) != (w, h):
+        raise ValueError("camera size does not match the images")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
+    try:
+        _write_png(tmp / "color.png", bundle.color_bgr)
+        _write_png(tmp / "depth.png", bundle.depth_mm)
+        for i, frame in enumerate(bundle.raw_depth_mm):
+            _write_png(tmp / f"depth_{i:02d}.png", frame)
+        _write_bytes(tmp / "camera.json", json.dumps(bundle.camera.to_json(), indent=1).encode())
+        _write_bytes(tmp / "handeye.json", json.dumps({"T_base_camera": np.asarray(bundle.T_base_camera).tolist()}, indent=1).encode())
+        if bundle.meta:
+            _write_bytes(tmp / "meta.json", json.dumps(bundle.meta, indent=1, default=str).encode())
+        if bundle.truth:
+            (tmp / "truth").mkdir()
+            for name, arr in bundle.truth.items():
+                img = arr if arr.dtype == np.uint16 else (arr.astype(bool).astype(np.uint8) * 255)
+                _write_png(tmp / "truth" / f"{name}.png", img)
+            _fsync_dir(tmp / "truth")
+        _fsync_dir(tmp)
+        os.rename(tmp, dest)
+        _fsync_dir(dest.parent)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return dest

@@ -1,0 +1,1 @@
+"""Cameras that yield frame bundles (see edge/camera/README or base.py)."""
