@@ -1,0 +1,111 @@
+"""`edge plan BUNDLE [--masks DIR] [--out RESULT.json] [--overlay PICTURE.png]` (BUNDLE.md).
+
+Exit status: 0 planned, 3 implausible or not plannable (incl. no model), 2 bad command line or bundle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+
+from edge.bundle import BundleError, read_bundle, read_masks
+from edge.errors import EdgeError
+from edge.planner import lift_plan, plan_masks
+from edge.result import error_to_json, plan_to_json
+
+EXIT_OK, EXIT_USAGE, EXIT_NOT_PLANNED = 0, 2, 3
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.add_argument("bundle", help="frame bundle folder")
+    p.add_argument("--masks", metavar="DIR", help="use body.png, ribs.png, spine.png from DIR instead of the model")
+    p.add_argument("--model", metavar="ONNX", help="segmentation model (default: the shipped one)")
+    p.add_argument("--out", metavar="RESULT.json", help="write the result here (default: standard output)")
+    p.add_argument("--overlay", metavar="PICTURE.png", help="draw regions, P1..P7 and G1..G5 on the colour image")
+
+
+def _write_atomic(path: str, data: bytes) -> None:
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _segmenter(model_path: str | None):
+    """The model, or EdgeError('model_missing') when none is shipped or installed."""
+    try:
+        from edge import segment
+
+        segment.load_default  # noqa: B018 - present once a model is shipped
+    except (ImportError, AttributeError) as exc:
+        raise EdgeError("model_missing", f"no segmentation model in this build ({exc}); use --masks DIR") from None
+    if model_path:
+        return segment.Segmenter(model_path)
+    return segment.load_default()
+
+
+def plan_once(bundle_arg: str, masks_dir: str | None, model_path: str | None) -> tuple[dict[str, Any], Any, Any, Any]:
+    """Returns (result JSON, bundle, masks, pixel plan or None). Raises BundleError for a bad bundle."""
+    t0 = time.perf_counter()
+    timing: dict[str, float] = {}
+    bundle = read_bundle(bundle_arg, with_truth=False)
+    masks = read_masks(masks_dir, bundle.size, prefix=f"{masks_dir}/") if masks_dir else None
+    model_info: dict[str, Any] = {"source": "masks", "masks": masks_dir} if masks_dir else {"source": "model"}
+    t1 = time.perf_counter()
+    timing["load"] = (t1 - t0) * 1e3
+    pixel = None
+    try:
+        if masks is None:
+            seg = _segmenter(model_path)
+            model_info.update(file=str(seg.path), sha256=seg.sha256)
+            t1 = time.perf_counter()
+            masks = seg.segment(bundle.color_bgr)
+        t2 = time.perf_counter()
+        timing["segment"] = (t2 - t1) * 1e3
+        pixel = plan_masks(masks["body"], masks["ribs"], masks["spine"])
+        t3 = time.perf_counter()
+        timing["plan"] = (t3 - t2) * 1e3
+        plan = lift_plan(pixel, bundle.depth_mm, bundle.camera, bundle.T_base_camera, body=masks["body"] != 0)
+        timing["lift"] = (time.perf_counter() - t3) * 1e3
+        timing["total"] = (time.perf_counter() - t0) * 1e3
+        return plan_to_json(plan, bundle_arg, timing, model_info), bundle, masks, pixel
+    except EdgeError as err:
+        timing["total"] = (time.perf_counter() - t0) * 1e3
+        return error_to_json(err, bundle_arg, timing, model_info), bundle, masks, pixel
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        result, bundle, masks, pixel = plan_once(args.bundle, args.masks, args.model)
+    except BundleError as err:
+        print(f"edge plan: bad bundle: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    text = json.dumps(result, indent=1).encode()
+    if args.out:
+        _write_atomic(args.out, text)
+    else:
+        sys.stdout.buffer.write(text + b"\n")
+    if args.overlay:
+        from edge.overlay import draw_plan
+
+        err = None if result["ok"] else result["error"]["code"]
+        img = draw_plan(bundle.color_bgr, pixel if result["ok"] else None, masks, error=err)
+        ok, buf = cv2.imencode(Path(args.overlay).suffix or ".png", img)
+        if not ok:
+            print(f"edge plan: cannot encode overlay {args.overlay}", file=sys.stderr)
+            return EXIT_USAGE
+        _write_atomic(args.overlay, buf.tobytes())
+    if result["ok"]:
+        print(f"edge plan: ok, {result['timing_ms']['total']:.0f} ms", file=sys.stderr)
+        return EXIT_OK
+    print(f"edge plan: not planned: {result['error']['code']}: {result['error']['message']}", file=sys.stderr)
+    return EXIT_NOT_PLANNED

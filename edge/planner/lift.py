@@ -1,0 +1,90 @@
+"""Lifting a pixel plan to the robot base frame (CUTTING.md, From pixels to the robot).
+
+Every pixel of every curve is lifted (the curves come densified to <= 1 px):
+lifting only the corners of a long straight segment would lose millimetres
+to parallax over the carcass's relief.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from edge.bundle import CameraIntrinsics
+from edge.errors import PlanError
+from edge.geometry import backproject, transform
+from edge.planner.types import Plan, PixelPlan
+
+MAX_INVALID_SHARE = 0.20
+WINDOW_START_PX = 2
+WINDOW_MAX_PX = 64
+
+
+def _nearest_depth(depth_mm: np.ndarray, px: np.ndarray) -> np.ndarray:
+    h, w = depth_mm.shape
+    iu = np.clip(np.floor(px[:, 0] + 0.5).astype(np.int64), 0, w - 1)
+    iv = np.clip(np.floor(px[:, 1] + 0.5).astype(np.int64), 0, h - 1)
+    return depth_mm[iv, iu].astype(np.float64)
+
+
+def fill_along(z: np.ndarray, px: np.ndarray) -> tuple[np.ndarray, float]:
+    """Fill invalid (0) depth linearly along the curve's length, constant at the ends.
+
+    Returns (filled z, share of the curve's length that was invalid).
+    """
+    seg = np.linalg.norm(np.diff(px, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    valid = z > 0
+    if not valid.any():
+        return z, 1.0
+    total = s[-1]
+    if total > 0:
+        # Each point owns half of each adjacent segment.
+        own = np.zeros_like(s)
+        own[:-1] += seg / 2
+        own[1:] += seg / 2
+        invalid_share = float(own[~valid].sum() / total)
+    else:
+        invalid_share = 0.0 if valid.all() else 1.0
+    filled = np.interp(s, s[valid], z[valid])  # np.interp holds the end values constant
+    return filled, invalid_share
+
+
+def window_depth(depth_mm: np.ndarray, body: np.ndarray | None, p: tuple[float, float]) -> float:
+    """Median of valid body depth in a window around p that grows until it finds some."""
+    h, w = depth_mm.shape
+    u, v = int(np.floor(p[0] + 0.5)), int(np.floor(p[1] + 0.5))
+    r = WINDOW_START_PX
+    while r <= WINDOW_MAX_PX:
+        win = (slice(max(0, v - r), min(h, v + r + 1)), slice(max(0, u - r), min(w, u + r + 1)))
+        d = depth_mm[win]
+        ok = d > 0
+        if body is not None:
+            ok &= body[win]
+        if ok.any():
+            return float(np.median(d[ok]))
+        r *= 2
+    raise PlanError("depth_invalid", f"no valid depth within {WINDOW_MAX_PX} px of ({p[0]:.0f}, {p[1]:.0f})")
+
+
+def lift_plan(plan: PixelPlan, depth_mm: np.ndarray, cam: CameraIntrinsics, T_base_camera: np.ndarray,
+              body: np.ndarray | None = None) -> Plan:
+    if depth_mm.shape != (cam.height, cam.width):
+        raise PlanError("depth_invalid", f"depth {depth_mm.shape[::-1]} does not match the camera {cam.width}x{cam.height}")
+    curves_mm, shares = {}, {}
+    on_curve: dict[str, float] = {}
+    for name, px in plan.curves.items():
+        z, share = fill_along(_nearest_depth(depth_mm, px), px)
+        shares[name] = share
+        if share > MAX_INVALID_SHARE:
+            raise PlanError("depth_invalid", f"{name}: {100 * share:.0f} % of its length has no depth (> 20 %)")
+        curves_mm[name] = transform(T_base_camera, backproject(px, z, cam))
+        for (u, v), zz in zip(px, z):
+            on_curve.setdefault((u, v), zz)
+    keypoints_mm = {}
+    for name, p in plan.keypoints.items():
+        z = on_curve.get(tuple(p))
+        if z is None:
+            # Off every curve (P5, or P6 on a degenerate spine): read it from the body around it.
+            z = window_depth(depth_mm, body, p)
+        keypoints_mm[name] = transform(T_base_camera, backproject(np.array([p]), np.array([z]), cam))[0]
+    return Plan(pixel=plan, keypoints_mm=keypoints_mm, curves_mm=curves_mm, invalid_depth_share=shares)

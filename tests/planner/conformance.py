@@ -1,0 +1,24 @@
+"""Comparison in the spec's way: key points by distance, curves by symmetric Hausdorff."""
+
+from __future__ import annotations
+
+import numpy as np
+
+POINT_TOL_PX = 1.5
+CURVE_TOL_PX = 2.0
+
+
+def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = np.asarray(a, float).reshape(-1, 2), np.asarray(b, float).reshape(-1, 2)
+    d = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
+    return float(max(d.min(axis=1).max(), d.min(axis=0).max()))
+
+
+def compare(plan, expected: dict) -> dict[str, float]:
+    """Distance of each key point and curve of a PixelPlan to an expected.json."""
+    out = {}
+    for k, v in expected["keypoints"].items():
+        out[k] = float(np.hypot(*(np.asarray(plan.keypoints[k]) - v["px"])))
+    for k, v in expected["curves"].items():
+        out[k] = hausdorff(plan.curves[k], v["px"])
+    return out
