@@ -1,0 +1,364 @@
+"""The cell's one configuration file (TOML), validated whole at start.
+
+Every key has a documented default (the dataclasses below are the single
+source: `cell.toml` at the repository root is rendered from them by
+``render_example()``). A bad value, an unknown key or a wrong type is refused
+at start with the key named, as ``ConfigError`` (code ``config_invalid``); the
+daemon then exits with status 78 (EX_CONFIG) so systemd does not restart it
+forever (``RestartPreventExitStatus=78``).
+
+Fault codes: ``config_invalid``, ``config_unreadable``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from edge.errors import EdgeError
+
+EXIT_CONFIG = 78  # sysexits.h EX_CONFIG
+
+
+class ConfigError(EdgeError):
+    """The configuration cannot be used; the message names the key."""
+
+
+def _opt(default: Any, doc: str, *, lo: float | None = None, hi: float | None = None,
+         choices: tuple | None = None) -> Any:
+    meta = {"doc": doc, "lo": lo, "hi": hi, "choices": choices}
+    if isinstance(default, (dict, list)):
+        return field(default_factory=lambda: type(default)(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class CellSection:
+    name: str = _opt("cell-1", "name of this cell in logs and on the line")
+    state_dir: str = _opt("/var/lib/edge-cell", "where the journal and the bundles live (systemd StateDirectory)")
+    tick_hz: float = _opt(50.0, "main loop rate: interlocks are polled at this rate (at least 50 Hz)", lo=50.0, hi=1000.0)
+    startup_timeout_s: float = _opt(30.0, "how long to wait for the I/O and the MCU at start before exiting 1", lo=0.5, hi=600.0)
+    fixture_check_timeout_s: float = _opt(2.0, "after start: how long the fixture may take to report clamped", lo=0.0, hi=60.0)
+    push_out_timeout_s: float = _opt(6.0, "push rod: time allowed to reach each limit switch", lo=0.1, hi=120.0)
+    capture_plan_timeout_s: float = _opt(20.0, "capture + segmentation + planning must finish within this", lo=0.5, hi=600.0)
+
+
+@dataclass(frozen=True)
+class CameraSection:
+    kind: str = _opt("kinect", "camera: kinect, replay, synthetic (edge.camera) or sim (the simulated cell's)",
+                     choices=("kinect", "replay", "synthetic", "sim"))
+    options: dict = _opt({}, "keyword options passed to the camera (see edge/camera)")
+
+
+@dataclass(frozen=True)
+class SegmenterSection:
+    source: str = _opt("model", "model = the ONNX segmenter; truth = the bundle's truth/ masks (tests, simulation)",
+                       choices=("model", "truth"))
+    model_path: str = _opt("", "ONNX model file; empty = the shipped default model")
+    expected_sha256: str = _opt("", "refuse a model file whose SHA-256 differs; empty = the shipped model's own")
+    intra_op_threads: int = _opt(2, "onnxruntime intra-op threads", lo=1, hi=64)
+
+
+@dataclass(frozen=True)
+class PlannerSection:
+    save_overlay: bool = _opt(True, "write overlay.png (regions, key points, curves) beside each cycle's bundle")
+
+
+@dataclass(frozen=True)
+class MotionSection:
+    spacing_mm: float = _opt(2.0, "curves are resampled at this spacing along their length", lo=0.2, hi=50.0)
+    smooth_window: int = _opt(5, "moving-average window (points, odd); 1 = no smoothing", lo=1, hi=51)
+    smooth_tolerance_mm: float = _opt(0.3, "smoothing never moves a point further than this from the planned curve", lo=0.0, hi=5.0)
+    table_z_mm: float = _opt(0.0, "height of the cutting table plane in the base frame")
+    table_clearance_mm: float = _opt(2.0, "the saw never goes below table_z_mm + this", lo=0.0, hi=50.0)
+    cut_height_mm: float = _opt(3.0, "saw tip height above the table while cutting (>= table_clearance_mm)", lo=0.0, hi=200.0)
+    safe_z_mm: float = _opt(180.0, "approach / retract height between curves (absolute, base frame)")
+    surface_margin_mm: float = _opt(30.0, "safe_z_mm must clear the highest carcass point by this", lo=0.0, hi=500.0)
+    rapid_feed_mm_s: float = _opt(150.0, "feed for approach moves above the carcass", lo=0.1)
+    plunge_feed_mm_s: float = _opt(20.0, "feed for plunge and retract", lo=0.1)
+    cut_feed_mm_s: float = _opt(40.0, "feed along a curve with the saw on", lo=0.1)
+    max_feed_mm_s: float = _opt(200.0, "no segment may be faster than this", lo=0.1)
+    max_cut_feed_mm_s: float = _opt(60.0, "no segment with the saw on may be faster than this", lo=0.1)
+    park_x_mm: float = _opt(100.0, "where the gantry waits after the last curve (clear of the push rod)")
+    park_y_mm: float = _opt(100.0, "")
+    x_min_mm: float = _opt(0.0, "soft limits of the axes (the MCU's own, from the handshake, are checked too)")
+    x_max_mm: float = _opt(2600.0, "")
+    y_min_mm: float = _opt(0.0, "")
+    y_max_mm: float = _opt(1600.0, "")
+    z_min_mm: float = _opt(0.0, "")
+    z_max_mm: float = _opt(400.0, "")
+    max_segments: int = _opt(20000, "a job with more segments than this is refused", lo=10)
+
+
+@dataclass(frozen=True)
+class McuSection:
+    port: str = _opt("/dev/ttyUSB0", "serial port of the motion MCU (any pyserial URL: a device, a pty, socket://)")
+    baudrate: int = _opt(115200, "serial baud rate", lo=1200, hi=4_000_000)
+    heartbeat_s: float = _opt(0.2, "host heartbeat period (the MCU stops when it goes silent)", lo=0.01, hi=10.0)
+    ack_timeout_s: float = _opt(0.3, "retransmit a frame not acknowledged within this", lo=0.005, hi=10.0)
+    poll_s: float = _opt(0.004, "time the main loop gives the link per tick", lo=0.0, hi=0.015)
+
+
+@dataclass(frozen=True)
+class ModbusInputs:
+    start: int = _opt(0, "discrete input: start button (1 = pressed)", lo=0, hi=65535)
+    reset: int = _opt(1, "discrete input: reset button (1 = pressed)", lo=0, hi=65535)
+    estop_ok: int = _opt(2, "discrete input: e-stop circuit healthy (1 = safe)", lo=0, hi=65535)
+    guard_closed: int = _opt(3, "discrete input: guard door closed (1 = safe)", lo=0, hi=65535)
+    fixture_clamped: int = _opt(4, "discrete input: carcass clamped in the fixture", lo=0, hi=65535)
+    push_rod_retracted: int = _opt(5, "discrete input: push rod retracted limit switch", lo=0, hi=65535)
+    push_rod_extended: int = _opt(6, "discrete input: push rod extended limit switch", lo=0, hi=65535)
+
+
+@dataclass(frozen=True)
+class ModbusOutputs:
+    push_rod_extend: int = _opt(0, "coil: push rod valve (1 = extend)", lo=0, hi=65535)
+    light_green: int = _opt(1, "coil: stack light green", lo=0, hi=65535)
+    light_amber: int = _opt(2, "coil: stack light amber", lo=0, hi=65535)
+    light_red: int = _opt(3, "coil: stack light red", lo=0, hi=65535)
+    cell_ready: int = _opt(4, "coil: to the line, cell ready for a carcass", lo=0, hi=65535)
+    cell_busy: int = _opt(5, "coil: to the line, cycle running", lo=0, hi=65535)
+    cell_fault: int = _opt(6, "coil: to the line, cell in fault", lo=0, hi=65535)
+
+
+@dataclass(frozen=True)
+class ModbusRegisters:
+    io_heartbeat: int = _opt(0, "input register: the I/O side's heartbeat counter (must keep changing)", lo=0, hi=65535)
+    pc_heartbeat: int = _opt(0, "holding register: our heartbeat counter, written to the I/O side", lo=0, hi=65535)
+
+
+@dataclass(frozen=True)
+class ModbusStatus:
+    enabled: bool = _opt(True, "serve the read-only status map to the line (docs/MODBUS.md)")
+    host: str = _opt("0.0.0.0", "address the status server listens on")
+    port: int = _opt(1502, "TCP port of the status server", lo=1, hi=65535)
+    device_id: int = _opt(1, "unit id of the status server", lo=0, hi=255)
+
+
+@dataclass(frozen=True)
+class ModbusSection:
+    host: str = _opt("192.168.0.10", "the I/O device (PLC or remote I/O) the interlocks are wired to")
+    port: int = _opt(502, "its Modbus TCP port", lo=1, hi=65535)
+    device_id: int = _opt(1, "its unit id", lo=0, hi=255)
+    timeout_s: float = _opt(0.1, "request timeout; a silent peer is a fault after timeout_s", lo=0.005, hi=5.0)
+    debounce_ms: float = _opt(30.0, "an input must be stable this long to count (unsafe edges count at once)", lo=0.0, hi=1000.0)
+    heartbeat_timeout_s: float = _opt(1.0, "the I/O side's heartbeat must change within this", lo=0.05, hi=60.0)
+    heartbeat_period_s: float = _opt(0.1, "how often we bump our own heartbeat counter", lo=0.01, hi=10.0)
+    inputs: ModbusInputs = field(default_factory=ModbusInputs, metadata={"doc": "discrete inputs (FC2), 0-based"})
+    outputs: ModbusOutputs = field(default_factory=ModbusOutputs, metadata={"doc": "coils (FC1/FC15), 0-based"})
+    registers: ModbusRegisters = field(default_factory=ModbusRegisters, metadata={"doc": "heartbeat registers, 0-based"})
+    status: ModbusStatus = field(default_factory=ModbusStatus, metadata={"doc": "our own read-only status server"})
+
+
+@dataclass(frozen=True)
+class JournalSection:
+    path: str = _opt("", "SQLite cycle journal; empty = <state_dir>/journal.sqlite")
+
+
+@dataclass(frozen=True)
+class LoggingSection:
+    level: str = _opt("info", "debug, info, warning or error", choices=("debug", "info", "warning", "error"))
+    format: str = _opt("auto", "auto = JSON lines when stderr is not a terminal (journald), key=value on a terminal",
+                       choices=("auto", "json", "console"))
+
+
+@dataclass(frozen=True)
+class SimulateSection:
+    time_scale: float = _opt(1.0, "simulated time runs this many times faster (MCU and plant)", lo=0.01, hi=1000.0)
+    push_rod_travel_s: float = _opt(1.5, "simulated push rod travel time, each way (before time_scale)", lo=0.0, hi=60.0)
+    clamp_s: float = _opt(0.5, "simulated fixture clamp time", lo=0.0, hi=60.0)
+    operator_delay_s: float = _opt(1.0, "simulated operator: pause before pressing a button", lo=0.0, hi=60.0)
+    cycle_timeout_s: float = _opt(120.0, "give up on a simulated cycle after this (wall clock)", lo=1.0, hi=3600.0)
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    cell: CellSection = field(default_factory=CellSection)
+    camera: CameraSection = field(default_factory=CameraSection)
+    segmenter: SegmenterSection = field(default_factory=SegmenterSection)
+    planner: PlannerSection = field(default_factory=PlannerSection)
+    motion: MotionSection = field(default_factory=MotionSection)
+    mcu: McuSection = field(default_factory=McuSection)
+    modbus: ModbusSection = field(default_factory=ModbusSection)
+    journal: JournalSection = field(default_factory=JournalSection)
+    logging: LoggingSection = field(default_factory=LoggingSection)
+    simulate: SimulateSection = field(default_factory=SimulateSection)
+
+    @property
+    def journal_path(self) -> Path:
+        return Path(self.journal.path) if self.journal.path else Path(self.cell.state_dir) / "journal.sqlite"
+
+    @property
+    def bundle_root(self) -> Path:
+        return Path(self.cell.state_dir) / "bundles"
+
+
+# ---------------------------------------------------------------- loading
+
+
+def _check_value(key: str, value: Any, typ: Any, meta: dict) -> Any:
+    if typ is bool:
+        if not isinstance(value, bool):
+            raise ConfigError("config_invalid", f"{key}: must be true or false, got {value!r}")
+    elif typ is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError("config_invalid", f"{key}: must be an integer, got {value!r}")
+    elif typ is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError("config_invalid", f"{key}: must be a finite number, got {value!r}")
+        value = float(value)
+    elif typ is str:
+        if not isinstance(value, str):
+            raise ConfigError("config_invalid", f"{key}: must be a string, got {value!r}")
+    elif typ is dict:
+        if not isinstance(value, dict):
+            raise ConfigError("config_invalid", f"{key}: must be a table, got {value!r}")
+        return value
+    lo, hi, choices = meta.get("lo"), meta.get("hi"), meta.get("choices")
+    if choices is not None and value not in choices:
+        raise ConfigError("config_invalid", f"{key}: must be one of {', '.join(map(str, choices))}, got {value!r}")
+    if lo is not None and value < lo:
+        raise ConfigError("config_invalid", f"{key}: must be >= {lo}, got {value!r}")
+    if hi is not None and value > hi:
+        raise ConfigError("config_invalid", f"{key}: must be <= {hi}, got {value!r}")
+    return value
+
+
+def _build(cls: type, data: Any, prefix: str) -> Any:
+    if not isinstance(data, dict):
+        raise ConfigError("config_invalid", f"{prefix or 'top level'}: must be a table, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    known = {f.name: f for f in fields(cls)}
+    for name in data:
+        if name not in known:
+            raise ConfigError("config_invalid", f"{prefix}{name}: unknown key")
+    values = {}
+    for name, f in known.items():
+        if name not in data:
+            continue
+        key, typ = prefix + name, hints[name]
+        if is_dataclass(typ):
+            values[name] = _build(typ, data[name], key + ".")
+        else:
+            values[name] = _check_value(key, data[name], typ, dict(f.metadata))
+    return cls(**values)
+
+
+def _cross_checks(cfg: CellConfig) -> None:
+    m = cfg.motion
+
+    def bad(key: str, why: str) -> None:
+        raise ConfigError("config_invalid", f"{key}: {why}")
+
+    if m.cut_height_mm < m.table_clearance_mm:
+        bad("motion.cut_height_mm", f"{m.cut_height_mm} is below motion.table_clearance_mm {m.table_clearance_mm}")
+    for axis in "xyz":
+        lo, hi = getattr(m, f"{axis}_min_mm"), getattr(m, f"{axis}_max_mm")
+        if lo >= hi:
+            bad(f"motion.{axis}_min_mm", f"{lo} must be below motion.{axis}_max_mm {hi}")
+    if not m.z_min_mm <= m.safe_z_mm <= m.z_max_mm:
+        bad("motion.safe_z_mm", f"{m.safe_z_mm} is outside the z soft limits [{m.z_min_mm}, {m.z_max_mm}]")
+    if m.safe_z_mm <= m.table_z_mm + m.cut_height_mm:
+        bad("motion.safe_z_mm", "must be above the cutting height")
+    if not (m.x_min_mm <= m.park_x_mm <= m.x_max_mm and m.y_min_mm <= m.park_y_mm <= m.y_max_mm):
+        bad("motion.park_x_mm", "park position outside the soft limits")
+    if m.smooth_window % 2 == 0:
+        bad("motion.smooth_window", f"must be odd, got {m.smooth_window}")
+    for name in ("rapid_feed_mm_s", "plunge_feed_mm_s", "cut_feed_mm_s"):
+        if getattr(m, name) > m.max_feed_mm_s:
+            bad(f"motion.{name}", f"exceeds motion.max_feed_mm_s {m.max_feed_mm_s}")
+    for name in ("plunge_feed_mm_s", "cut_feed_mm_s"):
+        if getattr(m, name) > m.max_cut_feed_mm_s:
+            bad(f"motion.{name}", f"exceeds motion.max_cut_feed_mm_s {m.max_cut_feed_mm_s}")
+    for group in ("inputs", "outputs"):
+        section = getattr(cfg.modbus, group)
+        seen: dict[int, str] = {}
+        for f in fields(section):
+            addr = getattr(section, f.name)
+            if addr in seen:
+                bad(f"modbus.{group}.{f.name}", f"address {addr} already used by modbus.{group}.{seen[addr]}")
+            seen[addr] = f.name
+    if cfg.modbus.heartbeat_timeout_s <= 2 * cfg.modbus.heartbeat_period_s:
+        bad("modbus.heartbeat_timeout_s", "must be more than twice modbus.heartbeat_period_s")
+
+
+def config_from_dict(data: dict[str, Any]) -> CellConfig:
+    cfg = _build(CellConfig, data, "")
+    _cross_checks(cfg)
+    return cfg
+
+
+def load_config(path: str | Path) -> CellConfig:
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError("config_unreadable", f"{path}: {exc.strerror or exc}") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("config_invalid", f"{path}: not valid TOML: {exc}") from exc
+    return config_from_dict(data)
+
+
+def with_overrides(cfg: CellConfig, **sections: dict[str, Any]) -> CellConfig:
+    """A copy with some keys of some sections replaced (for tests and the simulator)."""
+    out = cfg
+    for name, changes in sections.items():
+        out = replace(out, **{name: replace(getattr(out, name), **changes)})
+    _cross_checks(out)
+    return out
+
+
+# ---------------------------------------------------------------- the example file
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return str(v)
+
+
+def _render(obj: Any, table: str, out: list[str]) -> None:
+    nested = []
+    out.append(f"[{table}]")
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        doc = f.metadata.get("doc", "")
+        if is_dataclass(v) or isinstance(v, dict):
+            nested.append((f, v))
+            continue
+        if doc:
+            out.append(f"# {doc}")
+        out.append(f"{f.name} = {_toml_value(v)}")
+    for f, v in nested:
+        out.append("")
+        out.append(f"# {f.metadata.get('doc', '')}")
+        if isinstance(v, dict):
+            out.append(f"[{table}.{f.name}]")
+            out.extend(f"{k} = {_toml_value(x)}" for k, x in v.items())
+        else:
+            _render(v, f"{table}.{f.name}", out)
+
+
+def render_example(cfg: CellConfig | None = None) -> str:
+    cfg = cfg or CellConfig()
+    out = ["# The cell's configuration: every key with its default (rendered from edge/config.py).",
+           "# `edge run --config cell.toml`. A bad value is refused at start, naming the key (exit 78).", ""]
+    for f in fields(cfg):
+        _render(getattr(cfg, f.name), f.name, out)
+        out.append("")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":  # python -m edge.config > cell.toml
+    print(render_example(), end="")

@@ -1,0 +1,40 @@
+"""Structured logs (structlog): JSON lines for journald, key=value on a terminal.
+
+``setup_logging(level, fmt)`` once at start; then ``get_logger(__name__)``
+everywhere. ``fmt = "auto"`` picks JSON when stderr is not a terminal, which
+is the case under systemd (journald stores one JSON object per line).
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import structlog
+
+_LEVELS = {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}
+
+
+def setup_logging(level: str = "info", fmt: str = "auto", stream=None) -> None:
+    stream = stream or sys.stderr
+    if fmt == "auto":
+        fmt = "console" if getattr(stream, "isatty", lambda: False)() else "json"
+    renderer = (structlog.processors.JSONRenderer(sort_keys=False) if fmt == "json"
+                else structlog.processors.KeyValueRenderer(key_order=["timestamp", "level", "event"], drop_missing=True))
+    structlog.configure(
+        processors=[
+            structlog.contextvars.merge_contextvars,
+            structlog.processors.add_log_level,
+            structlog.processors.TimeStamper(fmt="iso", utc=True),
+            structlog.processors.format_exc_info,
+            renderer,
+        ],
+        wrapper_class=structlog.make_filtering_bound_logger(_LEVELS[level]),
+        logger_factory=structlog.PrintLoggerFactory(file=stream),
+        cache_logger_on_first_use=False,
+    )
+
+
+def get_logger(name: str | None = None, **bound):
+    log = structlog.get_logger(name)
+    return log.bind(**bound) if bound else log

@@ -1,0 +1,68 @@
+"""The cell's TOML config: defaults, the example file, refusals that name the key."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from edge.config import EXIT_CONFIG, CellConfig, ConfigError, config_from_dict, load_config, render_example
+
+from ..conftest import REPO
+
+
+def test_example_file_is_the_defaults_and_documents_every_key():
+    text = (REPO / "cell.toml").read_text()
+    assert text == render_example(), "cell.toml is stale: python -m edge.config > cell.toml"
+    assert load_config(REPO / "cell.toml") == CellConfig()
+
+
+def test_rendered_config_round_trips(tmp_path):
+    cfg = config_from_dict({"camera": {"kind": "sim", "options": {"source": "x", "fail_at": [2, 3]}},
+                            "modbus": {"port": 1502, "status": {"port": 1503}}})
+    p = tmp_path / "c.toml"
+    p.write_text(render_example(cfg))
+    assert load_config(p) == cfg
+
+
+@pytest.mark.parametrize("data, key", [
+    ({"modbus": {"port": 70000}}, "modbus.port"),
+    ({"modbus": {"inputs": {"start": "zero"}}}, "modbus.inputs.start"),
+    ({"modbus": {"inputs": {"reset": 0}}}, "modbus.inputs.reset"),  # same address as start
+    ({"cell": {"tick_hz": 20}}, "cell.tick_hz"),
+    ({"cell": {"tikc_hz": 50}}, "cell.tikc_hz"),
+    ({"motion": {"cut_height_mm": 1.0, "table_clearance_mm": 2.0}}, "motion.cut_height_mm"),
+    ({"motion": {"x_min_mm": 10.0, "x_max_mm": 5.0}}, "motion.x_min_mm"),
+    ({"motion": {"smooth_window": 4}}, "motion.smooth_window"),
+    ({"motion": {"cut_feed_mm_s": 500.0}}, "motion.cut_feed_mm_s"),
+    ({"segmenter": {"source": "magic"}}, "segmenter.source"),
+    ({"logging": {"level": True}}, "logging.level"),
+    ({"planner": {"save_overlay": 1}}, "planner.save_overlay"),
+    ({"mcu": {"baudrate": 1.5}}, "mcu.baudrate"),
+    ({"motion": {"spacing_mm": float("nan")}}, "motion.spacing_mm"),
+    ({"modbus": []}, "modbus"),
+])
+def test_bad_values_are_refused_naming_the_key(data, key):
+    with pytest.raises(ConfigError) as e:
+        config_from_dict(data)
+    assert e.value.code == "config_invalid"
+    assert e.value.message.startswith(key), e.value.message
+
+
+def test_bad_toml_and_missing_file(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[cell\nname=1")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(p)
+    with pytest.raises(ConfigError) as e:
+        load_config(tmp_path / "absent.toml")
+    assert e.value.code == "config_unreadable"
+
+
+def test_edge_run_exits_78_on_a_bad_config(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[modbus]\nport = 0\n")
+    r = subprocess.run([sys.executable, "-m", "edge", "run", "--config", str(p)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == EXIT_CONFIG, r.stderr
+    assert "modbus.port" in r.stderr

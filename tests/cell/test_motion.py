@@ -1,0 +1,135 @@
+"""The pure motion planner: resampling, bounded smoothing, saw depth, safe travel, the whole-job check."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from edge.cell.jobtypes import CurveJob, MotionJob, Segment
+from edge.cell.motion import CURVES, MotionError, check_job, plan_motion, resample, smooth_within
+from edge.config import MotionSection
+
+M = MotionSection()
+
+
+def _sample_curves(samples_dir, n=1):
+    d = json.loads((samples_dir / f"sample_{n}" / "expected.json").read_text())
+    return {k: np.array(v["base_mm"]) for k, v in d["curves"].items()}
+
+
+def _dist_to_polyline(p, poly):
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0, 1)
+    return float(np.min(np.linalg.norm(a + t[:, None] * ab - p, axis=1)))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_sample_plans_become_a_safe_job(samples_dir, n):
+    curves = _sample_curves(samples_dir, n)
+    job = plan_motion(curves, M, job_id=7)
+    assert job.job_id == 7 and [c.curve for c in job.curves] == list(CURVES)
+    cut_z = M.table_z_mm + M.cut_height_mm
+    for c in job.curves:
+        segs = c.segments
+        assert not segs[0].saw_on and segs[0].z_mm == M.safe_z_mm  # approach above the carcass
+        assert segs[1].saw_on and segs[1].z_mm == cut_z  # plunge to the table-referenced depth
+        cut = [s for s in segs if s.saw_on and s.z_mm == cut_z]
+        xy = np.array([[s.x_mm, s.y_mm] for s in cut])
+        steps = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+        assert steps.max() <= M.spacing_mm + M.smooth_tolerance_mm * 2 + 1e-9
+        planned = curves[c.curve][:, :2]
+        assert max(_dist_to_polyline(p, planned) for p in xy) <= M.smooth_tolerance_mm + 1e-6
+        assert np.allclose(xy[0], planned[0]) and np.allclose(xy[-1], planned[-1])
+        assert min(s.z_mm for s in segs) >= M.table_z_mm + M.table_clearance_mm
+    last = job.curves[-1].segments[-1]
+    assert (last.x_mm, last.y_mm, last.z_mm, last.saw_on) == (M.park_x_mm, M.park_y_mm, M.safe_z_mm, False)
+
+
+def test_start_position_rises_first(samples_dir):
+    job = plan_motion(_sample_curves(samples_dir), M, 1, start_mm=(500.0, 400.0, 10.0))
+    first = job.curves[0].segments[0]
+    assert (first.x_mm, first.y_mm, first.z_mm, first.saw_on) == (500.0, 400.0, M.safe_z_mm, False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0, 500), st.floats(0, 500)), min_size=3, max_size=40),
+       st.floats(0.0, 3.0), st.sampled_from([1, 3, 5, 9]))
+def test_smoothing_never_exceeds_its_tolerance(points, tol, window):
+    xy = np.array(points)
+    out = smooth_within(xy, window, tol)
+    assert np.all(np.linalg.norm(out - xy, axis=1) <= tol + 1e-9)
+    assert np.array_equal(out[0], xy[0]) and np.array_equal(out[-1], xy[-1])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0, 500), st.floats(0, 500)), min_size=2, max_size=30), st.floats(0.5, 20))
+def test_resampling_keeps_ends_and_spacing(points, spacing):
+    xy = np.array(points)
+    out = resample(xy, spacing)
+    assert np.allclose(out[0], xy[0]) and np.allclose(out[-1], xy[-1])
+    length = np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1))
+    assert np.all(np.diff(np.linalg.norm(np.diff(out, axis=0), axis=1) if len(out) > 2 else [0]) < 1e-6 + length)
+    arc = np.linalg.norm(np.diff(out, axis=0), axis=1)
+    assert np.all(arc <= spacing + 1e-6)
+
+
+def _shift(curves, dx=0.0, dz=0.0):
+    return {k: v + np.array([dx, 0.0, dz]) for k, v in curves.items()}
+
+
+def test_out_of_soft_limits_is_refused(samples_dir):
+    with pytest.raises(MotionError) as e:
+        plan_motion(_shift(_sample_curves(samples_dir), dx=900.0), M, 1)
+    assert e.value.code == "motion_soft_limit" and "x=" in e.value.message
+
+
+def test_mcu_limits_are_honoured_too(samples_dir):
+    curves = _sample_curves(samples_dir)
+    plan_motion(curves, M, 1, mcu_limits=((0, 3000), (0, 2000), (0, 500)))
+    with pytest.raises(MotionError, match="y="):
+        plan_motion(curves, M, 1, mcu_limits=((0, 3000), (0, 700), (0, 500)))
+
+
+def test_a_tall_carcass_fails_the_safe_height(samples_dir):
+    with pytest.raises(MotionError) as e:
+        plan_motion(_shift(_sample_curves(samples_dir), dz=120.0), M, 1)
+    assert e.value.code == "motion_safe_height"
+
+
+@pytest.mark.parametrize("mutate, code", [
+    (lambda c: {k: v for k, v in c.items() if k != "G4"}, "motion_curve_missing"),
+    (lambda c: {**c, "G2": c["G2"][:1]}, "motion_curve_too_short"),
+    (lambda c: {**c, "G3": np.where(np.arange(len(c["G3"]))[:, None] == 5, np.nan, c["G3"])}, "motion_not_finite"),
+])
+def test_broken_plans_are_refused(samples_dir, mutate, code):
+    with pytest.raises(MotionError) as e:
+        plan_motion(mutate(_sample_curves(samples_dir)), M, 1)
+    assert e.value.code == code
+
+
+def _job(*segs):
+    return MotionJob(1, (CurveJob("G1", tuple(Segment(*s) for s in segs)),))
+
+
+def test_check_job_catches_what_a_planner_bug_could_produce():
+    ok = [(100, 100, 180, 100, False), (100, 100, 3, 20, True), (120, 100, 3, 40, True), (120, 100, 180, 20, True)]
+    check_job(_job(*ok), M)
+    cases = {
+        "motion_below_table": [ok[0], (100, 100, 1.0, 20, True), *ok[2:]],
+        "motion_feed_limit": [ok[0], ok[1], (120, 100, 3, 150, True), ok[3]],
+        "motion_unsafe_travel": [ok[0], ok[1], ok[2], ok[3], (300, 300, 50, 100, False), (300, 300, 180, 20, False)],
+        "motion_not_finite": [ok[0], (float("inf"), 100, 3, 20, True), *ok[2:]],
+    }
+    for code, segs in cases.items():
+        with pytest.raises(MotionError) as e:
+            check_job(_job(*segs), M)
+        assert e.value.code == code
+    with pytest.raises(MotionError) as e:
+        check_job(_job(*ok), replace(M, max_feed_mm_s=50.0))
+    assert e.value.code == "motion_feed_limit"
