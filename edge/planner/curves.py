@@ -81,12 +81,13 @@ def densify(poly: np.ndarray, max_step_px: float = 1.0) -> np.ndarray:
     poly = np.asarray(poly, dtype=np.float64)
     if len(poly) < 2:
         return poly.copy()
-    out = [poly[:1]]
-    for a, b in zip(poly[:-1], poly[1:]):
-        seg = math.hypot(*(b - a))
-        if seg == 0.0:
-            continue
-        k = max(1, int(math.ceil(seg / max_step_px)))
-        t = np.arange(1, k + 1)[:, None] / k
-        out.append(a + t * (b - a))
-    return np.vstack(out)
+    d = np.diff(poly, axis=0)
+    seg = np.hypot(d[:, 0], d[:, 1])
+    keep = seg > 0  # repeated points add nothing
+    a, d, seg = poly[:-1][keep], d[keep], seg[keep]
+    k = np.maximum(1, np.ceil(seg / max_step_px).astype(np.int64))
+    # For segment i, the points a_i + (j / k_i) d_i for j = 1..k_i.
+    owner = np.repeat(np.arange(len(k)), k)
+    j = np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k) + 1
+    t = (j / k[owner])[:, None]
+    return np.vstack([poly[:1], a[owner] + t * d[owner]])

@@ -1,0 +1,38 @@
+# The README's quick start: `make demo` (the main job) and `make test` (the whole suite).
+# Both create .venv if needed and install the project into it.
+
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+SAMPLES ?= ../shared/samples
+OUT ?= out
+
+.PHONY: demo test bench plan-samples clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade "pip>=24,<27"
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+# The main job: the simulated cell (Modbus plant, simulated MCU on a pty, synthetic camera, the real daemon).
+demo: $(STAMP)
+	$(BIN)/edge simulate --cycles 3 --seed 1 --out $(OUT)/simulate --json $(OUT)/simulate/summary.json
+
+# Plan the spec samples from their truth masks, overlays beside the results.
+plan-samples: $(STAMP)
+	mkdir -p $(OUT)/plan
+	for b in $(SAMPLES)/*/; do n=$$(basename $$b); \
+	  $(BIN)/edge plan $$b --masks $$b/truth --out $(OUT)/plan/$$n.json --overlay $(OUT)/plan/$$n.png || exit $$?; done
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b || exit $$?; done
+
+clean:
+	rm -rf $(OUT) .pytest_cache .hypothesis
+
+-include training/train.mk

@@ -1,0 +1,176 @@
+"""Frame bundle reader and writer (BUNDLE.md): every malformed case refused with its file named."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from edge.bundle import BundleError, CameraIntrinsics, FrameBundle, read_bundle, write_bundle
+
+
+def make_bundle(w=1280, h=720, truth=True) -> FrameBundle:
+    rng = np.random.default_rng(0)
+    color = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
+    depth = rng.integers(900, 1200, (h, w), dtype=np.uint16)
+    cam = CameraIntrinsics(w, h, 600.0, 600.0, w / 2, h / 2, (0.1, -0.05, 0.0, 0.0, 0.01, 0.02, -0.01, 0.003))
+    T = np.eye(4)
+    T[:3, 3] = [1500.0, 900.0, 1050.0]
+    masks = {k: rng.random((h, w)) > 0.5 for k in ("body", "ribs", "spine")}
+    return FrameBundle(color, depth, cam, T, {"seed": 0}, (depth, depth), masks if truth else None)
+
+
+@pytest.fixture()
+def bundle_dir(tmp_path) -> Path:
+    return write_bundle(make_bundle(), tmp_path / "b")
+
+
+def test_round_trip(bundle_dir):
+    b0 = make_bundle()
+    b = read_bundle(bundle_dir)
+    assert np.array_equal(b.color_bgr, b0.color_bgr) and np.array_equal(b.depth_mm, b0.depth_mm)
+    assert b.camera == b0.camera and np.allclose(b.T_base_camera, b0.T_base_camera)
+    assert len(b.raw_depth_mm) == 2 and b.meta == {"seed": 0}
+    assert all(np.array_equal(b.truth[k], b0.truth[k]) for k in ("body", "ribs", "spine"))
+
+
+def test_writer_refuses_to_overwrite_and_leaves_no_temp(tmp_path, bundle_dir):
+    with pytest.raises(FileExistsError):
+        write_bundle(make_bundle(), bundle_dir)
+    assert [p.name for p in bundle_dir.parent.iterdir()] == ["b"]
+
+
+def test_writer_leaves_nothing_when_it_fails(tmp_path):
+    bad = make_bundle()
+    object.__setattr__(bad, "meta", {"x": object()})  # json falls back to str(): still writes
+    write_bundle(bad, tmp_path / "ok")
+    broken = FrameBundle(bad.color_bgr, bad.depth_mm.astype(np.int32), bad.camera, bad.T_base_camera)
+    with pytest.raises(ValueError):
+        write_bundle(broken, tmp_path / "broken")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ok"]
+
+
+def _expect(folder: Path, file: str, words: str):
+    with pytest.raises(BundleError) as e:
+        read_bundle(folder)
+    assert e.value.file == file, str(e.value)
+    assert words in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("name", ["color.png", "depth.png", "camera.json", "handeye.json"])
+def test_missing_file(bundle_dir, name):
+    (bundle_dir / name).unlink()
+    _expect(bundle_dir, name, "missing")
+
+
+def test_size_mismatch(bundle_dir):
+    small = np.zeros((700, 1280), np.uint16)
+    cv2.imwrite(str(bundle_dir / "depth.png"), small)
+    _expect(bundle_dir, "depth.png", "does not match 1280x720")
+
+
+def test_depth_of_wrong_bit_depth(bundle_dir):
+    cv2.imwrite(str(bundle_dir / "depth.png"), np.zeros((720, 1280), np.uint8))
+    _expect(bundle_dir, "depth.png", "8-bit, expected 16-bit")
+
+
+def test_color_of_wrong_bit_depth(bundle_dir):
+    cv2.imwrite(str(bundle_dir / "color.png"), np.zeros((720, 1280, 3), np.uint16))
+    _expect(bundle_dir, "color.png", "16-bit, expected 8-bit")
+
+
+def test_color_with_one_channel(bundle_dir):
+    cv2.imwrite(str(bundle_dir / "color.png"), np.zeros((720, 1280), np.uint8))
+    _expect(bundle_dir, "color.png", "channel")
+
+
+def test_truncated_png(bundle_dir):
+    data = (bundle_dir / "color.png").read_bytes()
+    (bundle_dir / "color.png").write_bytes(data[: len(data) // 3])
+    _expect(bundle_dir, "color.png", "unreadable")
+
+
+def test_not_a_png(bundle_dir):
+    (bundle_dir / "depth.png").write_bytes(b"JFIF not a png at all")
+    _expect(bundle_dir, "depth.png", "not a PNG")
+
+
+def test_malformed_json(bundle_dir):
+    (bundle_dir / "camera.json").write_text('{"width": 1280, "height": ')
+    _expect(bundle_dir, "camera.json", "malformed JSON")
+
+
+@pytest.mark.parametrize("patch,words", [
+    ({"fx": -1.0}, "'fx' must be positive"),
+    ({"fy": "600"}, "'fy' must be a finite number"),
+    ({"width": 1281.5}, "'width' must be a positive integer"),
+    ({"distortion": {"model": "rational", "coeffs": [0.0] * 5}}, "8 finite numbers"),
+    ({"distortion": {"model": "brown", "coeffs": [0.0] * 8}}, "'distortion' must be"),
+])
+def test_bad_camera_values(bundle_dir, patch, words):
+    cam = json.loads((bundle_dir / "camera.json").read_text())
+    cam.update(patch)
+    (bundle_dir / "camera.json").write_text(json.dumps(cam))
+    _expect(bundle_dir, "camera.json", words)
+
+
+def test_camera_size_other_than_images(bundle_dir):
+    cam = json.loads((bundle_dir / "camera.json").read_text())
+    cam.update(width=1920, height=1080)
+    (bundle_dir / "camera.json").write_text(json.dumps(cam))
+    _expect(bundle_dir, "color.png", "does not match 1920x1080")
+
+
+def test_non_rigid_transform(bundle_dir):
+    T = np.eye(4)
+    T[0, 0] = 1.2  # a scale is not a rigid motion
+    (bundle_dir / "handeye.json").write_text(json.dumps({"T_base_camera": T.tolist()}))
+    _expect(bundle_dir, "handeye.json", "not a rigid transform")
+
+
+def test_reflection_is_not_rigid(bundle_dir):
+    T = np.diag([1.0, 1.0, -1.0, 1.0])
+    (bundle_dir / "handeye.json").write_text(json.dumps({"T_base_camera": T.tolist()}))
+    _expect(bundle_dir, "handeye.json", "det=-1")
+
+
+@pytest.mark.parametrize("value,words", [
+    ([[1, 0, 0], [0, 1, 0], [0, 0, 1]], "4x4"),
+    ("eye", "4x4"),
+    ([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 1, 1]], "last row"),
+])
+def test_bad_transform_shapes(bundle_dir, value, words):
+    (bundle_dir / "handeye.json").write_text(json.dumps({"T_base_camera": value}))
+    _expect(bundle_dir, "handeye.json", words)
+
+
+def test_bad_raw_frame_and_truth_named(bundle_dir):
+    cv2.imwrite(str(bundle_dir / "depth_01.png"), np.zeros((720, 1280), np.uint8))
+    _expect(bundle_dir, "depth_01.png", "bit depth")
+
+
+def test_bad_truth_mask_named_with_its_folder(bundle_dir):
+    (bundle_dir / "truth" / "ribs.png").unlink()
+    _expect(bundle_dir, "truth/ribs.png", "missing")
+
+
+def test_resolution_outside_kinect_modes(tmp_path):
+    write_bundle(make_bundle(640, 480, truth=False), tmp_path / "small")
+    _expect(tmp_path / "small", "camera.json", "outside the Kinect colour modes")
+
+
+def test_spec_samples_read(sample_bundles):
+    for folder in sample_bundles:
+        b = read_bundle(folder)
+        assert b.size == (1280, 720) and b.truth is not None and "depth_true" in b.truth
+
+
+def test_folder_that_is_not_a_bundle(tmp_path):
+    with pytest.raises(BundleError) as e:
+        read_bundle(tmp_path / "nope")
+    assert "not a bundle folder" in str(e.value)

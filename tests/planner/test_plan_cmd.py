@@ -1,0 +1,66 @@
+"""`edge plan` end to end as a process: result JSON, overlay, exit codes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+
+from edge.planner import CURVES, KEYPOINTS
+
+
+def edge(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "edge", *args], capture_output=True, text=True, cwd=cwd, timeout=120)
+
+
+def test_plan_from_truth_writes_result_and_overlay(sample_bundles, tmp_path):
+    folder = sample_bundles[0]
+    out, pic = tmp_path / "r.json", tmp_path / "o.png"
+    r = edge("plan", str(folder), "--masks", str(folder / "truth"), "--out", str(out), "--overlay", str(pic))
+    assert r.returncode == 0, r.stderr
+    res = json.loads(out.read_text())
+    assert res["ok"] is True and res["bundle"] == str(folder)
+    assert set(res["keypoints"]) == set(KEYPOINTS) and set(res["curves"]) == set(CURVES)
+    for c in res["curves"].values():
+        assert len(c["px"]) == len(c["base_mm"]) > 2
+    assert set(res["timing_ms"]) == {"load", "segment", "plan", "lift", "total"}
+    expected = json.loads((folder / "expected.json").read_text())
+    assert res["orientation"] == expected["orientation"]
+    img = cv2.imread(str(pic))
+    assert img.shape == (720, 1280, 3)
+    assert np.abs(img.astype(int) - cv2.imread(str(folder / "color.png")).astype(int)).sum() > 0
+
+
+def test_implausible_masks_exit_3_with_a_stable_code(sample_bundles, tmp_path):
+    folder = sample_bundles[0]
+    masks = tmp_path / "masks"
+    shutil.copytree(folder / "truth", masks)
+    cv2.imwrite(str(masks / "ribs.png"), np.zeros((720, 1280), np.uint8))
+    r = edge("plan", str(folder), "--masks", str(masks), "--overlay", str(tmp_path / "o.png"))
+    assert r.returncode == 3
+    res = json.loads(r.stdout)
+    assert res["ok"] is False and res["error"]["code"] == "region_missing"
+    assert "keypoints" not in res and "curves" not in res
+    assert (tmp_path / "o.png").exists()
+
+
+def test_bad_bundle_and_bad_command_line_exit_2(tmp_path):
+    r = edge("plan", str(tmp_path / "missing"))
+    assert r.returncode == 2 and "not a bundle folder" in r.stderr
+    assert edge("plan").returncode == 2
+    assert edge("plan", str(tmp_path), "--bogus").returncode == 2
+
+
+def test_bad_masks_folder_names_the_file(sample_bundles, tmp_path):
+    r = edge("plan", str(sample_bundles[0]), "--masks", str(tmp_path))
+    assert r.returncode == 2 and "body.png: missing" in r.stderr
+
+
+def test_missing_model_file_is_reported_not_run(sample_bundles, tmp_path):
+    r = edge("plan", str(sample_bundles[0]), "--model", str(tmp_path / "none.onnx"))
+    assert r.returncode == 3
+    assert json.loads(r.stdout)["error"]["code"] == "model_missing"
