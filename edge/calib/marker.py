@@ -68,9 +68,17 @@ def detect_corners(color_bgr: np.ndarray, board: Checkerboard) -> np.ndarray | N
     found, corners = cv2.findChessboardCorners(gray, board.pattern_size, flags=_FIND_FLAGS)
     if not found or corners is None or np.asarray(corners).size != 2 * board.cols * board.rows:
         return None
-    pts = np.ascontiguousarray(np.asarray(corners, dtype=np.float32).reshape(-1, 1, 2))
-    refined = cv2.cornerSubPix(gray, pts, (5, 5), (-1, -1), _SUBPIX)
-    return np.asarray(refined, dtype=np.float64).reshape(-1, 2)
+    # cornerSubPix takes either layout; give it the 4.x one, which both versions accept
+    refined = cv2.cornerSubPix(gray, as_points(corners).astype(np.float32).reshape(-1, 1, 2), (5, 5), (-1, -1), _SUBPIX)
+    return as_points(refined)
+
+
+def as_points(corners) -> np.ndarray:
+    """OpenCV corner arrays, (N, 1, 2) in 4.x or (N, 2) in 5.x -> (N, 2) float64."""
+    a = np.asarray(corners, dtype=np.float64)
+    if a.ndim not in (2, 3) or a.shape[-1] != 2 or (a.ndim == 3 and a.shape[1] != 1):
+        raise ValueError(f"not an OpenCV corner array: shape {a.shape}")
+    return np.ascontiguousarray(a.reshape(-1, 2))
 
 
 @lru_cache(maxsize=4)

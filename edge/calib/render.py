@@ -47,8 +47,10 @@ class DepthNoise:
     dark_sigma_factor: float = 1.5
     sensor_block_px: int = 2
     dropout: float = 0.003
-    offset_mm: float = 0.0
-    scale: float = 0.001  # 0.1 % of distance: the published proportional bound
+    # systematic: the published proportional bound in full, and a 2 mm constant
+    # depth offset (see CALIBRATION.md for why not the 11 mm worst case)
+    offset_mm: float = 2.0
+    scale: float = 0.001
 
     def sigma_mm(self, z_mm: np.ndarray | float) -> np.ndarray | float:
         return self.sigma_at_max_mm * np.asarray(z_mm) / self.max_range_mm
