@@ -1,0 +1,102 @@
+"""The daemon's devices behind small interfaces: camera, segmenter, planner (vision), selected by config.
+
+- camera: ``capture(bundle_dir) -> FrameBundle`` (edge.camera's factory, or the
+  simulated cell's camera for ``camera.kind = "sim"``);
+- masks: ``masks_for(bundle) -> {'body','ribs','spine'}`` from the ONNX model,
+  or from the bundle's truth/ masks (``segmenter.source = "truth"``);
+- ``plan(bundle, masks) -> Plan`` (edge.planner).
+
+Everything a device raises reaches the daemon as an ``EdgeError`` with a
+stable code: the device's own code when it has one, else ``camera_failed``,
+``segment_failed`` or ``plan_failed``.
+
+Fault codes: ``camera_failed``, ``segment_failed``, ``truth_missing``,
+``plan_failed`` (plus the camera's, segmenter's and planner's own).
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from edge.bundle import FrameBundle, write_bundle
+from edge.config import CameraSection, SegmenterSection
+from edge.errors import EdgeError
+
+
+class Camera(Protocol):
+    def capture(self, bundle_dir: str | Path) -> FrameBundle: ...
+
+
+def open_camera(cfg: CameraSection) -> Camera:
+    options: dict[str, Any] = dict(cfg.options)
+    try:
+        if cfg.kind == "sim":
+            from edge.cell.plant_sim import SimCamera
+            return SimCamera(**options)
+        factory = importlib.import_module("edge.camera.factory")
+        return factory.open_camera(cfg.kind, **options)
+    except EdgeError:
+        raise
+    except (ImportError, TypeError, ValueError, OSError) as exc:
+        raise EdgeError("camera_failed", f"cannot open the {cfg.kind} camera: {exc}") from exc
+
+
+def capture(camera: Camera, bundle_dir: Path) -> FrameBundle:
+    """One capture, saved atomically as the cycle's bundle folder."""
+    try:
+        bundle = camera.capture(bundle_dir)
+    except EdgeError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any camera trouble is a camera fault, never a crash
+        raise EdgeError("camera_failed", f"capture failed: {type(exc).__name__}: {exc}") from exc
+    if not Path(bundle_dir).is_dir():  # a camera that returns frames without writing them
+        write_bundle(bundle, bundle_dir)
+    return bundle
+
+
+class MaskSource:
+    def __init__(self, cfg: SegmenterSection):
+        self.cfg = cfg
+        self._segmenter = None
+        self.model: dict[str, str] | None = None
+        if cfg.source == "model":
+            try:
+                seg = importlib.import_module("edge.segment")
+                if cfg.model_path:
+                    self._segmenter = seg.Segmenter(cfg.model_path, expected_sha256=cfg.expected_sha256 or None,
+                                                    intra_op_threads=cfg.intra_op_threads)
+                else:
+                    self._segmenter = seg.load_default(intra_op_threads=cfg.intra_op_threads)
+            except EdgeError:
+                raise
+            except Exception as exc:  # noqa: BLE001
+                raise EdgeError("segment_failed", f"cannot load the segmentation model: {exc}") from exc
+            path = getattr(self._segmenter, "model_path", None) or cfg.model_path
+            self.model = {"file": str(path), "sha256": str(getattr(self._segmenter, "sha256", cfg.expected_sha256))}
+
+    def masks_for(self, bundle: FrameBundle) -> dict[str, np.ndarray]:
+        if self._segmenter is None:
+            truth = bundle.truth or {}
+            if not all(k in truth for k in ("body", "ribs", "spine")):
+                raise EdgeError("truth_missing", f"bundle {bundle.path} has no truth/ masks")
+            return {k: truth[k] for k in ("body", "ribs", "spine")}
+        try:
+            return self._segmenter.segment(bundle.color_bgr)
+        except EdgeError:
+            raise
+        except Exception as exc:  # noqa: BLE001
+            raise EdgeError("segment_failed", f"segmentation failed: {exc}") from exc
+
+
+def plan(bundle: FrameBundle, masks: dict[str, np.ndarray]):
+    from edge.planner import plan_bundle
+    try:
+        return plan_bundle(bundle, masks)
+    except EdgeError:
+        raise
+    except Exception as exc:  # noqa: BLE001
+        raise EdgeError("plan_failed", f"planning failed: {type(exc).__name__}: {exc}") from exc

@@ -1,0 +1,67 @@
+"""The cell's fault codes: stable strings (journal, logs) and stable numbers (Modbus register 6).
+
+The string code is the truth; the number is how a PLC reads it. Codes from
+other boundaries (camera, segmenter, planner, MCU link) that are not listed
+map to their family's number by prefix, so a new code never reads as 0 ("no
+fault"). docs/MODBUS.md reproduces this table.
+"""
+
+from __future__ import annotations
+
+from edge.errors import EdgeError
+
+# code -> (number, what the operator reads)
+FAULTS: dict[str, tuple[int, str]] = {
+    "estop": (1, "e-stop pressed (or its circuit broken)"),
+    "guard_open": (2, "guard opened while the cell was working"),
+    "fixture_not_clamped": (3, "start pressed but the fixture did not report clamped in time"),
+    "fixture_released": (4, "the fixture released during the cycle"),
+    "push_rod_timeout": (5, "the push rod did not reach its limit switch in time"),
+    "push_rod_not_retracted": (6, "start pressed with the push rod not retracted"),
+    "modbus_lost": (10, "no answer from the I/O device over Modbus TCP"),
+    "modbus_refused": (11, "the I/O device refused a request (check the I/O map)"),
+    "modbus_heartbeat": (12, "the I/O device's heartbeat stopped"),
+    "camera_failed": (20, "the camera failed to capture"),
+    "segment_failed": (30, "segmentation failed"),
+    "truth_missing": (31, "segmenter.source = truth but the bundle has no truth masks"),
+    "plan_failed": (40, "the cut plan failed"),
+    "region_missing": (41, "implausible carcass: a region is missing"),
+    "region_implausible": (42, "implausible carcass: a region is out of proportion"),
+    "depth_invalid": (43, "too much invalid depth along a curve"),
+    "motion_failed": (50, "the motion job failed a check"),
+    "motion_soft_limit": (51, "the motion job leaves the axes' soft limits"),
+    "motion_feed_limit": (52, "the motion job exceeds a feed limit"),
+    "motion_below_table": (53, "the motion job goes below the table clearance"),
+    "motion_safe_height": (54, "the carcass is too tall for the safe height"),
+    "motion_curve_too_short": (55, "a curve is too short to cut"),
+    "motion_not_finite": (56, "the plan has non-finite coordinates"),
+    "mcu_failed": (60, "motion controller fault"),
+    "mcu_reset": (61, "the motion controller reset during the cycle"),
+    "link_lost": (62, "the serial link to the motion controller was lost"),
+    "link_timeout": (63, "the motion controller stopped answering"),
+    "job_rejected": (64, "the link refused the motion job"),
+    "mcu_open_failed": (65, "cannot open the motion controller"),
+    "unfinished_cycle": (80, "a cycle was interrupted while cutting (crash or power loss): check the table"),
+    "capture_plan_timeout": (81, "capture and planning took too long"),
+    "internal_error": (99, "internal error"),
+}
+FAMILIES = (("modbus_", 10), ("camera_", 20), ("segment", 30), ("region_", 40), ("plan", 40), ("depth_", 40),
+            ("motion_", 50), ("mcu_", 60), ("link_", 60), ("job_", 60))
+
+
+def fault_number(code: str | None) -> int:
+    if not code:
+        return 0
+    if code in FAULTS:
+        return FAULTS[code][0]
+    for prefix, number in FAMILIES:
+        if code.startswith(prefix):
+            return number
+    return FAULTS["internal_error"][0]
+
+
+class CellFault(EdgeError):
+    """A fault the cell itself detects (interlocks, push rod, fixture, timeouts)."""
+
+    def __init__(self, code: str, message: str | None = None):
+        super().__init__(code, message or FAULTS.get(code, (0, code))[1])

@@ -1,0 +1,240 @@
+"""Interlocks over Modbus TCP: the cell's buttons, safety inputs, push rod and lights.
+
+The I/O device (a PLC or remote I/O coupler) is read with pymodbus' client
+once per main-loop tick (>= 50 Hz). Wiring convention: every safety input
+reads 1 when safe, so a broken wire reads unsafe.
+
+- Debounce: an input counts once it has been stable for ``debounce_ms``;
+  but a safety input (e-stop healthy, guard closed) going unsafe counts at
+  once, a trip must never wait.
+- Edges: the start and reset buttons act on their rising edge only; the
+  first sample after a (re)connect sets the baseline, so a button held while
+  the link came back does nothing.
+- Heartbeat both ways: we bump a counter in a holding register of the I/O
+  side every ``heartbeat_period_s``; the I/O side's own counter (an input
+  register) must change within ``heartbeat_timeout_s``.
+- A failed request, a refused one or a stale heartbeat raises
+  ``InterlockError``; the link is then closed and reopened on a later poll.
+
+Fault codes: ``modbus_lost`` (no connection or no answer),
+``modbus_refused`` (the device answered with a Modbus exception: wrong map?),
+``modbus_heartbeat`` (the I/O side's heartbeat stopped changing).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, fields
+
+from pymodbus.client import ModbusTcpClient
+from pymodbus.exceptions import ModbusException
+
+from edge.config import ModbusSection
+from edge.errors import EdgeError
+
+INPUTS = ("start", "reset", "estop_ok", "guard_closed", "fixture_clamped", "push_rod_retracted", "push_rod_extended")
+SAFETY = ("estop_ok", "guard_closed")
+RECONNECT_EVERY_S = 0.5
+OUTPUT_REFRESH_S = 0.5  # outputs are rewritten this often even when unchanged
+
+
+class InterlockError(EdgeError):
+    """The I/O side cannot be trusted: the cell faults."""
+
+
+@dataclass(frozen=True)
+class IoState:
+    start: bool = False
+    reset: bool = False
+    estop_ok: bool = False
+    guard_closed: bool = False
+    fixture_clamped: bool = False
+    push_rod_retracted: bool = False
+    push_rod_extended: bool = False
+    start_pressed: bool = False  # rising edge in this poll
+    reset_pressed: bool = False
+
+    @property
+    def safe(self) -> bool:
+        return self.estop_ok and self.guard_closed
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """All False is the safe state: push rod retracting, lights off, nothing claimed."""
+    push_rod_extend: bool = False
+    light_green: bool = False
+    light_amber: bool = False
+    light_red: bool = False
+    cell_ready: bool = False
+    cell_busy: bool = False
+    cell_fault: bool = False
+
+
+class InputFilter:
+    """Debounce and edge detection, pure (time is passed in)."""
+
+    def __init__(self, debounce_s: float):
+        self.debounce_s = debounce_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._stable: dict[str, bool] | None = None
+        self._pending: dict[str, tuple[bool, float]] = {}
+
+    def update(self, raw: dict[str, bool], now_s: float) -> IoState:
+        if self._stable is None:  # baseline: no edges from the first sample
+            self._stable = dict(raw)
+            return IoState(**self._stable)
+        before = dict(self._stable)
+        for name, value in raw.items():
+            if value == self._stable[name]:
+                self._pending.pop(name, None)
+                continue
+            if name in SAFETY and not value:  # trips count at once
+                self._stable[name] = False
+                self._pending.pop(name, None)
+                continue
+            seen, since = self._pending.get(name, (value, now_s))
+            if seen != value:
+                since = now_s
+            self._pending[name] = (value, since)
+            if now_s - since >= self.debounce_s:
+                self._stable[name] = value
+                del self._pending[name]
+        s = self._stable
+        return IoState(**s, start_pressed=s["start"] and not before["start"],
+                       reset_pressed=s["reset"] and not before["reset"])
+
+
+class HeartbeatMonitor:
+    """The peer's counter must change within ``timeout_s``; pure."""
+
+    def __init__(self, timeout_s: float):
+        self.timeout_s = timeout_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._value: int | None = None
+        self._changed_at = 0.0
+
+    def update(self, value: int, now_s: float) -> bool:
+        """True while the peer is alive."""
+        if value != self._value:
+            self._value, self._changed_at = value, now_s
+            return True
+        return now_s - self._changed_at <= self.timeout_s
+
+
+class Interlocks:
+    """The Modbus TCP client for the cell's I/O map (one instance, main-loop thread only)."""
+
+    def __init__(self, cfg: ModbusSection, clock=time.monotonic):
+        self.cfg = cfg
+        self.clock = clock
+        self.filter = InputFilter(cfg.debounce_ms / 1000.0)
+        self.heartbeat = HeartbeatMonitor(cfg.heartbeat_timeout_s)
+        addrs = [getattr(cfg.inputs, n) for n in INPUTS]
+        self._in_base, self._in_count = min(addrs), max(addrs) - min(addrs) + 1
+        self._client: ModbusTcpClient | None = None
+        self._next_connect_s = 0.0
+        self._outputs = Outputs()
+        self._written: Outputs | None = None
+        self._written_at = 0.0
+        self._pc_beat = 0
+        self._beat_at = 0.0
+        self.last: IoState = IoState()
+
+    @property
+    def connected(self) -> bool:
+        return self._client is not None
+
+    def connect(self) -> None:
+        self.close()
+        client = ModbusTcpClient(self.cfg.host, port=self.cfg.port, timeout=self.cfg.timeout_s, retries=0)
+        if not client.connect():
+            client.close()
+            raise InterlockError("modbus_lost", f"cannot connect to the I/O at {self.cfg.host}:{self.cfg.port}")
+        self._client = client
+        self.filter.reset()
+        self.heartbeat.reset()
+        self._written = None
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+
+    def set_outputs(self, outputs: Outputs) -> None:
+        """Takes effect at the next poll (within one tick)."""
+        self._outputs = outputs
+
+    def _check(self, response, what: str):
+        if response.isError():
+            raise InterlockError("modbus_refused", f"the I/O device refused {what}: {response}")
+        return response
+
+    def poll(self) -> IoState:
+        now = self.clock()
+        if self._client is None:
+            if now < self._next_connect_s:
+                raise InterlockError("modbus_lost", "no connection to the I/O (retrying)")
+            self._next_connect_s = now + RECONNECT_EVERY_S
+            self.connect()
+        try:
+            state = self._exchange(now)
+        except InterlockError:
+            self.close()
+            self._next_connect_s = now + RECONNECT_EVERY_S
+            raise
+        except (ModbusException, OSError) as exc:
+            self.close()
+            self._next_connect_s = now + RECONNECT_EVERY_S
+            raise InterlockError("modbus_lost", f"I/O at {self.cfg.host}:{self.cfg.port}: {exc}") from exc
+        self.last = state
+        return state
+
+    def _exchange(self, now: float) -> IoState:
+        c, dev = self._client, self.cfg.device_id
+        assert c is not None
+        bits = self._check(c.read_discrete_inputs(self._in_base, count=self._in_count, device_id=dev),
+                           "reading the inputs").bits
+        raw = {n: bool(bits[getattr(self.cfg.inputs, n) - self._in_base]) for n in INPUTS}
+        beat = self._check(c.read_input_registers(self.cfg.registers.io_heartbeat, count=1, device_id=dev),
+                           "reading its heartbeat").registers[0]
+        if self._outputs != self._written or now - self._written_at >= OUTPUT_REFRESH_S:
+            self._write_outputs(c, dev)
+            self._written, self._written_at = self._outputs, now
+        if now - self._beat_at >= self.cfg.heartbeat_period_s:
+            self._pc_beat = (self._pc_beat + 1) & 0xFFFF
+            self._check(c.write_register(self.cfg.registers.pc_heartbeat, self._pc_beat, device_id=dev),
+                        "our heartbeat")
+            self._beat_at = now
+        if not self.heartbeat.update(beat, now):
+            raise InterlockError("modbus_heartbeat",
+                                 f"the I/O side's heartbeat stopped changing for {self.cfg.heartbeat_timeout_s} s")
+        return self.filter.update(raw, now)
+
+    def _write_outputs(self, c: ModbusTcpClient, dev: int) -> None:
+        # One request per run of adjacent coils (with the default map: one request).
+        pairs = sorted((getattr(self.cfg.outputs, f.name), getattr(self._outputs, f.name)) for f in fields(Outputs))
+        run: list[bool] = []
+        start = pairs[0][0]
+        for i, (addr, value) in enumerate(pairs):
+            if run and addr != start + len(run):
+                self._check(c.write_coils(start, run, device_id=dev), "the outputs")
+                run, start = [], addr
+            run.append(bool(value))
+            if i == len(pairs) - 1:
+                self._check(c.write_coils(start, run, device_id=dev), "the outputs")
+
+    def safe_off(self) -> None:
+        """Best effort, at once: every output to its safe state (used when faulting and at exit)."""
+        self._outputs = Outputs(light_red=True, cell_fault=True)
+        if self._client is None:
+            return
+        try:
+            self._write_outputs(self._client, self.cfg.device_id)
+            self._written, self._written_at = self._outputs, self.clock()
+        except (ModbusException, OSError, InterlockError):
+            self.close()

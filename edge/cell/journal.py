@@ -1,0 +1,171 @@
+"""The cycle journal: one SQLite record per cycle, durable at every step.
+
+WAL mode with ``synchronous=FULL``: every commit is on disk before the call
+returns, so ``kill -9`` or a power loss loses nothing that was committed.
+Each cycle row holds its bundle path, the plan result (JSON), the motion job
+(JSON), the outcome and the fault; ``events`` holds the timestamp of every
+state change, ``acks`` the MCU's acknowledgement progress per curve, and
+``faults`` every fault (also those outside a cycle).
+
+Outcomes: ``running`` (in progress), ``completed``, ``faulted``,
+``interrupted`` (the process died during it; found at the next start).
+
+``recover()`` at start closes what a crash left ``running``: a cycle that
+had begun cutting makes the daemon start in fault (``unfinished_cycle``); it
+is never resumed.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS cycles (
+    id INTEGER PRIMARY KEY,
+    started_at REAL NOT NULL,
+    ended_at REAL,
+    outcome TEXT NOT NULL DEFAULT 'running',
+    bundle_path TEXT,
+    plan_json TEXT,
+    job_json TEXT,
+    cut_started_at REAL,
+    fault_code TEXT,
+    fault_message TEXT
+);
+CREATE TABLE IF NOT EXISTS events (
+    cycle_id INTEGER NOT NULL REFERENCES cycles(id),
+    t REAL NOT NULL,
+    state TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS acks (
+    cycle_id INTEGER NOT NULL REFERENCES cycles(id),
+    t REAL NOT NULL,
+    curve TEXT,
+    segments_acked INTEGER NOT NULL,
+    segments_executed INTEGER NOT NULL
+);
+CREATE TABLE IF NOT EXISTS faults (
+    t REAL NOT NULL,
+    cycle_id INTEGER REFERENCES cycles(id),
+    state TEXT NOT NULL,
+    code TEXT NOT NULL,
+    message TEXT NOT NULL
+);
+"""
+
+
+@dataclass(frozen=True)
+class Interrupted:
+    cycle_id: int
+    had_cut: bool
+    last_state: str | None
+
+
+class Journal:
+    def __init__(self, path: str | Path, clock=time.time):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.clock = clock
+        # autocommit mode: each statement below is its own durable transaction
+        self.db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=FULL")
+        self.db.execute("PRAGMA foreign_keys=ON")
+        self.db.executescript(SCHEMA)
+
+    def close(self) -> None:
+        self.db.close()
+
+    @contextmanager
+    def _tx(self):
+        """Several statements as one durable transaction."""
+        self.db.execute("BEGIN IMMEDIATE")
+        try:
+            yield
+        except BaseException:
+            self.db.execute("ROLLBACK")
+            raise
+        self.db.execute("COMMIT")
+
+    # ------------------------------------------------------------ writing
+
+    def begin_cycle(self, state: str) -> int:
+        t = self.clock()
+        with self._tx():
+            cur = self.db.execute("INSERT INTO cycles (started_at) VALUES (?)", (t,))
+            cycle_id = int(cur.lastrowid)
+            self.db.execute("INSERT INTO events VALUES (?, ?, ?)", (cycle_id, t, state))
+        return cycle_id
+
+    def state(self, cycle_id: int, state: str) -> None:
+        self.db.execute("INSERT INTO events VALUES (?, ?, ?)", (cycle_id, self.clock(), state))
+
+    def bundle(self, cycle_id: int, path: str) -> None:
+        self.db.execute("UPDATE cycles SET bundle_path = ? WHERE id = ?", (path, cycle_id))
+
+    def plan(self, cycle_id: int, plan_result: dict[str, Any]) -> None:
+        self.db.execute("UPDATE cycles SET plan_json = ? WHERE id = ?", (json.dumps(plan_result), cycle_id))
+
+    def job(self, cycle_id: int, job_json: dict[str, Any]) -> None:
+        """Written before the job is sent: the cut counts as begun from here."""
+        self.db.execute("UPDATE cycles SET job_json = ?, cut_started_at = ? WHERE id = ?",
+                        (json.dumps(job_json), self.clock(), cycle_id))
+
+    def ack(self, cycle_id: int, curve: str | None, segments_acked: int, segments_executed: int) -> None:
+        self.db.execute("INSERT INTO acks VALUES (?, ?, ?, ?, ?)",
+                        (cycle_id, self.clock(), curve, segments_acked, segments_executed))
+
+    def complete(self, cycle_id: int) -> None:
+        self.db.execute("UPDATE cycles SET outcome = 'completed', ended_at = ? WHERE id = ?", (self.clock(), cycle_id))
+
+    def fault(self, cycle_id: int | None, state: str, code: str, message: str) -> None:
+        t = self.clock()
+        with self._tx():
+            self.db.execute("INSERT INTO faults VALUES (?, ?, ?, ?, ?)", (t, cycle_id, state, code, message))
+            if cycle_id is not None:
+                self.db.execute("UPDATE cycles SET outcome = 'faulted', ended_at = ?, fault_code = ?, fault_message = ? "
+                                "WHERE id = ? AND outcome = 'running'", (t, code, message, cycle_id))
+
+    # ------------------------------------------------------------ start-up
+
+    def recover(self) -> list[Interrupted]:
+        """Mark cycles left running by a crash as interrupted; return them (oldest first)."""
+        rows = self.db.execute("SELECT id, cut_started_at FROM cycles WHERE outcome = 'running' ORDER BY id").fetchall()
+        out = []
+        for cycle_id, cut_started in rows:
+            last = self.db.execute("SELECT state FROM events WHERE cycle_id = ? ORDER BY rowid DESC LIMIT 1",
+                                   (cycle_id,)).fetchone()
+            self.db.execute("UPDATE cycles SET outcome = 'interrupted', ended_at = ? WHERE id = ?", (self.clock(), cycle_id))
+            out.append(Interrupted(cycle_id, cut_started is not None, last[0] if last else None))
+        return out
+
+    # ------------------------------------------------------------ reading (tests, simulate, bench)
+
+    def cycles(self) -> list[dict[str, Any]]:
+        cur = self.db.execute("SELECT * FROM cycles ORDER BY id")
+        names = [d[0] for d in cur.description]
+        return [dict(zip(names, row)) for row in cur.fetchall()]
+
+    def events(self, cycle_id: int) -> list[tuple[float, str]]:
+        return self.db.execute("SELECT t, state FROM events WHERE cycle_id = ? ORDER BY rowid", (cycle_id,)).fetchall()
+
+    def acks(self, cycle_id: int) -> list[tuple[float, str | None, int, int]]:
+        return self.db.execute("SELECT t, curve, segments_acked, segments_executed FROM acks WHERE cycle_id = ? "
+                               "ORDER BY rowid", (cycle_id,)).fetchall()
+
+    def faults(self) -> list[dict[str, Any]]:
+        cur = self.db.execute("SELECT * FROM faults ORDER BY rowid")
+        names = [d[0] for d in cur.description]
+        return [dict(zip(names, row)) for row in cur.fetchall()]
+
+    def counts(self) -> tuple[int, int]:
+        completed = self.db.execute("SELECT COUNT(*) FROM cycles WHERE outcome = 'completed'").fetchone()[0]
+        faulted = self.db.execute("SELECT COUNT(*) FROM cycles WHERE outcome IN ('faulted', 'interrupted')").fetchone()[0]
+        return int(completed), int(faulted)
+

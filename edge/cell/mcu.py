@@ -1,0 +1,106 @@
+"""The MCU boundary: firmware_protocol's link seen as the daemon needs it.
+
+A thin adapter: it opens ``firmware_protocol.link.McuLink`` with the config,
+turns the link's ``McuError`` (which must not import edge) into the cell's
+``McuFault`` with the same code, and gives the axis soft limits of the
+handshake as ``((x_min, x_max), (y_min, y_max), (z_min, z_max))`` for the
+motion planner's check. ``stop()`` never raises.
+
+Fault codes: the link's own (``mcu_reset``, ``mcu_fault_<code>``,
+``link_lost``, ``link_timeout``, ``job_rejected``, ``mcu_busy``,
+``handshake_failed``, ...), and ``mcu_open_failed``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from edge.config import McuSection
+from edge.errors import EdgeError
+from edge.logs import get_logger
+
+log = get_logger("edge.cell.mcu")
+
+
+class McuFault(EdgeError):
+    """The motion controller or its link failed: the saw is stopped and the cycle faults."""
+
+
+def _limits_of(info: Any):
+    axes = getattr(info, "axes", None)
+    if axes is not None and hasattr(axes, "x"):
+        return tuple((a.min_mm, a.max_mm) for a in (axes.x, axes.y, axes.z))
+    limits = getattr(info, "soft_limits_mm", None) or getattr(info, "limits_mm", None)
+    if limits is not None:
+        return tuple((float(lo), float(hi)) for lo, hi in limits)
+    return None
+
+
+class Mcu:
+    def __init__(self, cfg: McuSection):
+        self.cfg = cfg
+        self._link = None
+        self.info = None
+        self.limits = None
+
+    @property
+    def is_open(self) -> bool:
+        return self._link is not None
+
+    def _wrap(self, exc: Exception) -> McuFault:
+        return McuFault(getattr(exc, "code", "mcu_failed"), getattr(exc, "message", str(exc)))
+
+    def open(self) -> None:
+        from firmware_protocol.errors import McuError
+        from firmware_protocol.link import McuLink
+        self.close()
+        link = McuLink(self.cfg.port, self.cfg.baudrate, heartbeat_s=self.cfg.heartbeat_s,
+                       ack_timeout_s=self.cfg.ack_timeout_s)
+        try:
+            self.info = link.open()
+        except McuError as exc:
+            try:
+                link.close()
+            except Exception:  # noqa: BLE001
+                pass
+            raise self._wrap(exc) from exc
+        except OSError as exc:
+            raise McuFault("mcu_open_failed", f"{self.cfg.port}: {exc}") from exc
+        self._link = link
+        self.limits = _limits_of(self.info)
+
+    def _call(self, name: str, *args):
+        from firmware_protocol.errors import McuError
+        if self._link is None:
+            raise McuFault("link_lost", "the MCU link is not open")
+        try:
+            return getattr(self._link, name)(*args)
+        except McuError as exc:
+            raise self._wrap(exc) from exc
+        except OSError as exc:
+            raise McuFault("link_lost", f"{self.cfg.port}: {exc}") from exc
+
+    def start_job(self, job) -> None:
+        self._call("start_job", job)
+
+    def poll(self, timeout_s: float):
+        return self._call("poll", timeout_s)
+
+    def clear_fault(self) -> None:
+        self._call("clear_fault")
+
+    def stop(self) -> None:
+        if self._link is None:
+            return
+        try:
+            self._link.stop()
+        except Exception as exc:  # noqa: BLE001 - stop() must never raise
+            log.error("mcu_stop_failed", error=str(exc))
+
+    def close(self) -> None:
+        if self._link is not None:
+            try:
+                self._link.close()
+            except Exception:  # noqa: BLE001
+                pass
+            self._link = None

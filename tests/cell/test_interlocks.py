@@ -1,0 +1,110 @@
+"""Interlocks over real Modbus TCP on loopback (the simulated plant's pymodbus server); pure filters."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from edge.cell.interlocks import HeartbeatMonitor, InputFilter, InterlockError, Interlocks, Outputs
+from edge.cell.plant_sim import PlantIo
+from edge.config import ModbusSection
+
+from .helpers import free_port, wait_for
+
+RAW = dict(start=False, reset=False, estop_ok=True, guard_closed=True, fixture_clamped=False,
+           push_rod_retracted=True, push_rod_extended=False)
+
+
+def test_debounce_and_edges():
+    f = InputFilter(debounce_s=0.03)
+    s = f.update({**RAW, "start": True}, 0.0)  # held at the first sample: baseline, no edge
+    assert s.start and not s.start_pressed
+    f = InputFilter(debounce_s=0.03)
+    f.update(RAW, 0.0)
+    assert not f.update({**RAW, "start": True}, 0.01).start  # not stable yet
+    assert not f.update({**RAW, "start": False}, 0.02).start  # a bounce
+    assert not f.update({**RAW, "start": True}, 0.03).start_pressed
+    s = f.update({**RAW, "start": True}, 0.07)
+    assert s.start and s.start_pressed
+    assert not f.update({**RAW, "start": True}, 0.08).start_pressed  # an edge fires once
+
+
+def test_safety_trips_at_once_but_recovers_only_when_stable():
+    f = InputFilter(debounce_s=0.05)
+    f.update(RAW, 0.0)
+    s = f.update({**RAW, "estop_ok": False}, 0.001)
+    assert not s.estop_ok and not s.safe  # no debounce on the way to unsafe
+    assert not f.update(RAW, 0.01).estop_ok
+    assert not f.update(RAW, 0.05).estop_ok
+    assert f.update(RAW, 0.07).estop_ok
+
+
+def test_heartbeat_monitor():
+    h = HeartbeatMonitor(timeout_s=1.0)
+    assert h.update(5, 0.0) and h.update(5, 0.9) and not h.update(5, 1.1)
+    assert h.update(6, 1.2)
+
+
+@pytest.fixture
+def plant():
+    cfg = replace(ModbusSection(), host="127.0.0.1", port=free_port(), timeout_s=0.2)
+    io = PlantIo(cfg, push_rod_travel_s=0.2, clamp_s=0.05)
+    io.start()
+    yield cfg, io
+    io.stop()
+
+
+def test_inputs_outputs_and_heartbeats_over_modbus(plant):
+    cfg, io = plant
+    il = Interlocks(cfg)
+    il.connect()
+    s = wait_for(lambda: (st := il.poll()).estop_ok and st, what="first inputs")
+    assert s.guard_closed and s.push_rod_retracted and not s.push_rod_extended and not s.fixture_clamped
+    io.clamp(True)
+    wait_for(lambda: il.poll().fixture_clamped, what="clamp")
+    io.press("start")
+    assert wait_for(lambda: il.poll().start_pressed, what="start edge")
+    il.set_outputs(Outputs(push_rod_extend=True, light_amber=True, cell_busy=True))
+    wait_for(lambda: il.poll().push_rod_extended, 3, what="rod extended")
+    assert io.outputs["light_amber"] and io.outputs["cell_busy"] and not io.outputs["light_red"]
+    il.set_outputs(Outputs())
+    wait_for(lambda: il.poll().push_rod_retracted, 3, what="rod retracted")
+    wait_for(lambda: (il.poll(), io.pc_heartbeat)[1] > 2, what="our heartbeat on the I/O side")
+    io.set(guard_closed=False)
+    assert wait_for(lambda: not il.poll().guard_closed, what="guard open")
+    il.close()
+
+
+def test_loss_of_connection_is_a_fault_and_recovers(plant):
+    cfg, io = plant
+    il = Interlocks(cfg)
+    il.connect()
+    il.poll()
+    io.kill_server()
+    with pytest.raises(InterlockError) as e:
+        for _ in range(50):
+            il.poll()
+    assert e.value.code == "modbus_lost" and not il.connected
+    io.restart_server()
+    wait_for(lambda: _polls(il), 5, 0.1, what="reconnect")
+    assert il.connected
+
+
+def test_frozen_io_heartbeat_is_a_fault(plant):
+    cfg, io = plant
+    il = Interlocks(replace(cfg, heartbeat_timeout_s=0.3))
+    il.connect()
+    il.poll()
+    io.set(heartbeat_frozen=True)
+    with pytest.raises(InterlockError) as e:
+        wait_for(lambda: il.poll() and False, 3, what="heartbeat fault")
+    assert e.value.code == "modbus_heartbeat"
+
+
+def _polls(il) -> bool:
+    try:
+        il.poll()
+        return True
+    except InterlockError:
+        return False

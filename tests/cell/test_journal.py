@@ -1,0 +1,77 @@
+"""The cycle journal: durable records, recovery after a crash, nothing lost to kill -9."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+from edge.cell.journal import Journal
+
+from .helpers import wait_for
+
+
+def test_a_cycle_record(tmp_path):
+    j = Journal(tmp_path / "j.sqlite")
+    assert j.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert j.db.execute("PRAGMA synchronous").fetchone()[0] == 2  # FULL
+    c = j.begin_cycle("fixture_check")
+    for s in ("capture", "plan"):
+        j.state(c, s)
+    j.bundle(c, "/x/cycle_000001")
+    j.plan(c, {"ok": True})
+    j.job(c, {"job_id": c, "curves": []})
+    j.state(c, "cut_G1")
+    j.ack(c, "G1", 10, 9)
+    j.complete(c)
+    row = j.cycles()[0]
+    assert row["outcome"] == "completed" and row["bundle_path"] == "/x/cycle_000001" and row["cut_started_at"]
+    assert [s for _, s in j.events(c)] == ["fixture_check", "capture", "plan", "cut_G1"]
+    assert j.acks(c)[0][1:] == ("G1", 10, 9)
+    assert j.recover() == [] and j.counts() == (1, 0)
+
+
+def test_recovery_tells_a_cut_from_an_early_stop(tmp_path):
+    j = Journal(tmp_path / "j.sqlite")
+    early = j.begin_cycle("fixture_check")
+    j.state(early, "capture")
+    cut = j.begin_cycle("fixture_check")
+    j.job(cut, {"job_id": cut})
+    j.state(cut, "cut_G2")
+    j.close()
+    j = Journal(tmp_path / "j.sqlite")
+    got = j.recover()
+    assert [(i.cycle_id, i.had_cut, i.last_state) for i in got] == [(early, False, "capture"), (cut, True, "cut_G2")]
+    assert {r["outcome"] for r in j.cycles()} == {"interrupted"}
+    assert j.recover() == []  # handled once
+
+
+def test_nothing_committed_is_lost_to_kill_9(tmp_path):
+    path = tmp_path / "j.sqlite"
+    script = textwrap.dedent(f"""
+        import sys
+        from edge.cell.journal import Journal
+        j = Journal({str(path)!r})
+        n = 0
+        while True:
+            c = j.begin_cycle("fixture_check")
+            j.job(c, {{"job_id": c}})
+            j.state(c, "cut_G1")
+            n += 1
+            print(c, flush=True)
+    """)
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    last = 0
+    for _ in range(40):
+        last = int(p.stdout.readline())
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    j = Journal(path)
+    rows = j.cycles()
+    assert len(rows) >= last  # every cycle reported as written is there
+    for r in rows[:last]:
+        assert r["job_json"] and [s for _, s in j.events(r["id"])] == ["fixture_check", "cut_G1"]
+    assert all(i.had_cut for i in j.recover())
+    assert wait_for(lambda: j.db.execute("PRAGMA integrity_check").fetchone()[0] == "ok")

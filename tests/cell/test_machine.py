@@ -1,0 +1,67 @@
+"""The state machine table: the cycle, fault from everywhere, the reset guard, PackML codes."""
+
+from __future__ import annotations
+
+import pytest
+from transitions import MachineError
+
+from edge.cell.machine import STATES, TRANSITIONS, build_machine, packml_code, top_state
+
+
+class Model:
+    def __init__(self, healthy=True):
+        self.healthy = healthy
+        self.seen = []
+
+    def reset_allowed(self):
+        return self.healthy
+
+    def on_state_change(self):
+        self.seen.append(self.state)
+
+
+ALL = ["idle", "fixture_check", "capture", "plan", "cut_G1", "cut_G2", "cut_G3", "cut_G4", "cut_G5", "push_out"]
+
+
+def test_the_cycle():
+    m = Model()
+    build_machine(m)
+    for trigger in ("start", "clamped", "captured", "planned", *["curve_done"] * 5, "pushed_out"):
+        getattr(m, trigger)()
+    assert m.seen == ALL[1:] + ["idle"]
+
+
+@pytest.mark.parametrize("state", ALL + ["fault"])
+def test_fault_from_every_state(state):
+    m = Model()
+    if state.startswith("cut_"):
+        build_machine(m, initial="plan")
+        m.planned()
+        while m.state != state:
+            m.curve_done()
+    else:
+        build_machine(m, initial=state)
+    m.fail()
+    assert m.state == "fault"
+
+
+def test_reset_only_from_fault_and_only_when_healthy():
+    m = Model(healthy=False)
+    build_machine(m, initial="fault")
+    assert m.reset() is False and m.state == "fault"
+    m.healthy = True
+    assert m.reset() and m.state == "idle"
+    with pytest.raises(MachineError):
+        m.reset()  # not from idle
+    with pytest.raises(MachineError):
+        m.planned()  # no skipping ahead
+
+
+def test_no_way_out_of_fault_but_reset():
+    fault_exits = [t for t in TRANSITIONS if t[1] == "fault"]
+    assert fault_exits == [("reset", "fault", "idle", "reset_allowed")]
+
+
+def test_packml_codes():
+    assert [packml_code(s) for s in ("idle", "fixture_check", "capture", "cut_G4", "push_out", "fault")] == [4, 3, 6, 6, 16, 9]
+    assert {top_state(s) for s in ALL} == {name for name, _, _ in STATES} - {"fault"}
