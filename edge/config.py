@@ -78,6 +78,7 @@ class MotionSection:
     cut_height_mm: float = _opt(3.0, "saw tip height above the table while cutting (>= table_clearance_mm)", lo=0.0, hi=200.0)
     safe_z_mm: float = _opt(180.0, "approach / retract height between curves (absolute, base frame)")
     surface_margin_mm: float = _opt(30.0, "safe_z_mm must clear the highest carcass point by this", lo=0.0, hi=500.0)
+    plunge_clearance_mm: float = _opt(10.0, "the plunge at plunge feed starts this far above the curve's highest point", lo=0.0, hi=200.0)
     rapid_feed_mm_s: float = _opt(150.0, "feed for approach moves above the carcass", lo=0.1)
     plunge_feed_mm_s: float = _opt(20.0, "feed for plunge and retract", lo=0.1)
     cut_feed_mm_s: float = _opt(40.0, "feed along a curve with the saw on", lo=0.1)
@@ -99,7 +100,7 @@ class McuSection:
     port: str = _opt("/dev/ttyUSB0", "serial port of the motion MCU (any pyserial URL: a device, a pty, socket://)")
     baudrate: int = _opt(115200, "serial baud rate", lo=1200, hi=4_000_000)
     heartbeat_s: float = _opt(0.2, "host heartbeat period (the MCU stops when it goes silent)", lo=0.01, hi=10.0)
-    ack_timeout_s: float = _opt(0.3, "retransmit a frame not acknowledged within this", lo=0.005, hi=10.0)
+    ack_timeout_s: float = _opt(0.1, "retransmit a frame not acknowledged within this", lo=0.005, hi=10.0)
     poll_s: float = _opt(0.004, "time the main loop gives the link per tick", lo=0.0, hi=0.015)
 
 
@@ -173,6 +174,7 @@ class SimulateSection:
     clamp_s: float = _opt(0.5, "simulated fixture clamp time", lo=0.0, hi=60.0)
     operator_delay_s: float = _opt(1.0, "simulated operator: pause before pressing a button", lo=0.0, hi=60.0)
     cycle_timeout_s: float = _opt(120.0, "give up on a simulated cycle after this (wall clock)", lo=1.0, hi=3600.0)
+    mcu_baud: int = _opt(115200, "line rate the simulated MCU paces its serial line at (0 = unpaced)", lo=0, hi=4_000_000)
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,8 @@
 """Structured logs (structlog): JSON lines for journald, key=value on a terminal.
 
+The standard library's loggers (pymodbus, firmware_protocol) are routed to
+the same renderer, so journald gets one format.
+
 ``setup_logging(level, fmt)`` once at start; then ``get_logger(__name__)``
 everywhere. ``fmt = "auto"`` picks JSON when stderr is not a terminal, which
 is the case under systemd (journald stores one JSON object per line).
@@ -21,6 +24,16 @@ def setup_logging(level: str = "info", fmt: str = "auto", stream=None) -> None:
         fmt = "console" if getattr(stream, "isatty", lambda: False)() else "json"
     renderer = (structlog.processors.JSONRenderer(sort_keys=False) if fmt == "json"
                 else structlog.processors.KeyValueRenderer(key_order=["timestamp", "level", "event"], drop_missing=True))
+    # Libraries that log through the standard library (pymodbus, firmware_protocol's link) get the same format.
+    handler = logging.StreamHandler(stream)
+    handler.setFormatter(structlog.stdlib.ProcessorFormatter(
+        processor=renderer,
+        foreign_pre_chain=[structlog.stdlib.add_logger_name, structlog.processors.add_log_level,
+                           structlog.processors.TimeStamper(fmt="iso", utc=True)]))
+    root = logging.getLogger()
+    root.handlers = [handler]
+    root.setLevel(_LEVELS[level])
+    logging.getLogger("pymodbus").setLevel(max(_LEVELS[level], logging.WARNING))  # its info is per request
     structlog.configure(
         processors=[
             structlog.contextvars.merge_contextvars,

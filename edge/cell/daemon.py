@@ -123,24 +123,33 @@ class Cell:
         self._retry_until(deadline, self.interlocks.connect, "interlocks")
         self._retry_until(deadline, self.mcu.open, "mcu")
         self.cfg.bundle_root.mkdir(parents=True, exist_ok=True)
-        cut_cycles = [c for c in interrupted if c.had_cut]
         for c in interrupted:
             log.warning("cycle_interrupted", cycle=c.cycle_id, had_cut=c.had_cut, last_state=c.last_state)
-        initial = "fault" if cut_cycles else "idle"
-        build_machine(self, initial=initial)
-        if cut_cycles:
-            c = cut_cycles[-1]
+        first = self._startup_fault(interrupted)
+        build_machine(self, initial="fault" if first else "idle")
+        if first:
+            cycle_id, code, msg = first
             self.mcu.stop()
-            msg = (f"cycle {c.cycle_id} was interrupted in {c.last_state} after cutting began; "
-                   "check the table, then press reset")
-            self.last_fault = "unfinished_cycle"
-            self.journal.fault(c.cycle_id, "startup", "unfinished_cycle", msg)
-            log.error("fault", code="unfinished_cycle", message=msg, cycle=c.cycle_id)
+            self.last_fault = code
+            self.journal.fault(cycle_id, "startup", code, msg)
+            log.error("fault", code=code, message=msg, cycle=cycle_id)
         self.cycles_completed, self.cycles_faulted = self.journal.counts()
         self._apply_outputs()
         self._publish(force=True)
         self.notifier.ready(self._status_text())
         log.info("cell_ready", state=self.state, cycle_count=self.cycles_completed)
+
+    def _startup_fault(self, interrupted) -> tuple[int | None, str, str] | None:
+        cut = [c for c in interrupted if c.had_cut]
+        if cut:
+            c = cut[-1]
+            return c.cycle_id, "unfinished_cycle", (f"cycle {c.cycle_id} was interrupted in {c.last_state} after "
+                                                    "cutting began; check the table, then press reset")
+        st = self.mcu.status()
+        if st is not None and st.state == "fault":
+            # An MCU boots latched (power-on, reset, watchdog): only the operator's reset unlocks it.
+            return None, f"mcu_fault_{st.fault_code}", f"the MCU is latched in fault {st.fault_code}: press reset"
+        return None
 
     def _retry_until(self, deadline: float, fn: Callable[[], None], what: str) -> None:
         while True:

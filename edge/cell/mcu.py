@@ -80,6 +80,10 @@ class Mcu:
         except OSError as exc:
             raise McuFault("link_lost", f"{self.cfg.port}: {exc}") from exc
 
+    def status(self):
+        """The latest status without pumping (None when not open)."""
+        return self._link.status if self._link is not None else None
+
     def start_job(self, job) -> None:
         self._call("start_job", job)
 

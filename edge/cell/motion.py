@@ -11,9 +11,11 @@ Per curve, in cutting order G1..G5:
    carcass surface: ``table_z_mm + cut_height_mm``, never below
    ``table_z_mm + table_clearance_mm`` (the saw goes through the carcass and
    must not touch the table);
-4. approach (saw off) and retract (saw still on, it is in the meat) at
-   ``safe_z_mm``; the highest carcass point must stay ``surface_margin_mm``
-   below it.
+4. between curves the gantry travels at ``safe_z_mm`` with the saw off; it
+   comes straight down fast to ``plunge_clearance_mm`` above the curve's
+   highest point, plunges with the saw on at the plunge feed, and retracts
+   the same way; the highest carcass point must stay ``surface_margin_mm``
+   below the safe height.
 
 After the last curve the gantry parks, saw off, at the safe height. The whole
 job is then checked (soft limits of the config and of the MCU, feed limits,
@@ -89,11 +91,14 @@ def _curve_job(name: str, pts: np.ndarray, m: MotionSection) -> CurveJob:
                           f"{m.surface_margin_mm} mm of the safe height {m.safe_z_mm} mm")
     track = smooth_within(resample(xy, m.spacing_mm), m.smooth_window, m.smooth_tolerance_mm)
     cut_z = m.table_z_mm + m.cut_height_mm
-    (x0, y0), (xn, yn) = track[0], track[-1]
-    segs = [Segment(float(x0), float(y0), m.safe_z_mm, m.rapid_feed_mm_s, False),   # approach
-            Segment(float(x0), float(y0), cut_z, m.plunge_feed_mm_s, True)]         # plunge
+    above_z = min(m.safe_z_mm, max(cut_z, top + m.plunge_clearance_mm))  # rapid down to just above the meat
+    (x0, y0), (xn, yn) = (float(v) for v in track[0]), (float(v) for v in track[-1])
+    segs = [Segment(x0, y0, m.safe_z_mm, m.rapid_feed_mm_s, False),    # approach at the safe height
+            Segment(x0, y0, above_z, m.rapid_feed_mm_s, False),        # straight down, clear of the carcass
+            Segment(x0, y0, cut_z, m.plunge_feed_mm_s, True)]          # plunge, saw on
     segs += [Segment(float(x), float(y), cut_z, m.cut_feed_mm_s, True) for x, y in track[1:]]
-    segs.append(Segment(float(xn), float(yn), m.safe_z_mm, m.plunge_feed_mm_s, True))  # retract
+    segs += [Segment(xn, yn, above_z, m.plunge_feed_mm_s, True),       # retract out of the meat
+             Segment(xn, yn, m.safe_z_mm, m.rapid_feed_mm_s, False)]   # and up, saw off
     return CurveJob(name, tuple(segs))
 
 

@@ -11,15 +11,13 @@
   serving recorded or generated bundles in turn, written atomically to the
   cycle's folder, with injected failures (a capture that fails, an
   implausible carcass with its ribs gone).
-- ``McuSim``: ``python -m firmware_protocol.sim`` as a subprocess on a pty.
+(The simulated MCU is firmware_protocol's own, ``python -m firmware_protocol.sim``.)
 """
 
 from __future__ import annotations
 
 import asyncio
 import os
-import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -217,30 +215,3 @@ def _without_ribs(src: FrameBundle):
         truth["ribs"] = np.zeros_like(ribs)
     return color, truth
 
-
-class McuSim:
-    """The simulated MCU (firmware_protocol.sim) in its own process, on a pty."""
-
-    def __init__(self, exec_log: Path, time_scale: float = 1.0, extra_args: list[str] | tuple = (),
-                 log_file: Path | None = None):
-        self.exec_log = Path(exec_log)
-        args = [sys.executable, "-m", "firmware_protocol.sim", "--time-scale", str(time_scale),
-                "--exec-log", str(self.exec_log), *extra_args]
-        self._stderr = open(log_file, "ab") if log_file else subprocess.DEVNULL
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=self._stderr, text=True)
-        line = self.proc.stdout.readline().strip()
-        if not line:
-            self.proc.kill()
-            raise RuntimeError(f"firmware_protocol.sim printed no pty path (exit {self.proc.wait()})")
-        self.port = line.split()[-1]
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if self._stderr not in (subprocess.DEVNULL, None):
-            self._stderr.close()

@@ -38,7 +38,10 @@ def test_sample_plans_become_a_safe_job(samples_dir, n):
     for c in job.curves:
         segs = c.segments
         assert not segs[0].saw_on and segs[0].z_mm == M.safe_z_mm  # approach above the carcass
-        assert segs[1].saw_on and segs[1].z_mm == cut_z  # plunge to the table-referenced depth
+        top = curves[c.curve][:, 2].max()
+        assert not segs[1].saw_on and segs[1].z_mm == pytest.approx(top + M.plunge_clearance_mm)
+        assert segs[2].saw_on and segs[2].z_mm == cut_z  # plunge to the table-referenced depth
+        assert segs[-1 if c.curve != "G5" else -2].z_mm == M.safe_z_mm
         cut = [s for s in segs if s.saw_on and s.z_mm == cut_z]
         xy = np.array([[s.x_mm, s.y_mm] for s in cut])
         steps = np.linalg.norm(np.diff(xy, axis=0), axis=1)
@@ -119,6 +122,7 @@ def _job(*segs):
 
 def test_check_job_catches_what_a_planner_bug_could_produce():
     ok = [(100, 100, 180, 100, False), (100, 100, 3, 20, True), (120, 100, 3, 40, True), (120, 100, 180, 20, True)]
+    # (a hand-built job: approach, plunge, cut, retract)
     check_job(_job(*ok), M)
     cases = {
         "motion_below_table": [ok[0], (100, 100, 1.0, 20, True), *ok[2:]],

@@ -1,0 +1,80 @@
+"""`edge simulate --cycles N [--faults SPEC] [--seed S] [--json SUMMARY] [--out DIR]`: the simulated cell.
+
+Runs the real daemon (`edge run`) against a simulated plant (Modbus TCP on
+loopback), the simulated MCU on a pty and a camera serving bundles; prints a
+summary table and writes the JSON summary. Overlays of every planned cycle
+land beside the bundles in OUT/state/bundles/. See edge/cell/simulation.py
+for the fault spec. Exit status 0 when every cycle ended (completed or
+faulted and reset), 1 when the cell got stuck, 2 for a bad command line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+from edge.config import CellConfig, ConfigError, EXIT_CONFIG, load_config, with_overrides
+
+from .simulation import FaultSpec, Simulation, SpecError, summarize, vision_ms
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    from . import simulation
+    parser.epilog = simulation.__doc__.split("Fault spec", 1)[1].join(["Fault spec", ""])
+    parser.add_argument("--cycles", type=int, default=3, help="cycles to run (start presses)")
+    parser.add_argument("--faults", default="", help="comma-separated faults to inject (below)")
+    parser.add_argument("--seed", type=int, default=0, help="seed for the serial noise")
+    parser.add_argument("--json", dest="json_path", help="write the summary as JSON here")
+    parser.add_argument("--out", help="folder for the journal, bundles, overlays and logs (default: a temp dir)")
+    parser.add_argument("--config", help="base configuration (default: built-in defaults)")
+    parser.add_argument("--sources", nargs="*", help="bundle folders the camera serves (default: ../shared/samples)")
+    parser.add_argument("--segmenter", choices=("truth", "model"), default="truth",
+                        help="plan from the bundles' truth masks (default) or the ONNX model")
+    parser.add_argument("--time-scale", type=float, help="simulated time runs this many times faster")
+
+
+def table(summary: dict, vision: list[float]) -> str:
+    lines = [f"cycles requested {summary['cycles_requested']}, completed {summary['cycles_completed']}, "
+             f"faulted {summary['cycles_faulted']}", "", f"{'state':<16}{'median ms':>12}"]
+    lines += [f"{s:<16}{v:>12.1f}" for s, v in summary["state_ms"].items()]
+    if vision:
+        vision = sorted(vision)
+        lines.append(f"{'vision (capture to job sent)':<30} median {vision[len(vision) // 2]:.1f} ms")
+    lines.append(f"segments sent {summary['segments_sent']}, executed {summary['segments_executed']}, "
+                 f"duplicated {summary['segments_duplicated']}")
+    for f in summary["faults"]:
+        lines.append(f"fault: cycle {f['cycle']}: {f['code']}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.cycles < 1:
+        print("edge simulate: --cycles must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        base = load_config(args.config) if args.config else CellConfig()
+        if args.time_scale:
+            base = with_overrides(base, simulate={"time_scale": args.time_scale})
+        faults = FaultSpec.parse(args.faults)
+    except ConfigError as exc:
+        print(f"edge simulate: {exc.message}", file=sys.stderr)
+        return EXIT_CONFIG
+    except SpecError as exc:
+        print(f"edge simulate: --faults {exc.message}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="edge-simulate-"))
+    sim = Simulation(base, out, faults, sources=args.sources, seed=args.seed, segmenter=args.segmenter)
+    obs = sim.run(args.cycles)
+    summary = summarize(sim, args.cycles)
+    print(table(summary, vision_ms(sim)))
+    print(f"journal, bundles, overlays and logs: {out}")
+    if args.json_path:
+        Path(args.json_path).write_text(json.dumps(summary, indent=1) + "\n")
+    if obs.stuck:
+        print(f"edge simulate: {obs.stuck}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,392 @@
+"""The simulated cell end to end: plant I/O server, simulated MCU, camera, and the REAL daemon process.
+
+``Simulation(cfg, out_dir, faults).run(cycles)`` starts the plant's Modbus TCP
+server on loopback, the simulated MCU on a pty, and ``edge run`` as its own
+process configured for them (camera ``sim`` serving recorded bundles); a
+simulated operator then loads, clamps and starts N cycles, watching the
+cell through its read-only status map (as the line would), and injects the
+faults asked for. Each fault is healed the way an operator would (e-stop
+released, guard closed, I/O back) and followed by a reset.
+
+Fault spec (``--faults``, comma separated; each fires once):
+
+=====================  ========================================================
+``estop@STATE``        e-stop pressed when the cell enters STATE
+``guard@STATE``        guard opened when the cell enters STATE
+``modbus-restart@STATE`` the I/O server killed at STATE, back after 1 s
+``kill@STATE``         ``kill -9`` of the daemon at STATE, then restarted
+``mcu-reset@Gk``       the MCU reboots in the middle of curve Gk
+``camera-fail@N``      the N-th capture fails
+``implausible@N``      the N-th capture shows a carcass without ribs
+``serial-corrupt=P``   each serial byte corrupted with probability P
+``serial-drop=P``      each serial frame dropped with probability P
+``start-in-fault``     in every fault, start is pressed before reset
+=====================  ========================================================
+
+STATE is idle, fixture_check, capture, plan, G1..G5 or push_out.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pymodbus.client import ModbusTcpClient
+
+from edge.config import CellConfig, render_example, with_overrides
+from edge.errors import EdgeError
+
+from .journal import Journal
+from .machine import CURVES, STATES
+from .plant_sim import PlantIo
+
+STATE_BY_CODE = {code: name for name, _, code in STATES}
+AT_STATE = ("estop", "guard", "modbus-restart", "kill")
+PLAIN_STATES = ("idle", "fixture_check", "capture", "plan", "push_out", *CURVES)
+MODBUS_DOWN_S = 1.0
+
+
+class SpecError(EdgeError):
+    pass
+
+
+@dataclass
+class FaultSpec:
+    at_state: dict[str, str] = field(default_factory=dict)  # fault -> cell state name (cut_G3, push_out, ...)
+    mcu_reset_curve: str | None = None
+    camera_fail: list[int] = field(default_factory=list)
+    implausible: list[int] = field(default_factory=list)
+    serial_corrupt: float = 0.0
+    serial_drop: float = 0.0
+    start_in_fault: bool = False
+
+    @classmethod
+    def parse(cls, text: str | None) -> "FaultSpec":
+        spec = cls()
+        for item in filter(None, (t.strip() for t in (text or "").split(","))):
+            name, _, arg = item.partition("@")
+            if "=" in item:
+                name, _, value = item.partition("=")
+                try:
+                    p = float(value)
+                except ValueError:
+                    p = -1.0
+                if name not in ("serial-corrupt", "serial-drop") or not 0.0 <= p <= 1.0:
+                    raise SpecError("fault_spec_invalid", f"{item!r}: expected serial-corrupt=P or serial-drop=P, 0<=P<=1")
+                setattr(spec, name.replace("-", "_"), p)
+            elif name in AT_STATE:
+                if arg not in PLAIN_STATES:
+                    raise SpecError("fault_spec_invalid", f"{item!r}: state must be one of {', '.join(PLAIN_STATES)}")
+                spec.at_state[name] = f"cut_{arg}" if arg in CURVES else arg
+            elif name == "mcu-reset":
+                if arg not in CURVES:
+                    raise SpecError("fault_spec_invalid", f"{item!r}: mcu-reset@G1..G5")
+                spec.mcu_reset_curve = arg
+            elif name in ("camera-fail", "implausible"):
+                if not arg.isdigit() or int(arg) < 1:
+                    raise SpecError("fault_spec_invalid", f"{item!r}: expected {name}@N, N >= 1 (the N-th capture)")
+                (spec.camera_fail if name == "camera-fail" else spec.implausible).append(int(arg))
+            elif item == "start-in-fault":
+                spec.start_in_fault = True
+            else:
+                raise SpecError("fault_spec_invalid", f"{item!r}: unknown fault (see edge simulate --help)")
+        return spec
+
+
+@dataclass
+class Observation:
+    """What the operator saw and did (wall-clock times, time.time())."""
+    states: list[tuple[float, str]] = field(default_factory=list)
+    injected: list[tuple[float, str, str]] = field(default_factory=list)  # (t, fault, state)
+    resets: list[float] = field(default_factory=list)
+    starts_in_fault: list[float] = field(default_factory=list)
+    kills: list[float] = field(default_factory=list)
+    stuck: str | None = None
+
+
+def free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def default_sources() -> list[str]:
+    shared = Path(__file__).resolve().parents[2].parent / "shared" / "samples"
+    return [str(p) for p in sorted(shared.glob("sample_*")) if (p / "color.png").exists()]
+
+
+class Simulation:
+    def __init__(self, base: CellConfig, out_dir: str | Path, faults: FaultSpec | None = None, *,
+                 sources: list[str] | None = None, seed: int = 0, segmenter: str = "truth"):
+        self.out = Path(out_dir).resolve()
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.faults = faults or FaultSpec()
+        self.seed = seed
+        self.sources = sources or default_sources()
+        if not self.sources:
+            raise SpecError("no_sources", "no bundles to serve: pass --sources or provide ../shared/samples")
+        sim = base.simulate
+        self.exec_log = self.out / "mcu_exec.jsonl"
+        self.daemon_log = self.out / "daemon.log"
+        io_port, status_port = free_port(), free_port()
+        modbus = dataclasses.replace(base.modbus, host="127.0.0.1", port=io_port, timeout_s=0.2,
+                                     status=dataclasses.replace(base.modbus.status, host="127.0.0.1", port=status_port))
+        self.cfg = with_overrides(dataclasses.replace(base, modbus=modbus),
+                                  cell={"state_dir": str(self.out / "state")},
+                                  journal={"path": ""},
+                                  camera={"kind": "sim", "options": {"sources": self.sources,
+                                                                     "fail_at": self.faults.camera_fail,
+                                                                     "implausible_at": self.faults.implausible}},
+                                  segmenter={"source": segmenter},
+                                  logging={"format": "json"})
+        self.config_path = self.out / "cell.toml"
+        self.config_path.write_text(render_example(self.cfg))
+        self.plant = PlantIo(self.cfg.modbus, time_scale=sim.time_scale, push_rod_travel_s=sim.push_rod_travel_s,
+                             clamp_s=sim.clamp_s)
+        self.obs = Observation()
+        self.daemon: subprocess.Popen | None = None
+        self.mcu = None
+        self._status: ModbusTcpClient | None = None
+        self._completed = 0
+
+    # ------------------------------------------------------------ processes
+
+    def _mcu_args(self) -> list[str]:
+        sim = self.cfg.simulate
+        args = ["--time-scale", str(sim.time_scale), "--baud", str(sim.mcu_baud), "--seed", str(self.seed)]
+        if self.faults.serial_corrupt:
+            args += ["--corrupt", str(self.faults.serial_corrupt)]
+        if self.faults.serial_drop:
+            args += ["--drop", str(self.faults.serial_drop)]
+        if self.faults.mcu_reset_curve:
+            args += ["--reset-at-segment", str(self._segment_in(self.faults.mcu_reset_curve))]
+        return args
+
+    def _segment_in(self, curve: str) -> int:
+        """The job segment (0-based) in the middle of ``curve``, from the first source's own plan."""
+        from edge.bundle import read_bundle
+        from edge.planner import plan_bundle
+
+        from .motion import plan_motion
+        b = read_bundle(self.sources[0])
+        plan = plan_bundle(b, {k: b.truth[k] for k in ("body", "ribs", "spine")})
+        job = plan_motion(plan.curves_mm, self.cfg.motion, 1)
+        before = 0
+        for c in job.curves:
+            if c.curve == curve:
+                return before + len(c.segments) // 2
+            before += len(c.segments)
+        raise SpecError("fault_spec_invalid", f"no curve {curve}")
+
+    def _start_daemon(self) -> None:
+        log = open(self.daemon_log, "ab")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env.pop("NOTIFY_SOCKET", None)
+        self.daemon = subprocess.Popen([sys.executable, "-m", "edge", "run", "--config", str(self.config_path)],
+                                       stdout=log, stderr=log, env=env)
+        log.close()
+
+    def start(self) -> None:
+        from firmware_protocol.sim import SimProcess
+        self.plant.start()
+        self.mcu = SimProcess(self._mcu_args(), exec_log=self.exec_log).start()
+        self.cfg = with_overrides(self.cfg, mcu={"port": self.mcu.path})
+        self.config_path.write_text(render_example(self.cfg))
+        self._start_daemon()
+        self._status = ModbusTcpClient("127.0.0.1", port=self.cfg.modbus.status.port, timeout=0.5, retries=0)
+        self._wait(lambda s: s is not None, 60, "the daemon to come up")
+
+    def stop(self) -> None:
+        if self.daemon and self.daemon.poll() is None:
+            self.daemon.send_signal(signal.SIGTERM)
+            try:
+                self.daemon.wait(10)
+            except subprocess.TimeoutExpired:
+                self.daemon.kill()
+                self.daemon.wait()
+        if self._status:
+            self._status.close()
+        if self.mcu:
+            self.mcu.stop()
+        self.plant.stop()
+
+    # ------------------------------------------------------------ watching the cell
+
+    def state(self) -> str | None:
+        """The cell's state as the line reads it (status map registers 1 and 2); None when unreachable."""
+        try:
+            r = self._status.read_input_registers(0, count=8, device_id=self.cfg.modbus.status.device_id)
+        except Exception:  # noqa: BLE001 - daemon down or restarting
+            return None
+        if r.isError():
+            return None
+        name = STATE_BY_CODE.get(r.registers[1])
+        if name == "cut" and 1 <= r.registers[2] <= 5:
+            name = f"cut_{CURVES[r.registers[2] - 1]}"
+        self._completed = (r.registers[3] << 16) | r.registers[4]
+        return name
+
+    def _wait(self, pred, timeout_s: float, what: str, on_state=None) -> str | None:
+        end = time.monotonic() + timeout_s
+        last = None
+        while time.monotonic() < end:
+            s = self.state()
+            if s != last and s is not None:
+                self.obs.states.append((time.time(), s))
+                last = s
+                if on_state:
+                    on_state(s)
+            if pred(s):
+                return s
+            if self.daemon and self.daemon.poll() is not None:
+                raise RuntimeError(f"the daemon exited ({self.daemon.returncode}); see {self.daemon_log}")
+            time.sleep(0.01)
+        self.obs.stuck = f"timed out waiting for {what} (state {last})"
+        raise TimeoutError(self.obs.stuck)
+
+    # ------------------------------------------------------------ the operator
+
+    def _inject(self, state: str) -> None:
+        for fault, at in list(self.faults.at_state.items()):
+            if at != state:
+                continue
+            del self.faults.at_state[fault]
+            self.obs.injected.append((time.time(), fault, state))
+            if fault == "estop":
+                self.plant.set(estop_ok=False)
+            elif fault == "guard":
+                self.plant.set(guard_closed=False)
+            elif fault == "modbus-restart":
+                self.plant.kill_server()
+                threading.Timer(MODBUS_DOWN_S, self.plant.restart_server).start()
+            elif fault == "kill":
+                self.obs.kills.append(time.time())
+                self.daemon.send_signal(signal.SIGKILL)
+                self.daemon.wait()
+                time.sleep(0.2)
+                self._start_daemon()
+
+    def _recover(self) -> None:
+        """What an operator does at a faulted cell: make it safe, (optionally press start), press reset."""
+        delay = self.cfg.simulate.operator_delay_s / self.cfg.simulate.time_scale
+        if self.faults.start_in_fault:
+            self.plant.press("start")
+            self.obs.starts_in_fault.append(time.time())
+            time.sleep(max(0.5, delay))
+            self._wait(lambda s: s is not None, 1.0, "state")
+        self.plant.set(estop_ok=True, guard_closed=True)
+        time.sleep(max(MODBUS_DOWN_S + 0.3, delay) if self.obs.injected and
+                   self.obs.injected[-1][1] == "modbus-restart" else delay)
+        end = time.monotonic() + 15
+        while time.monotonic() < end:
+            self.plant.press("reset")
+            self.obs.resets.append(time.time())
+            try:
+                self._wait(lambda s: s == "idle", 1.5, "idle after reset")
+                return
+            except TimeoutError:
+                continue
+        raise TimeoutError("the cell did not accept the reset")
+
+    def run(self, cycles: int) -> Observation:
+        sim = self.cfg.simulate
+        delay = sim.operator_delay_s / sim.time_scale
+        self.start()
+        try:
+            s = self._wait(lambda s: s in ("idle", "fault"), 30, "idle or fault", self._inject)
+            if s == "fault":  # e.g. an unfinished cycle from an earlier run
+                self._recover()
+            for _ in range(cycles):
+                self.plant.clamp(False)
+                time.sleep(delay)
+                self.plant.set(guard_closed=True)
+                self.plant.clamp(True)
+                time.sleep(sim.clamp_s / sim.time_scale + delay)
+                done_before = self._completed
+                self.plant.press("start")
+                self._wait(lambda s: s not in ("idle", None), 5, "the cycle to start", self._inject)
+                s = self._wait(lambda s: s == "fault" or (s == "idle" and self._completed > done_before),
+                               sim.cycle_timeout_s, "the cycle to end", self._inject)
+                if s == "fault":
+                    self._recover()
+            self.plant.clamp(False)
+        except (TimeoutError, RuntimeError) as exc:
+            self.obs.stuck = str(exc)
+        finally:
+            self.stop()
+        return self.obs
+
+
+# ---------------------------------------------------------------- the summary
+
+
+def _exec_counts(path: Path) -> tuple[int, int, list[dict]]:
+    from firmware_protocol.sim import read_exec_log
+    rows = read_exec_log(path)
+    seen: set[tuple] = set()
+    dup = 0
+    for r in rows:
+        key = (r["job_id"], r["curve"], r["segment"])
+        dup += key in seen
+        seen.add(key)
+    return len(rows), dup, rows
+
+
+def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
+    j = Journal(sim.cfg.journal_path)
+    try:
+        rows = j.cycles()
+        per_state: dict[str, list[float]] = {}
+        for r in rows:
+            if r["outcome"] != "completed":
+                continue
+            ev = j.events(r["id"])
+            ends = [t for t, _ in ev[1:]] + [r["ended_at"]]
+            for (t, s), t_end in zip(ev, ends):
+                per_state.setdefault(s, []).append((t_end - t) * 1000)
+        sent = 0
+        for r in rows:
+            if r["job_json"]:
+                import json
+                sent += sum(len(c["segments"]) for c in json.loads(r["job_json"])["curves"])
+        executed, duplicated, _ = _exec_counts(sim.exec_log)
+        completed = sum(r["outcome"] == "completed" for r in rows)
+        faulted = sum(r["outcome"] in ("faulted", "interrupted") for r in rows)
+        return {
+            "cycles_requested": cycles,
+            "cycles_completed": completed,
+            "cycles_faulted": faulted,
+            "faults": [{"cycle": f["cycle_id"], "code": f["code"]} for f in j.faults()],
+            "state_ms": {s: round(statistics.median(v), 1) for s, v in per_state.items()},
+            "segments_sent": sent,
+            "segments_executed": executed,
+            "segments_duplicated": duplicated,
+        }
+    finally:
+        j.close()
+
+
+def vision_ms(sim: Simulation) -> list[float]:
+    """Capture start to job sent, per completed cycle (from the plan results in the journal)."""
+    import json
+    j = Journal(sim.cfg.journal_path)
+    try:
+        out = []
+        for r in j.cycles():
+            if r["plan_json"]:
+                t = json.loads(r["plan_json"]).get("timing_ms", {})
+                if "vision_total" in t:
+                    out.append(t["vision_total"])
+        return out
+    finally:
+        j.close()
