@@ -119,7 +119,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("captures", nargs="?", help="folder of capture bundles, one sub-folder per robot position")
     parser.add_argument("--positions", help="positions file (.json or .csv); default CAPTURES/positions.json|.csv")
     parser.add_argument("--marker-offset-mm", type=_vec3, help="marker grid centre minus tool point, base frame, X,Y,Z "
-                        "(overrides the positions file's marker_offset_mm)")
+                        "(overrides the positions file's marker_offset_mm; write --marker-offset-mm=-10,0,-120 "
+                        "when it starts with a minus)")
     parser.add_argument("--board", type=_board, default=None, help="marker: COLSxROWSxSQUARE_MM inner corners (default 7x5x30)")
     parser.add_argument("--out", help="handeye.json to write (default CAPTURES/handeye.json)")
     parser.add_argument("--max-rms-mm", type=float, default=Limits.max_rms_mm)

@@ -10,7 +10,7 @@ from edge.calib.marker import Checkerboard, as_points, detect_corners, fit_board
 from edge.calib.render import ColourNoise, DepthNoise, render
 from edge.calib.synthetic import CALIBRATION_BOARD, KINECT_720P
 from edge.camera.averaging import average_depth
-from edge.geometry import invert_rigid, project, rigid_transform, rotation_xyz, transform
+from edge.geometry import project, rigid_transform, rotation_xyz, transform
 
 CAM = KINECT_720P
 # the table 1250 mm away, facing the camera; the board 1100 mm away, a little tilted
