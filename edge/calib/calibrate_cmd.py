@@ -45,8 +45,11 @@ class Calibration:
 def calibrate_captures(captures: list[tuple[str, FrameBundle]], robot_mm: np.ndarray, marker_offset_mm,
                        board: Checkerboard, limits: Limits = Limits(), skip_missing: bool = False) -> Calibration:
     """Observe the marker in each capture and fit; raises CalibrationError with the reason."""
+    robot_mm = np.asarray(robot_mm, float).reshape(-1, 3)
+    if len(robot_mm) != len(captures):
+        raise CalibrationError("positions_invalid", f"{len(captures)} captures but {len(robot_mm)} robot positions")
     names, obs, pos, missing = [], [], [], []
-    for (name, bundle), p in zip(captures, np.asarray(robot_mm, float).reshape(-1, 3), strict=True):
+    for (name, bundle), p in zip(captures, robot_mm):
         try:
             o = observe_marker(bundle.color_bgr, bundle.depth_mm, bundle.camera, board, name=name)
         except CalibrationError as exc:
@@ -170,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
     if truth is not None:
         T, T_true = cal.fit.T_base_camera, truth
         print(f"against the simulation's truth: translation {np.linalg.norm(T[:3, 3] - T_true[:3, 3]):.3f} mm, "
-              f"rotation {rotation_error_deg(T, T_true):.4f} deg")
+              f"rotation {rotation_error_deg(T, T_true):.4f} deg (the translation includes the simulated systematic "
+              f"depth error, which the calibration absorbs)")
     out = Path(args.out) if args.out else root / "handeye.json"
     write_json_atomic(out, handeye_json(cal, board))
     print(f"wrote {out}")
