@@ -74,20 +74,18 @@ class Axes:
         for a in self:
             p = a.name.lower()
             out |= {f"{p}_lead_um": round(a.lead_mm * 1000), f"{p}_counts_per_rev": a.counts_per_rev,
-                    f"{p}_min": a.min_counts, f"{p}_max": a.max_counts,
-                    f"{p}_vmax": a.counts_per_s(a.max_speed_mm_s),
-                    f"{p}_amax": a.counts_per_s(a.max_accel_mm_s2)}
+                    f"{p}_min": a.min_counts, f"{p}_max": a.max_counts}
         return out
 
-    @staticmethod
-    def from_info(info: Info) -> "Axes":
+    def with_info(self, info: Info) -> "Axes":
+        """These axes with the MCU's lead, counts and soft limits (speed limits stay ours)."""
         axes = []
-        for name in "XYZ":
-            p = name.lower()
+        for mine in self:
+            p = mine.name.lower()
             g = lambda f: getattr(info, f"{p}_{f}")  # noqa: E731
-            unit = Axis(name, g("lead_um") / 1000.0, g("counts_per_rev"), 0.0, 0.0, 0.0, 0.0)
-            axes.append(Axis(name, unit.lead_mm, unit.counts_per_rev, unit.mm(g("min")),
-                             unit.mm(g("max")), unit.mm(g("vmax")), unit.mm(g("amax"))))
+            unit = Axis(mine.name, g("lead_um") / 1000.0, g("counts_per_rev"), 0.0, 0.0, 0.0, 0.0)
+            axes.append(Axis(mine.name, unit.lead_mm, unit.counts_per_rev, unit.mm(g("min")),
+                             unit.mm(g("max")), mine.max_speed_mm_s, mine.max_accel_mm_s2))
         return Axes(*axes, max_feed_mm_s=info.max_feed_um_s / 1000.0)
 
 

@@ -81,10 +81,10 @@ def _message(type_: str, direction: str, *kinds: str, sequenced: bool = False):
     return wrap
 
 
-@_message("HELLO", HOST, "uint")
+@_message("HELLO", HOST, "uint", "uint")
 class Hello(Message):
     version: int
-
+    nonce: int        # echoed in INFO: the answer to the latest HELLO, none older
 
 @_message("Q", HOST, "uint")
 class Query(Message):
@@ -139,10 +139,11 @@ class JobEnd(Message):
     job_id: int
 
 
-@_message("INFO", MCU, "uint", "uint", "uint", "uint", "hex8", "uint",
-          *(["uint", "uint", "int", "int", "uint", "uint"] * 3))
+@_message("INFO", MCU, "uint", "uint", "uint", "uint", "uint", "hex8", "uint",
+          *(["uint", "uint", "int", "int"] * 3))
 class Info(Message):
     version: int
+    nonce: int
     buffer_slots: int
     watchdog_ms: int
     status_ms: int
@@ -150,22 +151,16 @@ class Info(Message):
     max_feed_um_s: int
     x_lead_um: int
     x_counts_per_rev: int
-    x_min: int
+    x_min: int        # soft limits, counts
     x_max: int
-    x_vmax: int       # counts per second
-    x_amax: int       # counts per second squared
     y_lead_um: int
     y_counts_per_rev: int
     y_min: int
     y_max: int
-    y_vmax: int
-    y_amax: int
     z_lead_um: int
     z_counts_per_rev: int
     z_min: int
     z_max: int
-    z_vmax: int
-    z_amax: int
 
 
 @_message("ACK", MCU, "uint", "uint")
@@ -174,9 +169,10 @@ class Ack(Message):
     free: int         # free buffer slots after accepting next_seq - 1
 
 
-@_message("NAK", MCU, "uint", "name")
+@_message("NAK", MCU, "uint", "uint", "name")
 class Nak(Message):
-    expected: int
+    expected: int     # the first frame missing (everything before it is in, like ACK)
+    free: int
     reason: str       # gap | crc
 
 

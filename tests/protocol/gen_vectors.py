@@ -18,7 +18,7 @@ from firmware_protocol.axes import DEFAULT_AXES
 OUT = Path(__file__).resolve().parents[2] / "firmware_protocol" / "vectors" / "frames.json"
 
 VALID = [
-    ("hello", 0, c.Hello(1)),
+    ("hello", 0, c.Hello(1, 3)),
     ("query", 0, c.Query(4711)),
     ("heartbeat", 0, c.Heartbeat()),
     ("stop", 0, c.Stop()),
@@ -30,10 +30,10 @@ VALID = [
     ("segment_at_ring_end", 65535, c.Seg("G5", 40, 0, 0, 0, 1, True)),
     ("curve_end", 1, c.CurveEnd("G1")),
     ("job_end", 9, c.JobEnd(7)),
-    ("info", 5, c.Info(1, 32, 1000, 100, "C0FFEE01", **DEFAULT_AXES.info_fields())),
+    ("info", 5, c.Info(1, 3, 32, 1000, 100, "C0FFEE01", **DEFAULT_AXES.info_fields())),
     ("ack", 6, c.Ack(4, 29)),
-    ("nak_gap", 7, c.Nak(3, "gap")),
-    ("nak_crc", 8, c.Nak(3, "crc")),
+    ("nak_gap", 7, c.Nak(3, 29, "gap")),
+    ("nak_crc", 8, c.Nak(3, 32, "crc")),
     ("status_running", 9, c.Status("running", "C0FFEE01", 7, "G2", 12, 285728, 194620, -4400,
                                     True, None, 120, 14, 40, False, 0)),
     ("status_fault_idle", 10, c.Status("fault", "C0FFEE01", 0, None, None, 0, 0, 0, False,

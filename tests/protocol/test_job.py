@@ -32,8 +32,8 @@ def test_counts_round_trip_within_half_a_count(z_mm):
 
 
 def test_axes_survive_the_info_frame():
-    info = c.Info(1, 32, 1000, 100, "C0FFEE01", **A.info_fields())
-    back = Axes.from_info(c.decode(c.encode(0, info)[:-1]).msg)
+    info = c.Info(1, 3, 32, 1000, 100, "C0FFEE01", **A.info_fields())
+    back = A.with_info(c.decode(c.encode(0, info)[:-1]).msg)
     for a, b in zip(A, back):
         assert (a.lead_mm, a.counts_per_rev) == (b.lead_mm, b.counts_per_rev)
         assert math.isclose(a.min_mm, b.min_mm, abs_tol=1e-9)

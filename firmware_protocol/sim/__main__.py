@@ -1,0 +1,192 @@
+"""The simulated MCU on a real pty: ``python -m firmware_protocol.sim [options]``.
+
+Prints the path of the pty it serves on its first stdout line and runs until
+killed (SIGTERM/SIGINT). SIGUSR1 "yanks the cable": the pty is closed and a
+new one opened (its path is printed; with ``--link`` a stable symlink follows
+it), so a host sees its port vanish and can reconnect.
+
+The pty itself is not rate limited; the simulator paces both directions at
+``--baud`` (default 115200, 10 bits per byte) so timings are those of a real
+UART. The execution log (``--exec-log``) has one JSON line per executed
+segment: job_id, curve, segment, x_mm, y_mm, z_mm, saw_on, wall_s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import json
+import os
+import select
+import signal
+import sys
+import time
+import tty
+
+from ..codec import LineSplitter
+from .core import McuCore, SimConfig
+from .wire import Noise, Wire
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m firmware_protocol.sim", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--time-scale", type=float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--exec-log", help="append one JSON line per executed segment to this file")
+    p.add_argument("--corrupt", type=float, default=0.0, help="per-byte corruption probability, both directions")
+    p.add_argument("--drop", type=float, default=0.0, help="per-frame drop probability, both directions")
+    p.add_argument("--duplicate", type=float, default=0.0, help="per-frame duplication probability, both directions")
+    p.add_argument("--delay-ms", type=float, default=0.0, help="extra line latency each way")
+    p.add_argument("--reset-at-segment", type=int, help="reboot the MCU when job segment K (0-based) starts; once")
+    p.add_argument("--stall-at-segment", type=int, help="an axis stalls halfway through job segment K; once")
+    p.add_argument("--baud", type=int, default=115200, help="modelled line rate (0: unpaced)")
+    p.add_argument("--buffer", type=int, default=32, help="queue slots advertised to the host")
+    p.add_argument("--watchdog-ms", type=float, default=1000.0)
+    p.add_argument("--status-ms", type=float, default=100.0)
+    p.add_argument("--spinup-ms", type=float, default=300.0, help="saw spin-up, simulated ms")
+    p.add_argument("--boot-id", help="8 hex digits (default random)")
+    p.add_argument("--seed", type=int, help="seed for noise and boot ids")
+    p.add_argument("--link", help="keep a symlink at this path pointing to the current pty")
+    return p
+
+
+class PtyServer:
+    def __init__(self, core: McuCore, baud: int, latency_s: float, rx_noise: Noise,
+                 tx_noise: Noise, link: str | None):
+        self.core = core
+        self.rx_wire, self.tx_wire = Wire(baud, latency_s), Wire(baud, latency_s)
+        self.rx_noise, self.tx_noise = rx_noise, tx_noise
+        self.splitter = LineSplitter()
+        self.link = link
+        self.unplug = False
+        self.running = True
+        self._open_pty()
+
+    def _open_pty(self) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.master)
+        tty.setraw(self.slave)
+        os.set_blocking(self.master, False)
+        # The slave stays open here too: without it the master reads EIO whenever the host closes.
+        self.path = os.ttyname(self.slave)
+        if self.link:
+            tmp = f"{self.link}.tmp{os.getpid()}"
+            if os.path.lexists(tmp):
+                os.unlink(tmp)
+            os.symlink(self.path, tmp)
+            os.replace(tmp, self.link)
+
+    def _replug(self) -> None:
+        os.close(self.master)
+        os.close(self.slave)
+        self.splitter.reset()
+        self.rx_wire.clear()
+        self.tx_wire.clear()
+        self._open_pty()
+        print(self.link or self.path, flush=True)
+        print(f"sim: cable yanked, now on {self.path}", file=sys.stderr, flush=True)
+
+    def run(self) -> None:
+        reboots = self.core.reboots
+        state = None
+        while self.running:
+            if self.unplug:
+                self.unplug = False
+                self._replug()
+            now = time.monotonic()
+            wake = self.core.next_deadline(now)
+            for w in (self.rx_wire, self.tx_wire):
+                t = w.next_t()
+                if t is not None:
+                    wake = min(wake, t)
+            timeout = min(0.05, max(0.001, wake - now))
+            try:
+                readable, _, _ = select.select([self.master], [], [], timeout)
+            except InterruptedError:
+                continue
+            now = time.monotonic()
+            if readable:
+                try:
+                    self.rx_wire.push(os.read(self.master, 4096), now)
+                except OSError as err:
+                    if err.errno not in (errno.EAGAIN, errno.EIO):
+                        raise
+            data = self.rx_noise.corrupt_bytes(self.rx_wire.pop_ready(now))
+            for line in self.splitter.feed(data):
+                for copy in self.rx_noise.frames(line):
+                    self.core.on_line(copy, now)
+            self.core.tick(now)
+            if self.core.reboots != reboots:
+                reboots = self.core.reboots
+                self.splitter.reset()     # a rebooted UART forgets the half line it had
+            if self.core.state != state:
+                state = self.core.state
+                print(f"sim: state {state} fault {self.core.fault} boot {self.core.boot_id}",
+                      file=sys.stderr, flush=True)
+            for frame in self.core.take_output():
+                for copy in self.tx_noise.frames(frame):
+                    self.tx_wire.push(self.tx_noise.corrupt_bytes(copy), now)
+            out = self.tx_wire.pop_ready(now)
+            if out:
+                try:
+                    os.write(self.master, out)
+                except OSError as err:       # nobody listening and the pty is full: bytes go nowhere
+                    if err.errno not in (errno.EAGAIN, errno.EIO):
+                        raise
+
+    def close(self) -> None:
+        for fd in (self.master, self.slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        if self.link and os.path.islink(self.link):
+            os.unlink(self.link)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    log_file = open(args.exec_log, "a", buffering=1) if args.exec_log else None
+
+    def exec_log(record: dict) -> None:
+        if log_file:
+            log_file.write(json.dumps(record | {"wall_s": round(time.time(), 6)}) + "\n")
+
+    cfg = SimConfig(buffer_slots=args.buffer, watchdog_s=args.watchdog_ms / 1000,
+                    status_s=args.status_ms / 1000, time_scale=args.time_scale,
+                    saw_spinup_s=args.spinup_ms / 1000, boot_id=args.boot_id,
+                    reset_at_segment=args.reset_at_segment, stall_at_segment=args.stall_at_segment,
+                    seed=args.seed)
+    seed = args.seed
+    try:
+        rx = Noise(args.corrupt, args.drop, args.duplicate, None if seed is None else seed + 1)
+        tx = Noise(args.corrupt, args.drop, args.duplicate, None if seed is None else seed + 2)
+    except ValueError as err:
+        print(f"sim: {err}", file=sys.stderr)
+        return 2
+    server = PtyServer(McuCore(cfg, time.monotonic(), exec_log), args.baud,
+                       args.delay_ms / 1000, rx, tx, args.link)
+
+    def _stop(signum, frame):
+        server.running = False
+
+    def _unplug(signum, frame):
+        server.unplug = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGUSR1, _unplug)
+    print(args.link or server.path, flush=True)
+    try:
+        server.run()
+    finally:
+        server.close()
+        print(f"sim: noise host->mcu {dict(rx.counts)} mcu->host {dict(tx.counts)}",
+              file=sys.stderr, flush=True)
+        if log_file:
+            log_file.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,371 @@
+"""The MCU side of PROTOCOL.md as a pure state machine (no I/O; the caller gives ``now``).
+
+``now`` is wall-clock seconds (watchdog, status period, NAK hold-off are wall
+time, like the host's heartbeat); motion runs on simulated time, ``time_scale``
+times faster. ``on_line`` takes one received line, ``tick`` advances time,
+``take_output`` returns the encoded frames to transmit.
+"""
+
+from __future__ import annotations
+
+import collections
+import random
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+from .. import codec as c
+from ..axes import DEFAULT_AXES, Axes
+from .motion import Move, Stopping
+
+IDLE, RUNNING, STOPPED, FAULT = "idle", "running", "stopped", "fault"
+
+
+@dataclass
+class SimConfig:
+    axes: Axes = DEFAULT_AXES
+    buffer_slots: int = 32
+    watchdog_s: float = 1.0
+    status_s: float = 0.1
+    time_scale: float = 1.0
+    saw_spinup_s: float = 0.3           # simulated seconds before moving with a fresh saw
+    nak_holdoff_s: float = 0.0            # >0 rate-limits NAKs per expected value
+    storm_lines: int = 16
+    boot_id: Optional[str] = None
+    reset_at_segment: Optional[int] = None   # one-shot: reboot when job segment K starts
+    stall_at_segment: Optional[int] = None   # one-shot: axis stalls halfway through segment K
+    home_mm: tuple[float, float, float] = (0.0, 0.0, 400.0)
+    seed: Optional[int] = None
+
+
+class McuCore:
+    def __init__(self, config: SimConfig, now: float,
+                 exec_log: Optional[Callable[[dict], None]] = None):
+        self.cfg = config
+        self.axes = config.axes
+        self.rng = random.Random(config.seed)
+        self.exec_log = exec_log or (lambda record: None)
+        self.pos = tuple(config.home_mm)
+        self.reboots = 0
+        self._reset_armed = config.reset_at_segment is not None
+        self._stall_armed = config.stall_at_segment is not None
+        self._out: list[bytes] = []
+        self._tx_seq = 0
+        self._boot(now, config.boot_id)
+
+    # ------------------------------------------------------------ state
+    def _boot(self, now: float, boot_id: Optional[str] = None) -> None:
+        self.boot_id = boot_id or "%08X" % self.rng.getrandbits(32)
+        self.state, self.fault = FAULT, "reset"        # latched at every boot
+        self.session = False
+        self.expected = 1
+        self.queue: collections.deque = collections.deque()
+        self.ooo: dict[int, c.Message] = {}            # frames that overtook a lost one
+        self.rx_job: Optional[dict] = None             # structure of the job being received
+        self.job_id, self.executed, self.done = 0, 0, False
+        self.move: Optional[Move] = None
+        self.stopping: Optional[Stopping] = None
+        self.seg_info: Optional[tuple[str, int, bool]] = None
+        self.move_t = 0.0                              # simulated seconds into self.move
+        self.stop_t = 0.0                              # simulated seconds into self.stopping
+        self.dwell_left = 0.0
+        self.saw_on = False
+        self.stall_frozen = False
+        self.last_host_t = now
+        self.last_status_t = -1e9
+        self.last_now = now
+        self.bad_streak = 0
+        self.nak_last = (None, -1e9)
+        self.ack_pending = False
+        self.reported_free = self.cfg.buffer_slots
+        self.token = 0
+        self._send(c.Boot(self.boot_id))
+        self._status(now)
+
+    @property
+    def free(self) -> int:
+        return self.cfg.buffer_slots - len(self.queue) - len(self.ooo)
+
+    @property
+    def at_rest(self) -> bool:
+        return self.move is None and self.stopping is None
+
+    def position_counts(self) -> tuple[int, int, int]:
+        return self.axes.to_counts(self.pos)
+
+    # ------------------------------------------------------------ output
+    def _send(self, msg: c.Message) -> None:
+        self._out.append(c.encode(self._tx_seq, msg))
+        self._tx_seq = (self._tx_seq + 1) % (c.SEQ_RING + 1)
+
+    def _status(self, now: float, token: int = 0) -> None:
+        curve, seg = (self.seg_info[0], self.seg_info[1]) if self.seg_info else (None, None)
+        x, y, z = self.position_counts()
+        self._send(c.Status(self.state, self.boot_id, self.job_id, curve, seg, x, y, z,
+                            self.saw_on, self.fault, self.expected, self.free, self.executed,
+                            self.done, token))
+        self.last_status_t = now
+        self.reported_free = self.free
+
+    def _ack(self) -> None:
+        self._send(c.Ack(self.expected, self.free))
+        self.reported_free = self.free
+        self.ack_pending = False
+
+    def _nak(self, now: float, reason: str) -> None:
+        last_expected, last_t = self.nak_last
+        if last_expected == self.expected and now - last_t < self.cfg.nak_holdoff_s:
+            return
+        self.nak_last = (self.expected, now)
+        self._send(c.Nak(self.expected, self.free, reason))
+        self.reported_free = self.free
+        self.ack_pending = False
+
+    def take_output(self) -> list[bytes]:
+        out, self._out = self._out, []
+        return out
+
+    # ------------------------------------------------------------ input
+    def on_line(self, line: bytes, now: float) -> None:
+        if not line:
+            return
+        try:
+            frame = c.decode(line)
+        except c.FrameError:
+            self.bad_streak += 1
+            if self.bad_streak >= self.cfg.storm_lines:
+                self._latch(now, "checksum_storm")
+            if self.session:
+                self._nak(now, "crc")
+            return
+        if frame.msg.DIR != c.HOST:
+            self.bad_streak += 1          # our own frames echoed back: a wiring fault
+            return
+        self.bad_streak = 0
+        self.last_host_t = now
+        msg = frame.msg
+        if not msg.SEQUENCED:
+            self._out_of_band(msg, now)
+        elif not self.session:
+            if now - self.last_status_t >= self.cfg.nak_holdoff_s:
+                self._status(now)         # tells a host that lost track of us who we are
+        else:
+            self._sequenced(frame.seq, msg, now)
+        if self.ack_pending:
+            self._ack()
+
+    def _out_of_band(self, msg: c.Message, now: float) -> None:
+        if isinstance(msg, c.Hello):
+            if self.state == RUNNING:
+                self._latch(now, "session")
+            self.session, self.expected = True, 1
+            self.rx_job = None
+            self.ooo.clear()
+            self.nak_last = (None, -1e9)
+            self._send(c.Info(c.PROTOCOL_VERSION, msg.nonce, self.cfg.buffer_slots,
+                              round(self.cfg.watchdog_s * 1000), round(self.cfg.status_s * 1000),
+                              self.boot_id, **self.axes.info_fields()))
+        elif isinstance(msg, c.Stop):
+            self._stop(now)
+            self._status(now)
+        elif isinstance(msg, c.Clear):
+            if self.at_rest and self.state in (FAULT, STOPPED):
+                self.state, self.fault = IDLE, None
+                self.queue.clear()
+                self.rx_job = None
+                self.job_id, self.executed, self.done = 0, 0, False
+            self._status(now)
+        elif isinstance(msg, c.Query):
+            self.token = msg.token
+            self._status(now, token=msg.token)
+        # Heartbeat: feeding the watchdog (done above) is all it does
+
+    def _sequenced(self, seq: int, msg: c.Message, now: float) -> None:
+        ahead = c.seq_diff(seq, self.expected)
+        if ahead == 0:
+            self._take(msg, now)
+            while self.expected in self.ooo:      # the gap is filled: take what overtook it
+                self._take(self.ooo.pop(self.expected), now)
+            if self.ooo:
+                self._nak(now, "gap")             # the next hole, at once
+        elif ahead < self.cfg.buffer_slots:
+            if seq not in self.ooo:               # else a duplicate of one we hold
+                if self.free <= 0:
+                    return self._latch(now, "buffer_overflow")
+                self.ooo[seq] = msg               # keep it (it has a slot) until the gap fills
+            self._nak(now, "gap")
+        elif ahead < c.SEQ_RING // 2:
+            self._nak(now, "gap")                 # beyond any window the host may use
+        else:
+            self.ack_pending = True               # duplicate: its ACK was lost; re-ACK, never re-run
+
+    def _take(self, msg: c.Message, now: float) -> None:
+        """The next frame in sequence: check it and queue it (or discard it)."""
+        self.expected = c.seq_add(self.expected, 1)
+        self.ack_pending = True
+        if self.state == FAULT:
+            return                        # latched: taken off the line, never executed
+        if isinstance(msg, c.JobBegin):
+            if self.rx_job is not None or self.state == RUNNING:
+                return self._latch(now, "protocol")
+            if not self.at_rest:
+                return self._latch(now, "protocol")
+            self.rx_job = {"job_id": msg.job_id, "curves": msg.n_curves, "curve": None,
+                           "next": 0, "n": 0}
+            self.state, self.job_id, self.executed, self.done = RUNNING, msg.job_id, 0, False
+            self.seg_info = None
+            return self._enqueue(msg, now, state_changed=True)
+        if self.rx_job is None:
+            return                        # frames of a stopped job still on the wire
+        problem = self._check(msg)
+        if problem:
+            return self._latch(now, problem)
+        self._enqueue(msg, now)
+
+    def _check(self, msg: c.Message) -> Optional[str]:
+        job = self.rx_job
+        if isinstance(msg, c.CurveBegin):
+            if job["curve"] is not None or job["curves"] <= 0:
+                return "protocol"
+            job.update(curve=msg.curve, next=0, n=msg.n_segments, curves=job["curves"] - 1)
+        elif isinstance(msg, c.Seg):
+            if msg.curve != job["curve"] or msg.index != job["next"] or msg.index >= job["n"]:
+                return "protocol"
+            for axis, v in zip(self.axes, (msg.x, msg.y, msg.z)):
+                if not axis.min_counts <= v <= axis.max_counts:
+                    return "limit"
+            if not 1 <= msg.feed_um_s <= round(self.axes.max_feed_mm_s * 1000):
+                return "bad_segment"
+            job["next"] += 1
+        elif isinstance(msg, c.CurveEnd):
+            if msg.curve != job["curve"] or job["next"] != job["n"]:
+                return "protocol"
+            job["curve"] = None
+        elif isinstance(msg, c.JobEnd):
+            if msg.job_id != job["job_id"] or job["curve"] is not None or job["curves"] != 0:
+                return "protocol"
+            self.rx_job = None
+        return None
+
+    def _enqueue(self, msg: c.Message, now: float, state_changed: bool = False) -> None:
+        if self.free <= 0:                # ooo frames hold their slots: popped before _take
+            return self._latch(now, "buffer_overflow")
+        self.queue.append(msg)
+        if state_changed:
+            self._status(now)
+
+    # ------------------------------------------------------------ faults and stop
+    def _halt_motion(self, freeze: bool) -> None:
+        self.queue.clear()
+        self.saw_on = False
+        if self.move is not None and self.stopping is None:
+            if freeze:
+                self.move = None
+            else:
+                s = self.move.distance(self.move_t)
+                stopping = Stopping(self.move, s, self.move.speed(self.move_t))
+                self.move, self.stop_t = None, 0.0
+                self.stopping = stopping if stopping.duration > 0 else None
+        self.dwell_left = 0.0
+
+    def _stop(self, now: float) -> None:
+        if self.state != RUNNING:
+            return
+        self._halt_motion(freeze=False)
+        self.rx_job = None
+        if self.at_rest:
+            self.state = STOPPED
+
+    def _latch(self, now: float, code: str) -> None:
+        self._halt_motion(freeze=(code == "stall"))
+        self.rx_job = None
+        if self.state != FAULT:
+            self.state, self.fault = FAULT, code
+        self._status(now)
+
+    # ------------------------------------------------------------ time
+    def tick(self, now: float) -> None:
+        dt = max(0.0, now - self.last_now) * self.cfg.time_scale
+        self.last_now = now
+        self._advance(dt, now)
+        if self.session and self.state == RUNNING and now - self.last_host_t > self.cfg.watchdog_s:
+            self._latch(now, "watchdog")
+        if now - self.last_status_t >= self.cfg.status_s:
+            self._status(now)
+        elif self.reported_free < self.cfg.buffer_slots // 2 and self.free > self.reported_free:
+            self._ack()                   # window update for a host waiting on slots
+        if self.ack_pending:
+            self._ack()
+
+    def next_deadline(self, now: float) -> float:
+        """Latest wall time by which ``tick`` must run again."""
+        t = self.last_status_t + self.cfg.status_s
+        if self.session and self.state == RUNNING:
+            t = min(t, self.last_host_t + self.cfg.watchdog_s + 1e-3)
+        if not self.at_rest or self.queue or self.dwell_left > 0:
+            t = min(t, now + 0.005)
+        return t
+
+    def _advance(self, dt: float, now: float) -> None:
+        while dt > 0:
+            if self.stopping is not None:
+                st = self.stopping
+                used = min(dt, st.duration - self.stop_t)
+                self.stop_t += used
+                dt -= used
+                self.pos = st.move.point(st.distance(self.stop_t))
+                if self.stop_t >= st.duration - 1e-12:
+                    self.stopping, self.seg_info = None, None
+                    if self.state == RUNNING:
+                        self.state = STOPPED
+                    self._status(now)
+                continue
+            if self.dwell_left > 0:
+                used = min(dt, self.dwell_left)
+                self.dwell_left -= used
+                dt -= used
+                continue
+            if self.move is not None:
+                dt = self._advance_move(dt, now)
+                continue
+            if not self.queue or self.state != RUNNING:
+                return
+            self._execute(self.queue.popleft(), now)
+
+    def _advance_move(self, dt: float, now: float) -> float:
+        mv = self.move
+        curve, index, _ = self.seg_info
+        if self._stall_armed and self.executed == self.cfg.stall_at_segment \
+                and self.move_t + dt >= mv.duration / 2:
+            self.move_t = mv.duration / 2
+            self.pos = mv.point(mv.distance(self.move_t))
+            self._stall_armed = False
+            self._latch(now, "stall")
+            return 0.0
+        used = min(dt, mv.duration - self.move_t)
+        self.move_t += used
+        self.pos = mv.point(mv.distance(self.move_t))
+        if self.move_t >= mv.duration - 1e-12:
+            self.pos, self.move = mv.end, None
+            self.executed += 1
+            self.exec_log({"job_id": self.job_id, "curve": curve, "segment": index,
+                           "x_mm": round(self.pos[0], 4), "y_mm": round(self.pos[1], 4),
+                           "z_mm": round(self.pos[2], 4), "saw_on": self.saw_on})
+        return dt - used
+
+    def _execute(self, msg: c.Message, now: float) -> None:
+        if isinstance(msg, c.Seg):
+            if self._reset_armed and self.executed == self.cfg.reset_at_segment:
+                self._reset_armed = False
+                self.reboots += 1
+                return self._boot(now)
+            if msg.saw_on and not self.saw_on:
+                self.dwell_left = self.cfg.saw_spinup_s
+            self.saw_on = msg.saw_on
+            target = self.axes.to_mm((msg.x, msg.y, msg.z))
+            self.move = Move.plan(self.pos, target, msg.feed_um_s / 1000.0, self.axes)
+            self.move_t = 0.0
+            self.seg_info = (msg.curve, msg.index, msg.saw_on)
+        elif isinstance(msg, c.JobEnd):
+            self.saw_on, self.done, self.state, self.seg_info = False, True, IDLE, None
+            self._status(now)
+        # JobBegin, CurveBegin, CurveEnd: checked on arrival, nothing to do here
