@@ -1,0 +1,355 @@
+"""How a scene looks: carcass, fixture and clutter albedo on the table grid,
+the table itself in image space, lighting, and the camera's own effects.
+
+Colours are float32 BGR in 0..1 (treated as linear light) until the camera
+effects turn them into 8-bit. The looks are randomised widely (meat hue,
+fat cover, rib contrast, wetness, table kind, light position and colour,
+white balance, blur, noise, JPEG) because the model trained on these scenes
+is checked on scenes from other generators: the anatomy, not one look, has
+to be what it learns.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from edge.synth.params import SceneParams
+
+# classes in the grid and the image hit map
+TABLE, BODY, RIBS, SPINE, FIXTURE, CLUTTER = 0, 1, 2, 3, 4, 5
+
+
+def fbm(rng: np.random.Generator, shape: tuple[int, int], size_cells: float, octaves: int = 3,
+        persistence: float = 0.55) -> np.ndarray:
+    """Smooth random field of about unit spread: upsampled white noise, several octaves."""
+    h, w = shape
+    out = np.zeros(shape, np.float32)
+    amp = 1.0
+    for o in range(octaves):
+        s = max(size_cells / 2 ** o, 1.5)
+        small = rng.standard_normal((max(2, int(h / s) + 2), max(2, int(w / s) + 2))).astype(np.float32)
+        out += amp * cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+        amp *= persistence
+    sd = float(out.std()) or 1.0
+    return out / sd
+
+
+def _mix(a: np.ndarray, b, alpha: np.ndarray) -> np.ndarray:
+    al = alpha[..., None] if alpha.ndim == 2 else alpha
+    return a + (np.asarray(b, np.float32) - a) * al
+
+
+def _jitter_colour(rng, bgr, amount=0.08):
+    return np.clip(np.asarray(bgr, np.float32) * rng.uniform(1 - amount, 1 + amount, 3), 0, 1).astype(np.float32)
+
+
+# ---------------------------------------------------------------- carcass
+
+
+def paint_carcass(rng: np.random.Generator, p: SceneParams, cls: np.ndarray, canon_to_grid: np.ndarray,
+                  anatomy, cell_mm: float, damage_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Albedo (H, W, 3), specular weight (H, W) and a small relief (mm) of the carcass cells."""
+    h, w = cls.shape
+    body = cls == BODY
+    ribs = cls == RIBS
+    spine = cls == SPINE
+    carcass = body | ribs | spine | damage_mask
+    mm = 1.0 / cell_mm  # cells per mm
+    albedo = np.zeros((h, w, 3), np.float32)
+    spec = np.zeros((h, w), np.float32)
+    relief = np.zeros((h, w), np.float32)
+    if not carcass.any():
+        return albedo, spec, relief
+
+    meat = np.asarray(p.meat_bgr, np.float32)
+    meat_dark = meat * np.float32(rng.uniform(0.45, 0.75))
+    n1 = fbm(rng, (h, w), 60 * mm)
+    n2 = fbm(rng, (h, w), 14 * mm, octaves=2)
+    albedo[:] = meat
+    albedo = _mix(albedo, meat_dark, np.clip(0.5 + 0.25 * n1, 0, 1))
+    albedo *= (1.0 + 0.10 * n2)[..., None]
+
+    # fat: a band on the outline (thicker on the dorsal side) and patches
+    dist = cv2.distanceTransform(carcass.astype(np.uint8), cv2.DIST_L2, 5) / mm
+    band = rng.uniform(2.0, 18.0) * p.fat_cover
+    fat_edge = np.clip((band * (1 + 0.5 * fbm(rng, (h, w), 30 * mm)) - dist) / 4.0, 0, 1)
+    patches = np.clip((fbm(rng, (h, w), 45 * mm) - (2.3 - 1.0 * p.fat_cover)) * 1.5, 0, 1)
+    fat = np.maximum(fat_edge, patches * 0.9)
+    fat_col = np.asarray(p.fat_bgr, np.float32)
+    albedo = _mix(albedo, fat_col, fat * (~spine))
+    # marbling: small white flecks
+    fleck = np.clip((fbm(rng, (h, w), 5 * mm, octaves=2) - (2.6 - 1.2 * p.marbling)) * 2.0, 0, 1)
+    albedo = _mix(albedo, fat_col * 0.95, fleck * 0.8)
+    # connective tissue: a few pale curved strokes
+    sheet = np.zeros((h, w), np.float32)
+    ys, xs = np.nonzero(body)
+    for _ in range(int(rng.integers(0, 10))):
+        k = int(rng.integers(0, len(xs)))
+        pts = [(xs[k], ys[k])]
+        ang = rng.uniform(0, 2 * np.pi)
+        for _ in range(6):
+            ang += rng.normal(0, 0.5)
+            step = rng.uniform(10, 30) * mm
+            pts.append((pts[-1][0] + step * np.cos(ang), pts[-1][1] + step * np.sin(ang)))
+        cv2.polylines(sheet, [np.round(np.array(pts) * 16).astype(np.int32)], False, rng.uniform(0.3, 0.8),
+                      max(1, int(rng.uniform(0.8, 2.5) * mm)), cv2.LINE_AA, 4)
+    albedo = _mix(albedo, fat_col, sheet * body)
+
+    def to_grid(pts_mm):
+        q = np.asarray(pts_mm, np.float64) @ canon_to_grid[:, :2].T + canon_to_grid[:, 2]
+        return np.round(q * 16).astype(np.int32)
+
+    # ribs: pale bone strips between darker intercostal meat
+    if ribs.any():
+        inter = meat * np.float32(rng.uniform(0.55, 0.95))
+        albedo[ribs] = (albedo[ribs] * 0.4 + inter * 0.6)
+        bone = np.zeros((h, w), np.uint8)
+        n = len(anatomy.rib_lines)
+        spacing = (anatomy.facts["ribs_mm"][1] - anatomy.facts["ribs_mm"][0]) / max(n, 1)
+        width = max(1, int(round(spacing * rng.uniform(0.25, 0.55) * mm)))
+        for line in anatomy.rib_lines:
+            cv2.polylines(bone, [to_grid(line)], False, 255, width, cv2.LINE_AA, 4)
+        bone_f = (bone.astype(np.float32) / 255.0) * ribs
+        prof = cv2.GaussianBlur(bone_f, (0, 0), max(width / 4, 0.6))
+        bone_col = _jitter_colour(rng, p.bone_bgr)
+        albedo = _mix(albedo, bone_col * (0.75 + 0.25 * prof[..., None]), bone_f * p.rib_contrast)
+        relief += prof * np.float32(rng.uniform(0.5, 2.5)) * ribs
+        spec += bone_f * 0.3
+        # a thin membrane over part of the rib cage
+        albedo = _mix(albedo, fat_col, ribs * np.clip(0.25 * fbm(rng, (h, w), 40 * mm), 0, 0.3))
+
+    # spine: vertebral bodies, discs and the spinal canal along the band
+    if spine.any() or damage_mask.any():
+        bone_col = _jitter_colour(rng, p.bone_bgr)
+        marrow = _jitter_colour(rng, (0.35, 0.35, 0.75), 0.2)
+        sp = np.zeros((h, w), np.float32)
+        sp[spine] = 1.0
+        spongy = np.clip(0.5 + 0.35 * fbm(rng, (h, w), 4 * mm, octaves=2), 0, 1)
+        spine_col = _mix(np.broadcast_to(bone_col, (h, w, 3)).copy(), marrow, spongy * rng.uniform(0.2, 0.7))
+        axis, tau = anatomy.spine_axis, anatomy.spine_thickness_mm
+        lines = np.zeros((h, w), np.uint8)
+        s_axis = np.linspace(0, 1, len(axis))
+        for c in anatomy.vertebra_cuts:
+            i = int(np.clip(np.searchsorted(s_axis, c), 1, len(axis) - 1))
+            top = axis[i]
+            d = axis[i] - axis[i - 1]
+            nrm = np.array([-d[1], d[0]]) / max(np.hypot(*d), 1e-9)
+            nrm = nrm if nrm[1] > 0 else -nrm
+            seg = np.array([top - nrm * 5, top + nrm * (tau[i] + 5)])
+            cv2.polylines(lines, [to_grid(seg)], False, 255, max(1, int(rng.uniform(1.0, 3.0) * mm)), cv2.LINE_AA, 4)
+        canal_frac = rng.uniform(0.2, 0.5)
+        canal = axis + np.column_stack([np.zeros(len(axis)), tau * canal_frac])
+        cv2.polylines(lines, [to_grid(canal)], False, 160, max(1, int(rng.uniform(2.0, 5.0) * mm)), cv2.LINE_AA, 4)
+        disc_col = _jitter_colour(rng, (0.30, 0.28, 0.62), 0.2)
+        spine_col = _mix(spine_col, disc_col, lines.astype(np.float32) / 255.0)
+        albedo = _mix(albedo, spine_col, sp * rng.uniform(0.75, 1.0))
+        relief += cv2.GaussianBlur(sp, (0, 0), 3 * mm) * np.float32(rng.uniform(1.0, 4.0))
+        spec += sp * 0.4
+        # damage shows torn meat and blood, not bone
+        if damage_mask.any():
+            blood = _jitter_colour(rng, (0.08, 0.07, 0.35), 0.3)
+            albedo[damage_mask] = blood
+            relief[damage_mask] -= np.float32(rng.uniform(2.0, 6.0))
+
+    spec += carcass * np.float32(p.wetness) * (0.6 + 0.4 * np.clip(fbm(rng, (h, w), 8 * mm, 2), -1, 1))
+    albedo *= carcass[..., None]
+    return np.clip(albedo, 0, 1), np.clip(spec, 0, 1.5) * carcass, relief * carcass
+
+
+def paint_props(rng: np.random.Generator, cls: np.ndarray, prop_id: np.ndarray, materials: list[str],
+                albedo: np.ndarray, spec: np.ndarray, p: SceneParams, cell_mm: float) -> None:
+    """Fixtures and clutter, in place. ``prop_id`` numbers the props (0 = none), ``materials`` by id - 1."""
+    h, w = cls.shape
+    mm = 1.0 / cell_mm
+    grain = fbm(rng, (h, w), 3 * mm, octaves=2)
+    for i, mat in enumerate(materials, start=1):
+        m = prop_id == i
+        if not m.any():
+            continue
+        if mat == "steel":
+            col, s, g = _jitter_colour(rng, (0.62, 0.62, 0.60), 0.2), 0.9, 0.06
+        elif mat == "black":
+            col, s, g = _jitter_colour(rng, (0.08, 0.08, 0.09), 0.5), 0.3, 0.02
+        elif mat == "plastic":
+            col, s, g = _jitter_colour(rng, [(0.8, 0.45, 0.1), (0.2, 0.8, 0.9), (0.9, 0.9, 0.9), (0.2, 0.6, 0.2)][
+                int(rng.integers(0, 4))], 0.15), 0.4, 0.03
+        elif mat == "fat":
+            col, s, g = _jitter_colour(rng, p.fat_bgr, 0.1), 0.5, 0.05
+        elif mat == "meat":
+            col, s, g = _jitter_colour(rng, p.meat_bgr, 0.25), 0.6, 0.08
+        elif mat == "bone":
+            col, s, g = _jitter_colour(rng, p.bone_bgr, 0.1), 0.3, 0.04
+        else:  # sawdust
+            col, s, g = _jitter_colour(rng, (0.45, 0.62, 0.80), 0.2), 0.05, 0.1
+        albedo[m] = np.clip(col * (1 + g * grain[m])[:, None], 0, 1)
+        spec[m] = s
+    # bolt holes on steel fixtures
+    for i, mat in enumerate(materials, start=1):
+        if mat != "steel":
+            continue
+        ys, xs = np.nonzero(prop_id == i)
+        if len(xs) < 50:
+            continue
+        for _ in range(int(rng.integers(0, 5))):
+            k = int(rng.integers(0, len(xs)))
+            cv2.circle(albedo, (int(xs[k]), int(ys[k])), max(1, int(rng.uniform(2, 5) * mm)), (0.1, 0.1, 0.1), -1)
+
+
+# ---------------------------------------------------------------- table (image space)
+
+
+@lru_cache(maxsize=4)
+def _noise_bank(h: int, w: int) -> np.ndarray:
+    """A fixed tile of unit Gaussian noise, twice the image in each direction (fresh draws are slow)."""
+    rng = np.random.default_rng(0x5EED)
+    bank = rng.standard_normal((2 * h, 2 * w), dtype=np.float32)
+    bank.setflags(write=False)
+    return bank
+
+
+def noise_tile(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
+    """A (h, w) window of unit Gaussian noise at a random offset of the bank (a view)."""
+    bank = _noise_bank(h, w)
+    oy, ox = int(rng.integers(0, h)), int(rng.integers(0, w))
+    return bank[oy:oy + h, ox:ox + w]
+
+
+def table_texture(rng: np.random.Generator, p: SceneParams, h: int, w: int, px_per_mm: float) -> tuple[np.ndarray, float]:
+    """Table albedo (h, w, 3) in image space and its specular weight."""
+    base = np.asarray(p.table_bgr, np.float32)
+    low = fbm(rng, (h // 8 + 1, w // 8 + 1), 30, octaves=2)
+    low = cv2.resize(low, (w, h), interpolation=cv2.INTER_LINEAR)
+    fine = noise_tile(rng, h, w)
+    if p.table == "stainless":
+        if rng.random() < 0.75:
+            streak = cv2.resize(rng.standard_normal((h, max(2, w // 90))).astype(np.float32), (w, h))
+        else:
+            streak = cv2.resize(rng.standard_normal((max(2, h // 90), w)).astype(np.float32), (w, h))
+        shade = 1 + 0.05 * low + 0.06 * streak + 0.02 * fine
+        spec = 0.9
+    elif p.table == "plastic":
+        shade = 1 + 0.03 * low + 0.015 * fine
+        spec = 0.3
+    elif p.table == "belt":
+        pitch = rng.uniform(18, 45) * px_per_mm
+        v, u = np.ogrid[:h, :w]
+        ang = rng.uniform(-0.05, 0.05)
+        a = (u * np.cos(ang) + v * np.sin(ang)) % pitch
+        b = (v * np.cos(ang) - u * np.sin(ang)) % (pitch * rng.uniform(0.4, 1.0))
+        line = np.minimum(np.minimum(a, pitch - a), 99) < 1.5 * px_per_mm
+        line2 = np.minimum(b, 99) < 1.0 * px_per_mm
+        shade = (1 + 0.03 * low + 0.02 * fine) * np.where(line | line2, 0.55, 1.0).astype(np.float32)
+        spec = 0.2
+    else:  # white
+        shade = 1 + 0.06 * low + 0.02 * fine
+        spec = 0.1
+    tex = shade[..., None] * base
+    if p.table in ("plastic", "white"):
+        scratch = np.zeros((h, w), np.float32)
+        for _ in range(int(rng.integers(0, 60))):
+            x0, y0 = rng.uniform(0, w), rng.uniform(0, h)
+            ang = rng.uniform(0, np.pi)
+            ln = rng.uniform(10, 120) * px_per_mm
+            cv2.line(scratch, (int(x0), int(y0)), (int(x0 + ln * np.cos(ang)), int(y0 + ln * np.sin(ang))),
+                     rng.uniform(-0.12, 0.12), 1, cv2.LINE_AA)
+        tex = tex * (1 + scratch)[..., None]
+    return np.clip(tex, 0, 1).astype(np.float32), spec
+
+
+def draw_stains(rng: np.random.Generator, p: SceneParams, tex: np.ndarray, px_per_mm: float) -> None:
+    """Blood drops and smears, fat smears and water on the table, in place (image space)."""
+    h, w = tex.shape[:2]
+    for _ in range(p.n_stains):
+        kind = rng.choice(["blood", "blood", "fat", "water"])
+        col = {"blood": (0.06, 0.05, 0.30), "fat": p.fat_bgr, "water": tuple(np.asarray(p.table_bgr) * 0.8)}[str(kind)]
+        cx, cy = rng.uniform(0, w), rng.uniform(0, h)
+        r = rng.uniform(3, 40) * px_per_mm
+        x0, y0 = int(max(cx - 3 * r, 0)), int(max(cy - 3 * r, 0))
+        x1, y1 = int(min(cx + 3 * r, w)), int(min(cy + 3 * r, h))
+        if x1 <= x0 or y1 <= y0:
+            continue
+        alpha = np.zeros((y1 - y0, x1 - x0), np.float32)
+        for _ in range(int(rng.integers(1, 6))):
+            c = (int(cx - x0 + rng.normal(0, r)), int(cy - y0 + rng.normal(0, r)))
+            ax = (max(1, int(r * rng.uniform(0.2, 1.0))), max(1, int(r * rng.uniform(0.1, 0.6))))
+            cv2.ellipse(alpha, c, ax, rng.uniform(0, 180), 0, 360, 1.0, -1, cv2.LINE_AA)
+        alpha = cv2.GaussianBlur(alpha, (0, 0), max(r * 0.05, 0.5)) * rng.uniform(0.3, 0.9)
+        roi = tex[y0:y1, x0:x1]
+        roi += (np.asarray(col, np.float32) - roi) * alpha[..., None]
+
+
+# ---------------------------------------------------------------- lighting
+
+
+def illuminant_bgr(kelvin: float, tint: float) -> np.ndarray:
+    """Rough colour of a light source (BGR gains, green = 1) from its temperature."""
+    t = np.clip(kelvin, 1500, 12000) / 100.0
+    r = 255.0 if t <= 66 else 329.7 * (t - 60) ** -0.1332
+    g = 99.47 * np.log(t) - 161.12 if t <= 66 else 288.12 * (t - 60) ** -0.0755
+    b = 255.0 if t >= 66 else (0.0 if t <= 19 else 138.52 * np.log(t - 10) - 305.04)
+    rgb = np.clip(np.array([r, g, b]), 1, 255) / 255.0
+    bgr = np.array([rgb[2], rgb[1], rgb[0]]) / rgb[1]
+    bgr[1] *= 1 + tint
+    return bgr.astype(np.float32)
+
+
+def shade(albedo: np.ndarray, spec_w: np.ndarray, normal: np.ndarray, points: np.ndarray,
+          cam_xyz: np.ndarray, lights: list[tuple[np.ndarray, float]], ambient: float,
+          shininess: float, shadow: np.ndarray | None) -> np.ndarray:
+    """Lambert plus Blinn-Phong for point lights; points/normal (..., 3) in the base frame."""
+    out = albedo * np.float32(ambient)
+    view = cam_xyz - points
+    view /= np.linalg.norm(view, axis=-1, keepdims=True)
+    for k, (pos, gain) in enumerate(lights):
+        ldir = pos - points
+        dist = np.linalg.norm(ldir, axis=-1, keepdims=True)
+        ldir /= dist
+        ref = float(np.linalg.norm(pos - cam_xyz * np.array([1, 1, 0])))
+        fall = (ref / dist[..., 0]) ** 2 * gain
+        lam = np.clip(np.einsum("...i,...i->...", normal, ldir), 0, None)
+        half = ldir + view
+        half /= np.linalg.norm(half, axis=-1, keepdims=True)
+        sp = np.clip(np.einsum("...i,...i->...", normal, half), 0, None) ** shininess
+        f = fall * (shadow if (shadow is not None and k == 0) else 1.0)
+        out = out + albedo * (lam * f)[..., None] + (spec_w * sp * f * 0.6)[..., None]
+    return out.astype(np.float32)
+
+
+# ---------------------------------------------------------------- camera effects
+
+
+def camera_effects(rng: np.random.Generator, p: SceneParams, img: np.ndarray, illum: np.ndarray) -> np.ndarray:
+    """Light colour, imperfect white balance, exposure, vignetting, blur, noise, gamma, JPEG -> uint8."""
+    h, w = img.shape[:2]
+    awb = rng.uniform(0.5, 1.0)  # how much of the light colour the camera corrects
+    gains = illum ** (1 - awb) * rng.uniform(0.96, 1.04, 3)
+    img = img * (gains * p.exposure).astype(np.float32)
+    if p.vignetting > 0:
+        yy, xx = np.ogrid[:h, :w]
+        r2 = ((xx - w / 2) / (w / 2)) ** 2 + ((yy - h / 2) / (w / 2)) ** 2
+        img = img * (1 - p.vignetting * r2.astype(np.float32))[..., None]
+    if p.motion_blur_px > 0.5:
+        k = int(np.ceil(p.motion_blur_px)) * 2 + 1
+        ker = np.zeros((k, k), np.float32)
+        ang = rng.uniform(0, np.pi)
+        c = k // 2
+        cv2.line(ker, (int(c - c * np.cos(ang)), int(c - c * np.sin(ang))),
+                 (int(c + c * np.cos(ang)), int(c + c * np.sin(ang))), 1.0, 1)
+        img = cv2.filter2D(img, -1, ker / ker.sum())
+    if p.blur_sigma_px > 0.2:
+        img = cv2.GaussianBlur(img, (0, 0), p.blur_sigma_px)
+    img = np.clip(img, 0, 1)
+    # shot + read noise, per channel, from the noise bank
+    for c in range(3):
+        ch = img[..., c]
+        ch += noise_tile(rng, h, w) * (p.noise_sigma * np.sqrt(0.25 + ch))
+    img = np.clip(img, 0, 1) ** np.float32(1.0 / p.gamma)  # tone curve varies between cameras
+    out = (img * 255.0 + 0.5).astype(np.uint8)
+    if p.jpeg_quality:
+        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, p.jpeg_quality])
+        if ok:
+            out = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    return out

@@ -1,0 +1,75 @@
+"""`edge synth --out DIR --count N --seed S [--size WxH] [--raw-frames]`.
+
+Writes synthetic frame bundles DIR/scene_00000, scene_00001, ... from seeds
+S, S+1, ... (each bundle's meta.json records its seed and every drawn
+parameter). Exit status 0 on success, 2 for a bad command line or an output
+folder that already holds one of the bundles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from edge.bundle import MAX_SIZE, MIN_SIZE, write_bundle
+from edge.synth.scene import generate_scene
+
+EXIT_OK, EXIT_USAGE = 0, 2
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must be WxH, e.g. 1280x720, got {text!r}") from None
+    if not (MIN_SIZE[0] <= w <= MAX_SIZE[0] and MIN_SIZE[1] <= h <= MAX_SIZE[1]):
+        raise argparse.ArgumentTypeError(
+            f"size {w}x{h} outside the Kinect colour modes {MIN_SIZE[0]}x{MIN_SIZE[1]}..{MAX_SIZE[0]}x{MAX_SIZE[1]}")
+    return w, h
+
+
+def _count(text: str) -> int:
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"count must be >= 1, got {n}")
+    return n
+
+
+def _seed(text: str) -> int:
+    n = int(text)
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"seed must be >= 0, got {n}")
+    return n
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, type=Path, help="folder to write scene_NNNNN bundles into")
+    parser.add_argument("--count", type=_count, default=1, help="number of scenes (default 1)")
+    parser.add_argument("--seed", type=_seed, default=0, help="seed of the first scene (default 0)")
+    parser.add_argument("--size", type=_size, default=(1280, 720), help="colour mode WxH (default 1280x720)")
+    parser.add_argument("--raw-frames", action="store_true", help="also write the raw depth frames depth_NN.png")
+    parser.add_argument("--frames", type=int, default=10, help="depth frames averaged per scene (default 10)")
+
+
+def run(args: argparse.Namespace) -> int:
+    out: Path = args.out
+    if args.frames < 1:
+        print("edge synth: --frames must be >= 1", file=sys.stderr)
+        return EXIT_USAGE
+    targets = [out / f"scene_{i:05d}" for i in range(args.count)]
+    clash = [t for t in targets if t.exists()]
+    if clash:
+        print(f"edge synth: {clash[0]} already exists; choose another --out", file=sys.stderr)
+        return EXIT_USAGE
+    t0 = time.perf_counter()
+    for i, target in enumerate(targets):
+        b = generate_scene(args.seed + i, size=args.size, with_depth=True, raw_frames=args.raw_frames,
+                           n_frames=args.frames)
+        write_bundle(b, target)
+        m = b.meta
+        print(f"{target}  seed={m['seed']} breed={m['breed']} flips=v{int(m['flip_vertical'])}h{int(m['flip_horizontal'])} "
+              f"rot={m['rotation_deg']:+.1f} damaged={m['damaged_spine']}")
+    print(f"wrote {args.count} bundle(s) in {time.perf_counter() - t0:.1f} s")
+    return EXIT_OK
