@@ -1,0 +1,73 @@
+"""Segmentation latency: preprocess + inference + postprocess, median of >= 20 runs.
+
+At 1280x720 and 3840x2160 colour input (a sample bundle's image, resized), on
+the shipped model with 2 intra-op threads. Baselines in the same table: the
+source paper's 7.8 s per image (DeepLab v3+ on ResNet-18, 256x256), and the
+stages apart (locate pass, segment pass) so the split is visible.
+Target: <= 40 ms at 1280x720.
+
+    python bench/segment.py [--runs 20] [--threads 2] [--model ONNX] [--bundle ../shared/samples/sample_1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from edge.segment import Segmenter, load_default
+from edge.segment import preprocess as pp
+
+PAPER_MS = 7800.0
+TARGET_MS = {(1280, 720): 40.0}
+REPO = Path(__file__).resolve().parents[1]
+
+
+def median_ms(fn, runs: int) -> float:
+    fn()
+    fn()  # warm-up: the first runs allocate onnxruntime's arenas
+    times = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(times)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--model", type=Path)
+    p.add_argument("--bundle", type=Path, default=REPO.parent / "shared" / "samples" / "sample_1")
+    args = p.parse_args()
+    runs = max(20, args.runs)
+    seg = Segmenter(args.model, intra_op_threads=args.threads) if args.model else load_default(intra_op_threads=args.threads)
+    base = cv2.imread(str(args.bundle / "color.png"), cv2.IMREAD_COLOR)
+    if base is None:
+        raise SystemExit(f"cannot read {args.bundle / 'color.png'}")
+    print(f"model {seg.path.name} sha256 {seg.sha256[:12]}, {args.threads} intra-op threads, median of {runs} runs")
+    print(f"{'input':<11}{'segment ms':>12}{'locate ms':>11}{'crop ms':>9}{'paper ms':>10}{'speed-up':>10}{'target':>9}")
+    ok = True
+    for size in ((1280, 720), (3840, 2160)):
+        img = cv2.resize(base, size, interpolation=cv2.INTER_CUBIC)
+        total = median_ms(lambda: seg.segment(img), runs)
+        lw, lh = pp.locate_size(*size)
+        x_loc = pp.to_input(pp.resize(img, (lw, lh)))
+        locate = median_ms(lambda: seg._run(x_loc), runs)
+        x_crop = np.zeros((1, 3, pp.SEGMENT_SIZE[1], pp.SEGMENT_SIZE[0]), np.float32)
+        crop = median_ms(lambda: seg._run(x_crop), runs)
+        target = TARGET_MS.get(size)
+        verdict = "" if target is None else (f"<= {target:.0f} " + ("ok" if total <= target else "MISSED"))
+        ok &= target is None or total <= target
+        print(f"{size[0]}x{size[1]:<6}{total:>12.1f}{locate:>11.1f}{crop:>9.1f}{PAPER_MS:>10.0f}{PAPER_MS / total:>9.0f}x{verdict:>9}")
+    print("segment = both passes and the pre/post-processing; locate/crop = onnxruntime alone for each pass")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

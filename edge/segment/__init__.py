@@ -1,0 +1,20 @@
+"""Segmentation of the colour image into carcass, ribs and spine (ONNX on the CPU).
+
+The runtime never imports torch: onnxruntime runs the shipped model from
+``models/``, whose SHA-256 is checked before a session is built.
+
+Fault codes (SegmentError.code):
+  model_missing        the model file does not exist or cannot be read
+  model_hash_mismatch  the file's SHA-256 is not the expected one (changed or truncated): refused, never run
+  model_invalid        the file is not a loadable ONNX model with the expected input and output
+  image_invalid        the colour image is not an HxWx3 uint8 array of a supported size
+  inference_failed     onnxruntime raised while running the model
+"""
+
+from __future__ import annotations
+
+from edge.segment.errors import SegmentError
+from edge.segment.infer import Segmenter, default_model_path, load_default
+from edge.segment.model_file import sha256_of_file
+
+__all__ = ["Segmenter", "SegmentError", "default_model_path", "load_default", "sha256_of_file"]

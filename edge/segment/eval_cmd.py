@@ -1,0 +1,109 @@
+"""`edge eval-model`: the model's IoU and full-pipeline success on fresh synthetic scenes.
+
+    edge eval-model --count 500 --seed 5000000 [--json FILE] [--model ONNX] [--size 1280x720]
+
+Seeds are ``seed .. seed + count - 1``; ranges the model trained or validated
+on (edge.segment.seeds) are refused. Exit 0 after a completed evaluation
+(whatever the numbers), 2 for a bad command line or model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+from edge.errors import EdgeError
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--count", type=int, required=True, help="number of scenes")
+    p.add_argument("--seed", type=int, required=True, help="first scene seed (outside the training ranges)")
+    p.add_argument("--json", metavar="FILE", help="write the summary (and per-scene rows) here")
+    p.add_argument("--model", metavar="ONNX", help="model file (default: the shipped one, hash-checked)")
+    p.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads")
+    p.add_argument("--size", default="1280x720", help="colour resolution WxH of the generated scenes")
+    p.add_argument("--quiet", action="store_true", help="no per-scene progress lines")
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--size must be WxH, got {text!r}") from None
+    return w, h
+
+
+def table(summary: dict) -> str:
+    targets = {"carcass": 0.99, "ribs": 0.97, "spine": 0.96}
+    lines = [f"{'class':<10}{'IoU mean':>10}{'pooled':>9}{'worst':>9}{'target':>9}",
+             "-" * 47]
+    for c, t in targets.items():
+        lines.append(f"{c:<10}{summary['iou'][c] * 100:>9.2f}%{summary['iou_pooled'][c] * 100:>8.2f}%"
+                     f"{summary['iou_min'][c] * 100:>8.2f}%{t * 100:>8.0f}%")
+    n = summary["planned_from_truth"]
+    lines.append("-" * 47)
+    lines.append(f"full-pipeline success {summary['success_rate'] * 100:.2f} % of {n} scenes "
+                 f"(target 99 %; all P1..P7 and G1..G5 within {summary['tolerance_mm']:.0f} mm of the truth plan)")
+    if summary["keypoint_mm_median"] is not None:
+        lines.append(f"key-point error median {summary['keypoint_mm_median']:.2f} mm, p99 {summary['keypoint_mm_p99']:.2f} mm; "
+                     f"curve Hausdorff median {summary['curve_mm_median']:.2f} mm, p99 {summary['curve_mm_p99']:.2f} mm")
+    if summary["truth_unplannable"]:
+        lines.append(f"{summary['truth_unplannable']} scene(s) not counted: the planner rejects their truth masks")
+    if summary["plan_errors"]:
+        lines.append(f"plans refused on model masks: {summary['plan_errors']}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from edge.segment import Segmenter, load_default
+    from edge.segment.evaluate import Report
+    from edge.segment.seeds import overlaps_reserved
+
+    if args.count < 1:
+        print("edge eval-model: --count must be at least 1", file=sys.stderr)
+        return 2
+    clash = overlaps_reserved(args.seed, args.count)
+    if clash is not None:
+        print(f"edge eval-model: seeds {args.seed}..{args.seed + args.count - 1} overlap the training/validation "
+              f"range {clash.start}..{clash.stop - 1}; pick seeds outside it", file=sys.stderr)
+        return 2
+    try:
+        size = _size(args.size)
+        seg = Segmenter(args.model, intra_op_threads=args.threads) if args.model else load_default(intra_op_threads=args.threads)
+    except (ValueError, EdgeError) as exc:
+        print(f"edge eval-model: {exc}", file=sys.stderr)
+        return 2
+    from edge.planner import plan_bundle
+    from edge.synth import generate_scene
+
+    report = Report()
+    t0 = time.monotonic()
+    seg_ms = []
+    for seed in range(args.seed, args.seed + args.count):
+        bundle = generate_scene(seed, size=size, with_depth=True)
+        t = time.perf_counter()
+        masks = seg.segment(bundle.color_bgr)
+        seg_ms.append((time.perf_counter() - t) * 1e3)
+        truth = {k: bundle.truth[k] for k in ("body", "ribs", "spine")}
+        row = report.add(seed, masks, truth, lambda m, b=bundle: plan_bundle(b, m))
+        if not args.quiet:
+            status = "ok" if row.get("success") else row.get("error") or row.get("truth_error") or "off"
+            print(f"seed {seed}: IoU carcass {row['iou']['carcass']:.4f} ribs {row['iou']['ribs']:.4f} "
+                  f"spine {row['iou']['spine']:.4f}  plan {status} {row.get('keypoint_mm', '')} {row.get('curve_mm', '')}",
+                  flush=True)
+    summary = report.summary()
+    summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, seeds=[args.seed, args.seed + args.count - 1],
+                   size=list(size), segment_ms_median=float(sorted(seg_ms)[len(seg_ms) // 2]),
+                   wall_s=round(time.monotonic() - t0, 1))
+    print(f"\n{args.count} scenes, seeds {args.seed}..{args.seed + args.count - 1}, {size[0]}x{size[1]}, "
+          f"model {seg.path.name} ({seg.sha256[:12]})")
+    print(table(summary))
+    if args.json:
+        tmp = f"{args.json}.tmp"
+        with open(tmp, "w") as f:
+            json.dump({**summary, "per_scene": report.per_scene}, f, indent=1)
+        os.replace(tmp, args.json)
+    return 0

@@ -1,0 +1,103 @@
+"""Model quality on synthetic scenes: per-class IoU and full-pipeline success.
+
+Full-pipeline success for one scene: the plan from the model's masks and the
+plan from the truth masks (same bundle, same depth) agree on all seven key
+points within ``TOLERANCE_MM`` (3-D distance, robot base frame) and on all five
+curves within ``TOLERANCE_MM`` (symmetric Hausdorff distance between the
+lifted polylines). A scene whose truth masks the planner itself rejects says
+nothing about the model: it is counted apart, not in the rate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from edge.errors import PlanError
+
+TOLERANCE_MM = 10.0
+CLASSES = ("carcass", "ribs", "spine")
+MASK_OF = {"carcass": "body", "ribs": "ribs", "spine": "spine"}
+
+
+def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
+    """Symmetric Hausdorff distance between two point sets (N, D), (M, D)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+
+    def directed(p: np.ndarray, q: np.ndarray) -> float:
+        worst = 0.0
+        for i in range(0, len(p), 512):  # bounded memory for long curves
+            d2 = ((p[i : i + 512, None, :] - q[None, :, :]) ** 2).sum(-1)
+            worst = max(worst, float(d2.min(1).max()))
+        return worst**0.5
+
+    return max(directed(a, b), directed(b, a))
+
+
+def compare_plans(pred, truth) -> tuple[float, float]:
+    """(worst key-point error, worst curve Hausdorff), mm."""
+    kp = max(float(np.linalg.norm(np.asarray(pred.keypoints_mm[k]) - np.asarray(truth.keypoints_mm[k]))) for k in truth.keypoints_mm)
+    cv = max(hausdorff(pred.curves_mm[k], truth.curves_mm[k]) for k in truth.curves_mm)
+    return kp, cv
+
+
+def iou(pred: np.ndarray, truth: np.ndarray) -> tuple[int, int]:
+    return int(np.count_nonzero(pred & truth)), int(np.count_nonzero(pred | truth))
+
+
+@dataclass
+class Report:
+    scenes: int = 0
+    per_scene: list[dict] = field(default_factory=list)
+    inter: dict[str, int] = field(default_factory=lambda: dict.fromkeys(CLASSES, 0))
+    union: dict[str, int] = field(default_factory=lambda: dict.fromkeys(CLASSES, 0))
+
+    def add(self, seed: int, masks: dict[str, np.ndarray], truth: dict[str, np.ndarray], plan_fn) -> dict:
+        row: dict = {"seed": seed, "iou": {}}
+        for c in CLASSES:
+            i, u = iou(masks[MASK_OF[c]], truth[MASK_OF[c]])
+            self.inter[c] += i
+            self.union[c] += u
+            row["iou"][c] = i / u if u else 1.0
+        try:
+            ref = plan_fn(truth)
+        except PlanError as exc:
+            row.update(planned=False, truth_error=exc.code)
+        else:
+            row["planned"] = True
+            try:
+                got = plan_fn(masks)
+            except PlanError as exc:
+                row.update(success=False, error=exc.code)
+            else:
+                kp, cv = compare_plans(got, ref)
+                row.update(success=kp <= TOLERANCE_MM and cv <= TOLERANCE_MM, keypoint_mm=round(kp, 2), curve_mm=round(cv, 2))
+        self.scenes += 1
+        self.per_scene.append(row)
+        return row
+
+    def summary(self) -> dict:
+        planned = [r for r in self.per_scene if r.get("planned")]
+        ok = sum(1 for r in planned if r["success"])
+        errors: dict[str, int] = {}
+        for r in planned:
+            if "error" in r:
+                errors[r["error"]] = errors.get(r["error"], 0) + 1
+        kp = [r["keypoint_mm"] for r in planned if "keypoint_mm" in r]
+        cv = [r["curve_mm"] for r in planned if "curve_mm" in r]
+        return {
+            "scenes": self.scenes,
+            "iou": {c: float(np.mean([r["iou"][c] for r in self.per_scene])) if self.per_scene else 0.0 for c in CLASSES},
+            "iou_pooled": {c: self.inter[c] / self.union[c] if self.union[c] else 0.0 for c in CLASSES},
+            "iou_min": {c: float(min(r["iou"][c] for r in self.per_scene)) if self.per_scene else 0.0 for c in CLASSES},
+            "success_rate": ok / len(planned) if planned else 0.0,
+            "planned_from_truth": len(planned),
+            "truth_unplannable": self.scenes - len(planned),
+            "plan_errors": errors,
+            "keypoint_mm_median": float(np.median(kp)) if kp else None,
+            "keypoint_mm_p99": float(np.percentile(kp, 99)) if kp else None,
+            "curve_mm_median": float(np.median(cv)) if cv else None,
+            "curve_mm_p99": float(np.percentile(cv, 99)) if cv else None,
+            "tolerance_mm": TOLERANCE_MM,
+        }

@@ -1,0 +1,104 @@
+"""Segmenter: onnxruntime CPU session over the shipped model, two passes (see preprocess)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from edge.segment import preprocess as pp
+from edge.segment.errors import SegmentError
+from edge.segment.model_file import read_verified
+
+MIN_IMAGE_SIDE_PX, MAX_IMAGE_SIDE_PX = 64, 4096
+NUM_CLASSES = 4
+
+
+def _shipped() -> tuple[str, str]:
+    try:
+        from edge.segment.shipped import MODEL_FILE, MODEL_SHA256
+    except ImportError:
+        raise SegmentError("model_missing", "no model is recorded in this build (edge/segment/shipped.py)") from None
+    return MODEL_FILE, MODEL_SHA256
+
+
+def default_model_path() -> Path:
+    """models/<the shipped file> in the checkout (or the installed tree)."""
+    return Path(__file__).resolve().parents[2] / "models" / _shipped()[0]
+
+
+def load_default(*, intra_op_threads: int = 2) -> "Segmenter":
+    """The shipped model, refused unless its SHA-256 is the recorded one."""
+    return Segmenter(default_model_path(), expected_sha256=_shipped()[1], intra_op_threads=intra_op_threads)
+
+
+def _session(data: bytes, path: Path, intra_op_threads: int):
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    # The highest level was ~30 % faster here; the optimised graph is built at
+    # load and never saved (it is specific to the machine that makes it).
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so.intra_op_num_threads = intra_op_threads
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.log_severity_level = 3
+    try:
+        return ort.InferenceSession(data, sess_options=so, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises several private exception types
+        raise SegmentError("model_invalid", f"{path} is not a loadable ONNX model: {exc}") from None
+
+
+class Segmenter:
+    """Colour image in, full-resolution bool masks 'body', 'ribs', 'spine' out."""
+
+    def __init__(self, model_path: str | Path, *, expected_sha256: str | None = None, intra_op_threads: int = 2):
+        if not isinstance(intra_op_threads, int) or intra_op_threads < 1:
+            raise ValueError(f"intra_op_threads must be a positive int, got {intra_op_threads!r}")
+        self.path = Path(model_path)
+        data, self.sha256 = read_verified(self.path, expected_sha256)
+        self._sess = _session(data, self.path, intra_op_threads)
+        inputs, outputs = self._sess.get_inputs(), self._sess.get_outputs()
+        if len(inputs) != 1 or len(outputs) != 1 or len(inputs[0].shape) != 4 or inputs[0].type != "tensor(float)":
+            raise SegmentError("model_invalid", f"{self.path}: expected one float NCHW input and one output")
+        self._input = inputs[0].name
+        self.intra_op_threads = intra_op_threads
+        self._check_output()
+
+    def _check_output(self) -> None:
+        out = self._run(np.zeros((1, 3, 64, 64), np.float32))
+        if out.ndim != 4 or out.shape[1] != NUM_CLASSES:
+            raise SegmentError("model_invalid", f"{self.path}: output shape {out.shape}, expected (1, {NUM_CLASSES}, h, w)")
+
+    def _run(self, x: np.ndarray) -> np.ndarray:
+        try:
+            return self._sess.run(None, {self._input: x})[0]
+        except Exception as exc:
+            raise SegmentError("inference_failed", f"onnxruntime failed: {exc}") from None
+
+    def labels(self, color_bgr: np.ndarray) -> np.ndarray:
+        """Per-pixel class labels (0 background, 1 carcass, 2 ribs, 3 spine) at full resolution."""
+        img = _check_image(color_bgr)
+        H, W = img.shape[:2]
+        lw, lh = pp.locate_size(W, H)
+        coarse = self._run(pp.to_input(pp.resize(img, (lw, lh))))[0]
+        body_low = np.argmax(coarse, axis=0) != pp.LABEL_BACKGROUND
+        found = pp.box_of_mask(body_low, W / body_low.shape[1], H / body_low.shape[0])
+        if found is None:
+            return np.zeros((H, W), np.uint8)  # no carcass: the planner reports region_missing
+        box = pp.crop_box(*found)
+        logits = self._run(pp.to_input(pp.extract(img, box)))[0]
+        return pp.labels_from_logits(logits, box, (W, H))
+
+    def segment(self, color_bgr: np.ndarray) -> dict[str, np.ndarray]:
+        return pp.masks_from_labels(self.labels(color_bgr))
+
+
+def _check_image(img: object) -> np.ndarray:
+    if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+        desc = f"{img.dtype} {img.shape}" if isinstance(img, np.ndarray) else type(img).__name__
+        raise SegmentError("image_invalid", f"colour image must be HxWx3 uint8 BGR, got {desc}")
+    h, w = img.shape[:2]
+    if not (MIN_IMAGE_SIDE_PX <= min(h, w) and max(h, w) <= MAX_IMAGE_SIDE_PX):
+        raise SegmentError("image_invalid", f"colour image {w}x{h} outside {MIN_IMAGE_SIDE_PX}..{MAX_IMAGE_SIDE_PX} px")
+    return img

@@ -1,0 +1,128 @@
+"""Image geometry shared by the runtime and the trainer (numpy + OpenCV only).
+
+Two passes of one fully convolutional model:
+
+1. **Locate**: the whole frame, resized so its longer side is 512 px (16:9 ->
+   512x288), gives a coarse carcass mask; its largest blob's bounding box,
+   widened by a margin and to 16:9, is the crop box.
+2. **Segment**: the crop box, cut from the full-resolution frame and resized
+   to 512x288, gives the masks. The carcass thus fills the network's view at
+   the same scale whatever the camera resolution or distance.
+
+Logits come back at half the input size and are resized with OpenCV's
+pixel-centre convention straight to the crop box's size in original pixels
+(the trainer computes its loss after the same bilinear resize), then arg-maxed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+LOCATE_LONG_SIDE_PX = 512
+SEGMENT_SIZE = (512, 288)  # (width, height) of the second pass
+SIZE_MULTIPLE = 16  # the network downsamples by 16
+CROP_MARGIN_FRAC = 0.12  # of the carcass box's width/height, each side
+CROP_MIN_MARGIN_PX = 8
+MIN_LOCATE_BODY_PX = 40  # a smaller blob at the locate pass is not a carcass
+LABEL_BACKGROUND, LABEL_CARCASS, LABEL_RIBS, LABEL_SPINE = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class Box:
+    """Axis-aligned crop in original pixels; may extend past the image (replicated border)."""
+
+    x0: int
+    y0: int
+    w: int
+    h: int
+
+
+def locate_size(width: int, height: int) -> tuple[int, int]:
+    """Locate-pass input (w, h): longer side 512, both multiples of 16."""
+    s = LOCATE_LONG_SIDE_PX / max(width, height)
+    rw = max(SIZE_MULTIPLE, int(round(width * s / SIZE_MULTIPLE)) * SIZE_MULTIPLE)
+    rh = max(SIZE_MULTIPLE, int(round(height * s / SIZE_MULTIPLE)) * SIZE_MULTIPLE)
+    return rw, rh
+
+
+def resize(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Area averaging when shrinking (no aliasing), bilinear when enlarging."""
+    h, w = img.shape[:2]
+    interp = cv2.INTER_AREA if size[0] < w and size[1] < h else cv2.INTER_LINEAR
+    return cv2.resize(img, size, interpolation=interp)
+
+
+def to_input(bgr: np.ndarray) -> np.ndarray:
+    """HxWx3 uint8 BGR -> 1x3xHxW float32 in 0..255 (the graph normalises)."""
+    return np.ascontiguousarray(bgr.transpose(2, 0, 1)[None], dtype=np.float32)
+
+
+def crop_box(x: float, y: float, w: float, h: float) -> Box:
+    """The 16:9 crop around a carcass bounding box (x, y, w, h in original pixels)."""
+    mx = max(CROP_MIN_MARGIN_PX, CROP_MARGIN_FRAC * w)
+    my = max(CROP_MIN_MARGIN_PX, CROP_MARGIN_FRAC * h)
+    cx, cy = x + w / 2.0, y + h / 2.0
+    bw, bh = w + 2 * mx, h + 2 * my
+    aspect = SEGMENT_SIZE[0] / SEGMENT_SIZE[1]
+    if bw / bh < aspect:
+        bw = bh * aspect
+    else:
+        bh = bw / aspect
+    bw_i, bh_i = int(round(bw)), int(round(bh))
+    return Box(int(round(cx - bw_i / 2.0)), int(round(cy - bh_i / 2.0)), bw_i, bh_i)
+
+
+def box_of_mask(mask: np.ndarray, scale_x: float, scale_y: float) -> tuple[float, float, float, float] | None:
+    """Bounding box (original pixels) of the mask's largest 8-connected blob, or None when too small."""
+    m = np.ascontiguousarray(mask, dtype=np.uint8)
+    n, _, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    if n <= 1:
+        return None
+    i = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    if stats[i, cv2.CC_STAT_AREA] < MIN_LOCATE_BODY_PX:
+        return None
+    x, y, w, h = (float(v) for v in stats[i, :4])
+    return x * scale_x, y * scale_y, w * scale_x, h * scale_y
+
+
+def extract(img: np.ndarray, box: Box, size: tuple[int, int] = SEGMENT_SIZE, border: int = cv2.BORDER_REPLICATE) -> np.ndarray:
+    """The box's pixels resized to ``size``; parts past the image edge are replicated."""
+    H, W = img.shape[:2]
+    x0, y0, x1, y1 = box.x0, box.y0, box.x0 + box.w, box.y0 + box.h
+    ix0, iy0, ix1, iy1 = max(0, x0), max(0, y0), min(W, x1), min(H, y1)
+    if ix1 <= ix0 or iy1 <= iy0:
+        raise ValueError(f"crop box {box} does not overlap the {W}x{H} image")
+    roi = img[iy0:iy1, ix0:ix1]
+    if (ix0, iy0, ix1, iy1) != (x0, y0, x1, y1):
+        roi = cv2.copyMakeBorder(roi, iy0 - y0, y1 - iy1, ix0 - x0, x1 - ix1, border)
+    return resize(roi, size)
+
+
+def labels_from_logits(logits: np.ndarray, box: Box, image_size: tuple[int, int]) -> np.ndarray:
+    """(4, h, w) logits of the box -> uint8 class labels for the whole (W, H) image (0 outside the box)."""
+    W, H = image_size
+    chw = np.ascontiguousarray(logits.transpose(1, 2, 0), dtype=np.float32)
+    ix0, iy0 = max(0, box.x0), max(0, box.y0)
+    ix1, iy1 = min(W, box.x0 + box.w), min(H, box.y0 + box.h)
+    # Resize to the whole box, then keep the part inside the image; the
+    # resize is cheap next to the arg-max, and keeps the pixel-centre mapping exact.
+    up = cv2.resize(chw, (box.w, box.h), interpolation=cv2.INTER_LINEAR)
+    part = up[iy0 - box.y0 : iy1 - box.y0, ix0 - box.x0 : ix1 - box.x0]
+    labels = np.zeros((H, W), np.uint8)
+    labels[iy0:iy1, ix0:ix1] = np.argmax(part, axis=2).astype(np.uint8)
+    return labels
+
+
+def labels_from_masks(body: np.ndarray, ribs: np.ndarray, spine: np.ndarray) -> np.ndarray:
+    """Truth masks -> class labels (ribs and spine win over carcass)."""
+    lab = np.where(np.asarray(body) != 0, LABEL_CARCASS, LABEL_BACKGROUND).astype(np.uint8)
+    lab[np.asarray(ribs) != 0] = LABEL_RIBS
+    lab[np.asarray(spine) != 0] = LABEL_SPINE
+    return lab
+
+
+def masks_from_labels(labels: np.ndarray) -> dict[str, np.ndarray]:
+    return {"body": labels != LABEL_BACKGROUND, "ribs": labels == LABEL_RIBS, "spine": labels == LABEL_SPINE}

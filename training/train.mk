@@ -1,0 +1,23 @@
+# Segmentation training (issue 4), included from the top Makefile.
+#   make train          the recipe: render the cache, train SepUNet with a fixed seed, export,
+#                       record the SHA-256 (about 45 min on 2 cores; resumes an interrupted run)
+#   make train-compare  the short-budget comparison against DeepLab v3+ / ResNet-18 (models/README.md)
+PYTHON ?= python3
+VENV ?= .venv
+BIN ?= $(VENV)/bin
+TRAIN_OUT ?= data/run_sepunet
+TRAIN_SEED ?= 20261213
+SEGMENT_MODEL ?= models/segment_sepunet.onnx
+
+.PHONY: train train-compare train-venv
+
+train-venv:
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet -e '.[train]'
+
+train: train-venv
+	$(BIN)/python -m training.train --out $(TRAIN_OUT) --seed $(TRAIN_SEED) --resume --export $(SEGMENT_MODEL)
+	cp $(TRAIN_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
+
+train-compare: train-venv
+	$(BIN)/python -m training.compare --out data/compare
