@@ -135,6 +135,7 @@ class McuLink:
         self._last_tx_t = self._last_rx_t = self._line_free_t = 0.0
         self._silent_reported = False
         self._free = 0                 # MCU queue slots free, as last reported
+        self._stale = False
 
     # ================================================================ public API
     def open(self) -> McuInfo:
@@ -255,7 +256,7 @@ class McuLink:
         job = self._job
         mine = job is not None and st.job_id == job.job.job_id and st.boot_id == self._boot_id
         state, fault = st.state, st.fault
-        if self._ser is None:
+        if self._ser is None or self._stale:
             state, fault = "fault", "link_lost"
         return McuStatus(state, st.curve, st.segment, self.info.axes.to_mm((st.x, st.y, st.z)),
                          st.saw_on, fault, job.seg_before[job.acked] if job else 0,
@@ -297,6 +298,7 @@ class McuLink:
             self._ser = None
             self._abandon("link_lost")
         self._lost_since = time.monotonic()
+        self._stale = True                 # what we knew of the MCU is from before the loss
         self._error("link_lost", f"serial port {self.url} failed: {err}")
 
     def _try_reopen(self, now: float, force: bool = False) -> None:
@@ -450,6 +452,7 @@ class McuLink:
         if st.boot_id != self._boot_id:
             return
         self._raw = st
+        self._stale = False
         if st.state == "fault":
             if self._fault_known != (st.boot_id, st.fault):
                 self._fault_known = (st.boot_id, st.fault)

@@ -1,0 +1,133 @@
+"""The simulated MCU's protocol core, driven directly (no pty): vectors and fault rules."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from firmware_protocol import codec as c
+from firmware_protocol.axes import DEFAULT_AXES as A
+from firmware_protocol.sim.core import McuCore, SimConfig
+
+VECTORS = json.loads((Path(c.__file__).parent / "vectors" / "frames.json").read_text())
+
+
+def _core(**kw):
+    log = []
+    core = McuCore(SimConfig(boot_id="C0FFEE01", **kw), 0.0, log.append)
+    return core, log
+
+
+def _out(core):
+    return [c.decode(f[:-1]).msg for f in core.take_output()]
+
+
+def _send(core, seq, msg, now=0.0):
+    core.on_line(c.encode(seq, msg)[:-1], now)
+
+
+def _session(core):
+    _send(core, 0, c.Hello(1, 9))
+    _send(core, 0, c.Clear())
+    out = _out(core)
+    assert any(isinstance(m, c.Info) and m.nonce == 9 for m in out)
+    assert core.state == "idle"
+
+
+def test_boot_is_latched_in_fault_reset_and_announced():
+    core, _ = _core()
+    out = _out(core)
+    assert out[0] == c.Boot("C0FFEE01")
+    assert isinstance(out[1], c.Status) and (out[1].state, out[1].fault) == ("fault", "reset")
+    _send(core, 1, c.JobBegin(1, 1))                  # no session yet: only a status comes back
+    assert [type(m) for m in _out(core)] == [c.Status] and core.expected == 1
+
+
+def test_host_vectors_are_taken_and_invalid_ones_counted_as_bad_lines():
+    core, _ = _core()
+    _session(core)
+    for v in VECTORS["valid"]:
+        if v["line"].startswith(">") and v["type"] in ("HB", "Q"):
+            core.on_line(v["line"].encode(), 0.0)
+            assert core.bad_streak == 0
+    bad = [v["line"].encode("latin-1") for v in VECTORS["invalid"]]
+    for line in bad[:15]:
+        core.on_line(line, 0.0)
+    assert core.bad_streak == 15 and core.state == "idle"     # one short of a storm
+    _send(core, 0, c.Heartbeat())                             # a good frame ends the streak
+    for line in bad[15:]:
+        core.on_line(line, 0.0)
+    assert core.bad_streak == len(bad) - 15 and core.state == "idle"
+    naks = [m for m in _out(core) if isinstance(m, c.Nak)]
+    assert naks and all(m.reason == "crc" and m.expected == 1 for m in naks)
+
+
+def test_checksum_storm_latches():
+    core, _ = _core()
+    _session(core)
+    for _ in range(16):
+        core.on_line(b">1 SEG garbage*0000", 0.0)
+    assert (core.state, core.fault) == ("fault", "checksum_storm")
+
+
+def _job_frames(n_segs=3):
+    x, y, z = A.to_counts((100.0, 100.0, 100.0))
+    msgs = [c.JobBegin(5, 1), c.CurveBegin("G1", n_segs)]
+    msgs += [c.Seg("G1", i, x + 200 * i, y, z, 40000, False) for i in range(n_segs)]
+    return msgs + [c.CurveEnd("G1"), c.JobEnd(5)]
+
+
+def test_gap_is_nakked_held_and_filled_in_order():
+    core, log = _core(time_scale=1000.0)
+    _session(core)
+    msgs = _job_frames()
+    _send(core, 1, msgs[0])
+    _send(core, 3, msgs[2])                            # 2 lost on the line
+    out = _out(core)
+    assert c.Nak(2, 30, "gap") in out                  # frame 3 holds a slot
+    _send(core, 3, msgs[2])                            # a duplicate of the held one: no harm
+    _send(core, 2, msgs[1])                            # the resend fills the gap
+    assert core.expected == 4
+    for seq, m in enumerate(msgs[3:], start=4):
+        _send(core, seq, m)
+    _send(core, 2, msgs[1])                            # a late duplicate: re-ACKed, never re-run
+    assert isinstance(_out(core)[-1], c.Ack) and core.expected == len(msgs) + 1
+    for t in range(1, 200):
+        core.tick(t * 0.01)
+    assert [(r["curve"], r["segment"]) for r in log] == [("G1", 0), ("G1", 1), ("G1", 2)]
+    assert core.done and core.state == "idle"
+
+
+def test_buffer_overflow_is_a_fault_not_a_silent_loss():
+    core, _ = _core(buffer_slots=8)
+    _session(core)
+    msgs = _job_frames(20)
+    for seq, m in enumerate(msgs[:9], start=1):        # no tick: nothing executes, queue fills
+        _send(core, seq, m)
+    assert (core.state, core.fault) == ("fault", "buffer_overflow")
+
+
+def test_out_of_limit_or_out_of_structure_frames_fault_before_moving():
+    core, log = _core()
+    _session(core)
+    msgs = _job_frames()
+    bad = c.Seg("G1", 0, A.x.max_counts + 1, 0, 0, 40000, True)
+    for seq, m in enumerate([msgs[0], msgs[1], bad], start=1):
+        _send(core, seq, m)
+    assert (core.state, core.fault) == ("fault", "limit") and not log
+    core, _ = _core()
+    _session(core)
+    for seq, m in enumerate([msgs[0], msgs[1], msgs[3]], start=1):   # index 1 before 0
+        _send(core, seq, m)
+    assert (core.state, core.fault) == ("fault", "protocol")
+
+
+def test_clear_unlocks_and_a_hello_mid_job_latches_session():
+    core, _ = _core()
+    _session(core)
+    _send(core, 1, _job_frames()[0])
+    assert core.state == "running"
+    _send(core, 0, c.Hello(1, 10))
+    assert (core.state, core.fault) == ("fault", "session")
+    _send(core, 0, c.Clear())
+    assert core.state == "idle" and core.fault is None
