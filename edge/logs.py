@@ -33,7 +33,8 @@ def setup_logging(level: str = "info", fmt: str = "auto", stream=None) -> None:
     root = logging.getLogger()
     root.handlers = [handler]
     root.setLevel(_LEVELS[level])
-    logging.getLogger("pymodbus").setLevel(max(_LEVELS[level], logging.WARNING))  # its info is per request
+    for chatty in ("pymodbus", "transitions"):  # their info is per request / per callback
+        logging.getLogger(chatty).setLevel(max(_LEVELS[level], logging.WARNING))
     structlog.configure(
         processors=[
             structlog.contextvars.merge_contextvars,

@@ -19,6 +19,7 @@ mcu_incomplete, internal_error).
 
 from __future__ import annotations
 
+import json
 import signal
 import threading
 import time
@@ -74,8 +75,9 @@ class Vision:
     """What the plan step hands to the cut."""
     bundle: Any
     plan: Any
-    plan_json: dict
+    plan_text: str  # JSON, serialised in the worker so the main loop only writes it
     job: Any
+    job_text: str
     timing_ms: dict
 
 
@@ -100,6 +102,7 @@ class Cell:
         self._deadline = 0.0
         self._phase = ""
         self._job = None
+        self._timing: dict = {}
         self._vision_t0 = 0.0
         self._heartbeat = 0
         self._status_line = ""
@@ -191,7 +194,7 @@ class Cell:
                 next_wd = now + wd_every
             next_tick += period
             if next_tick < now - period:  # overran by more than a tick: log, do not try to catch up
-                log.warning("tick_overrun", late_ms=round((now - next_tick) * 1000, 1))
+                log.warning("tick_overrun", late_ms=round((now - next_tick) * 1000, 1), state=self.state)
                 next_tick = now
             self._stop.wait(max(0.0, next_tick - self.clock()))
         return EXIT_OK
@@ -274,13 +277,12 @@ class Cell:
             if getattr(exc, "plan_json", None):
                 self.journal.plan(self.cycle_id, exc.plan_json)
             raise
-        self.journal.plan(self.cycle_id, vision.plan_json)
         self._job = vision.job
-        self.journal.job(self.cycle_id, job_to_json(vision.job))  # from here the cut counts as begun
+        self.journal.job(self.cycle_id, vision.job_text, vision.plan_text)  # from here the cut counts as begun
         self.mcu.start_job(vision.job)
         vision.timing_ms["vision_total"] = round((self.clock() - self._vision_t0) * 1000, 2)
+        self._timing = vision.timing_ms
         log.info("job_sent", cycle=self.cycle_id, segments=segment_count(vision.job), timing_ms=vision.timing_ms)
-        self.journal.plan(self.cycle_id, {**vision.plan_json, "timing_ms": vision.timing_ms})
         if self.cfg.planner.save_overlay:
             _in_thread(self._write_overlay, vision, self.cycle_id)
         self.planned()  # -> cut_G1
@@ -304,6 +306,7 @@ class Cell:
             self._phase, self._deadline = "retract", now + self.cfg.cell.push_out_timeout_s
             self._apply_outputs()
         elif self._phase == "retract" and self.io.push_rod_retracted and not self.io.push_rod_extended:
+            self.journal.timing(self.cycle_id, self._timing)
             self.journal.complete(self.cycle_id)
             self.cycles_completed += 1
             log.info("cycle_completed", cycle=self.cycle_id, cycle_count=self.cycles_completed)
@@ -430,7 +433,8 @@ class Cell:
             raise
         timing.update(segment=round((t1 - t0) * 1000, 2), plan=round((t2 - t1) * 1000, 2),
                       motion=round((t3 - t2) * 1000, 2))
-        return Vision(bundle, plan, plan_to_json(plan, str(bundle.path), timing, model), job, timing)
+        return Vision(bundle, plan, json.dumps(plan_to_json(plan, str(bundle.path), timing, model)),
+                      job, json.dumps(job_to_json(job)), timing)
 
     def _write_overlay(self, vision: Vision, cycle_id: int) -> None:
         from edge.overlay import draw_plan

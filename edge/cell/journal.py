@@ -35,6 +35,7 @@ CREATE TABLE IF NOT EXISTS cycles (
     plan_json TEXT,
     job_json TEXT,
     cut_started_at REAL,
+    timing_json TEXT,
     fault_code TEXT,
     fault_message TEXT
 );
@@ -112,10 +113,17 @@ class Journal:
     def plan(self, cycle_id: int, plan_result: dict[str, Any]) -> None:
         self.db.execute("UPDATE cycles SET plan_json = ? WHERE id = ?", (json.dumps(plan_result), cycle_id))
 
-    def job(self, cycle_id: int, job_json: dict[str, Any]) -> None:
-        """Written before the job is sent: the cut counts as begun from here."""
-        self.db.execute("UPDATE cycles SET job_json = ?, cut_started_at = ? WHERE id = ?",
-                        (json.dumps(job_json), self.clock(), cycle_id))
+    def job(self, cycle_id: int, job_json: dict[str, Any] | str, plan_json: dict[str, Any] | str | None = None) -> None:
+        """Written before the job is sent (with the plan, in one commit): the cut counts as begun from here."""
+        as_text = (lambda v: v if isinstance(v, str) else json.dumps(v))
+        with self._tx():
+            if plan_json is not None:
+                self.db.execute("UPDATE cycles SET plan_json = ? WHERE id = ?", (as_text(plan_json), cycle_id))
+            self.db.execute("UPDATE cycles SET job_json = ?, cut_started_at = ? WHERE id = ?",
+                            (as_text(job_json), self.clock(), cycle_id))
+
+    def timing(self, cycle_id: int, timing_ms: dict[str, float]) -> None:
+        self.db.execute("UPDATE cycles SET timing_json = ? WHERE id = ?", (json.dumps(timing_ms), cycle_id))
 
     def ack(self, cycle_id: int, curve: str | None, segments_acked: int, segments_executed: int) -> None:
         self.db.execute("INSERT INTO acks VALUES (?, ?, ?, ?, ?)",

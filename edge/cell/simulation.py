@@ -29,6 +29,7 @@ STATE is idle, fixture_check, capture, plan, G1..G5 or push_out.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
 import signal
 import statistics
@@ -198,6 +199,7 @@ class Simulation:
 
     def start(self) -> None:
         from firmware_protocol.sim import SimProcess
+        logging.getLogger("pymodbus").setLevel(logging.CRITICAL)  # a daemon that is down is expected here
         self.plant.start()
         self.mcu = SimProcess(self._mcu_args(), exec_log=self.exec_log).start()
         self.cfg = with_overrides(self.cfg, mcu={"port": self.mcu.path})
@@ -383,8 +385,8 @@ def vision_ms(sim: Simulation) -> list[float]:
     try:
         out = []
         for r in j.cycles():
-            if r["plan_json"]:
-                t = json.loads(r["plan_json"]).get("timing_ms", {})
+            if r["timing_json"]:
+                t = json.loads(r["timing_json"])
                 if "vision_total" in t:
                     out.append(t["vision_total"])
         return out

@@ -1,0 +1,201 @@
+"""End to end: the real daemon process, real Modbus TCP on loopback, the simulated MCU on a pty.
+
+Each scenario runs `edge run` against the simulated plant (edge.cell.simulation) and checks:
+the saw stopped when it had to (the MCU's execution log), the fault code (the journal),
+no cut without a reset, and a complete journal.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from edge.cell.simulation import FaultSpec, Simulation, summarize
+from edge.config import CellConfig, with_overrides
+
+pytest.importorskip("firmware_protocol.link")
+from firmware_protocol.sim import read_exec_log  # noqa: E402
+
+STOP_LATENCY_S = 0.15  # one tick (20 ms) + the plant's step + Modbus + the STOP frame, with margin on 2 busy cores
+ALL_STATES = ["fixture_check", "capture", "plan", "cut_G1", "cut_G2", "cut_G3", "cut_G4", "cut_G5", "push_out"]
+
+
+def fast_config(**simulate) -> CellConfig:
+    return with_overrides(CellConfig(), simulate={"time_scale": 100.0, "mcu_baud": 460800, **simulate},
+                          planner={"save_overlay": True})
+
+
+def run(tmp_path: Path, cycles: int, faults: str = "", **simulate):
+    sim = Simulation(fast_config(**simulate), tmp_path / "sim", FaultSpec.parse(faults), seed=1)
+    obs = sim.run(cycles)
+    assert obs.stuck is None, f"{obs.stuck}; daemon log: {sim.daemon_log.read_text()[-3000:]}"
+    return sim, obs, summarize(sim, cycles)
+
+
+def journal_rows(sim):
+    from edge.cell.journal import Journal
+    j = Journal(sim.cfg.journal_path)
+    rows = [{**r, "events": [s for _, s in j.events(r["id"])], "acks": j.acks(r["id"])} for r in j.cycles()]
+    faults = j.faults()
+    j.close()
+    return rows, faults
+
+
+def check_journal_complete(sim):
+    rows, _ = journal_rows(sim)
+    for r in rows:
+        assert r["events"][0] == "fixture_check"
+        if r["outcome"] == "completed":
+            assert r["events"] == ALL_STATES
+            assert Path(r["bundle_path"]).is_dir() and (Path(r["bundle_path"]) / "color.png").exists()
+            plan = json.loads(r["plan_json"])
+            assert plan["ok"] and set(plan["curves"]) == {"G1", "G2", "G3", "G4", "G5"}
+            job = json.loads(r["job_json"])
+            assert job["job_id"] == r["id"] and [c["curve"] for c in job["curves"]] == ["G1", "G2", "G3", "G4", "G5"]
+            assert [a[1] for a in r["acks"]] == ["G1", "G2", "G3", "G4", "G5"]
+            assert r["acks"][-1][3] == sum(len(c["segments"]) for c in job["curves"])  # executed = sent
+            assert json.loads(r["timing_json"])["vision_total"] > 0
+            assert r["ended_at"] and not r["fault_code"]
+        else:
+            assert r["outcome"] in ("faulted", "interrupted") and r["ended_at"]
+            if r["outcome"] == "faulted":
+                assert r["fault_code"] and r["events"][-1] == "fault"
+    return rows
+
+
+def executed(sim):
+    return read_exec_log(sim.exec_log)
+
+
+def check_no_cut_without_reset(sim, obs, fault_t: float):
+    """After a fault, the MCU executes nothing new until the operator pressed reset."""
+    resets = [t for t in obs.resets if t > fault_t]
+    assert resets, "no reset was pressed after the fault"
+    first_reset = resets[0]
+    moved = [r for r in executed(sim) if fault_t + STOP_LATENCY_S < r["wall_s"] < first_reset]
+    assert moved == [], f"{len(moved)} segments executed between the fault and the reset"
+
+
+def injected_at(obs, fault: str) -> float:
+    return next(t for t, f, _ in obs.injected if f == fault)
+
+
+def cycle_faults(summary):
+    return [(f["cycle"], f["code"]) for f in summary["faults"] if f["cycle"] is not None]
+
+
+def test_clean_cycles(tmp_path):
+    sim, obs, s = run(tmp_path, 3)
+    assert (s["cycles_completed"], s["cycles_faulted"]) == (3, 0)
+    assert cycle_faults(s) == []
+    # the only fault outside a cycle: the MCU boots latched, the operator's first reset unlocks it
+    assert [f["code"] for f in s["faults"]] == ["mcu_fault_reset"]
+    assert s["segments_executed"] == s["segments_sent"] > 0 and s["segments_duplicated"] == 0
+    assert set(s["state_ms"]) == set(ALL_STATES)
+    check_journal_complete(sim)
+    overlays = sorted((sim.out / "state" / "bundles").glob("*_overlay.png"))
+    assert len(overlays) == 3
+
+
+def test_estop_during_G3_stops_the_saw(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "estop@G3")
+    assert cycle_faults(s) == [(1, "estop")]
+    assert (s["cycles_completed"], s["cycles_faulted"]) == (1, 1)
+    t = injected_at(obs, "estop")
+    job1 = [r for r in executed(sim) if r["job_id"] == 1]
+    assert job1 and max(r["wall_s"] for r in job1) < t + STOP_LATENCY_S  # stopped at once
+    assert {r["curve"] for r in job1} <= {"G1", "G2", "G3"}
+    rows = check_journal_complete(sim)
+    assert rows[0]["events"][-2:] == ["cut_G3", "fault"]
+    check_no_cut_without_reset(sim, obs, t)
+
+
+def test_guard_opened_during_push_out(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "guard@push_out")
+    assert cycle_faults(s) == [(1, "guard_open")]
+    rows = check_journal_complete(sim)
+    assert rows[0]["events"][-2:] == ["push_out", "fault"]
+    check_no_cut_without_reset(sim, obs, injected_at(obs, "guard"))
+    assert rows[1]["outcome"] == "completed"
+
+
+def test_modbus_server_killed_and_restarted(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "modbus-restart@capture")
+    assert cycle_faults(s)[0] in ((1, "modbus_lost"), (1, "modbus_heartbeat"))
+    rows = check_journal_complete(sim)
+    assert rows[0]["job_json"] is None  # never got as far as a job
+    assert not [r for r in executed(sim) if r["job_id"] == 1]
+    check_no_cut_without_reset(sim, obs, injected_at(obs, "modbus-restart"))
+    assert rows[1]["outcome"] == "completed"
+
+
+def test_mcu_reset_during_G2(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "mcu-reset@G2")
+    code = cycle_faults(s)[0]
+    assert code[0] == 1 and code[1] in ("mcu_reset", "mcu_fault_reset")
+    rows = check_journal_complete(sim)
+    assert rows[0]["events"][-2:] == ["cut_G2", "fault"]
+    job1 = [r for r in executed(sim) if r["job_id"] == 1]
+    assert {r["curve"] for r in job1} <= {"G1", "G2"}
+    fault_t = next(f["t"] for f in journal_rows(sim)[1] if f["cycle_id"] == 1)
+    check_no_cut_without_reset(sim, obs, fault_t)
+    assert rows[1]["outcome"] == "completed"
+
+
+def test_one_percent_serial_corruption(tmp_path):
+    # 1 % of bytes is about a third of the frames: slow (retransmits), so one cycle
+    sim, obs, s = run(tmp_path, 1, "serial-corrupt=0.01")
+    assert (s["cycles_completed"], s["cycles_faulted"]) == (1, 0)
+    assert s["segments_executed"] == s["segments_sent"] and s["segments_duplicated"] == 0
+    for job_id in (1,):  # every segment exactly once, in order
+        segs = [(r["curve"], r["segment"]) for r in executed(sim) if r["job_id"] == job_id]
+        assert segs == sorted(segs) and len(set(segs)) == len(segs)
+    check_journal_complete(sim)
+
+
+def test_camera_failure(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "camera-fail@1")
+    assert cycle_faults(s) == [(1, "camera_failed")]
+    rows = check_journal_complete(sim)
+    assert rows[0]["events"][-2:] == ["capture", "fault"] and rows[0]["job_json"] is None
+    assert not [r for r in executed(sim) if r["job_id"] == 1]
+    assert rows[1]["outcome"] == "completed"
+
+
+def test_implausible_carcass_is_never_cut(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "implausible@1")
+    (cycle, code), = cycle_faults(s)
+    assert cycle == 1 and code in ("region_missing", "region_too_small")
+    rows = check_journal_complete(sim)
+    assert rows[0]["events"][-2:] == ["plan", "fault"] and rows[0]["job_json"] is None
+    assert json.loads(rows[0]["plan_json"])["ok"] is False  # the refused plan is journalled
+    assert not [r for r in executed(sim) if r["job_id"] == 1]
+    assert rows[1]["outcome"] == "completed"
+
+
+def test_start_pressed_while_in_fault_does_nothing(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "guard@capture,start-in-fault")
+    assert cycle_faults(s) == [(1, "guard_open")]
+    assert obs.starts_in_fault
+    rows = check_journal_complete(sim)
+    assert len(rows) == 2  # the start pressed in fault opened no cycle
+    for t in obs.starts_in_fault:
+        later_resets = [r for r in obs.resets if r > t]
+        assert not [r for r in rows if t < r["started_at"] < later_resets[0]]
+    check_no_cut_without_reset(sim, obs, injected_at(obs, "guard"))
+
+
+def test_kill_9_during_a_cut_then_restart_starts_in_fault(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "kill@G2")
+    assert (1, "unfinished_cycle") in cycle_faults(s)
+    rows = check_journal_complete(sim)
+    assert rows[0]["outcome"] == "interrupted" and rows[0]["cut_started_at"]
+    kill_t = obs.kills[0]
+    # the host fell silent: the MCU's own watchdog (1 s) stops it; nothing of job 1 after that
+    assert not [r for r in executed(sim) if r["job_id"] == 1 and r["wall_s"] > kill_t + 1.0 + STOP_LATENCY_S]
+    restarted_t = next(f["t"] for f in journal_rows(sim)[1] if f["code"] == "unfinished_cycle")
+    assert restarted_t > kill_t
+    check_no_cut_without_reset(sim, obs, restarted_t)  # the new daemon STOPs the MCU as it starts
+    assert rows[1]["outcome"] == "completed"
