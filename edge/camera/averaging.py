@@ -7,25 +7,29 @@ concave inside of the carcass) do not bias the result. A pixel with fewer
 than ``min_valid`` samples kept stays invalid (0): holes stay holes.
 
 Why it is written this way: a plain ``np.nanmedian`` over a (10, 2160, 3840)
-stack takes seconds. Here the N samples of a tile of pixels are sorted by a
-sorting network of elementwise ``np.minimum``/``np.maximum`` in uint16
-(invalid 0 sorts first), the median of the k valid samples is picked with a
-few ``np.where`` (k >= c is just "sorted[N - c] > 0"), and the kept samples
-are summed with ``where=`` masks. Tiles are sized to stay in the L2 cache
-and are shared between threads (numpy releases the GIL in its loops).
+stack takes seconds (``average_depth_reference`` below, the definition the
+fast version is tested against). Here the N samples of a tile of pixels are
+sorted by a sorting network of elementwise ``np.minimum``/``np.maximum`` in
+uint16 (invalid 0 sorts first), the median of the k valid samples is picked
+by uint16 arithmetic (k >= c is just "sorted[N - c] > 0"), and the samples
+within the bounds are counted and summed as offsets in uint16. Every step is
+a whole-tile numpy call, with tiles sized to stay in the L2 cache; the cost
+does not depend on the data. One thread by default: numpy's per-call GIL
+hand-offs ate the gain of a second thread on the 2-core cell PC, and the
+interlock loop shares the process (``workers=2`` is measured in
+bench/capture.py).
 """
 
 from __future__ import annotations
 
-import os
+import math
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 
 import numpy as np
 
-TILE_PX = 32768  # pixels per tile: ~1.2 MB of working set for N = 10
-MAX_WORKERS = 2  # the cell PC's budget for this step
+TILE_PX = 32768  # pixels per tile: ~2 MB of working set for N = 10, one core's L2
 
 
 @lru_cache(maxsize=None)
@@ -93,20 +97,23 @@ def _selection_steps(n: int, m: int, which: str) -> tuple[int, list[tuple[int, i
 class _Tile:
     """Scratch buffers for one worker, reused across its tiles."""
 
-    def __init__(self, n: int, size: int, wide_sum: bool):
-        u16 = lambda: np.empty(size, np.uint16)  # noqa: E731
-        f32 = lambda: np.empty(size, np.float32)  # noqa: E731
-        self.s = [u16() for _ in range(n)]
-        self.tmp, self.lo, self.hi, self.d = u16(), u16(), u16(), u16()
-        self.lo_b, self.span = u16(), u16()
+    def __init__(self, n: int, size: int, outlier_mm: float):
+        self.rows = np.empty((n + 1, size), np.uint16)  # n sorted samples + the comparators' spare
+        self.keep = np.empty((n + 1, size), bool)
+        self.lo, self.hi, self.d = (np.empty(size, np.uint16) for _ in range(3))
+        self.lo_b, self.span, self.q = (np.empty(size, np.uint16) for _ in range(3))
         self.mask = np.empty(size, bool)
         self.count = np.empty(size, np.uint8)
-        self.total = np.empty(size, np.uint32 if wide_sum else np.uint16)
-        self.f, self.g, self.h = f32(), f32(), f32()
-        # min/max against a scalar take numpy's slow broadcast path
+        # kept offsets from lo_b are < span <= 2*floor(t) + 2: uint16 sums
+        # suffice unless N of them could overflow
+        wide = n * (2 * math.floor(outlier_mm) + 2) > 65535
+        self.total = np.empty(size, np.uint32 if wide else np.uint16)
+        self.f, self.g = np.empty(size, np.float32), np.empty(size, np.float32)
+        # min/max against a scalar take numpy's slow broadcast path: constant rows
+        k0 = math.floor(outlier_mm)
+        self.k0_plus_1 = np.full(size, k0 + 1, np.uint16)
+        self.top_minus_k0 = np.full(size, 65535 - k0, np.uint16)
         self.one_f = np.ones(size, np.float32)
-        self.zero_f = np.zeros(size, np.float32)
-        self.max_f = np.full(size, 65535.0, np.float32)
 
 
 def _pick(s: list[np.ndarray], start: int, steps, out: np.ndarray, d: np.ndarray, mask: np.ndarray) -> None:
@@ -119,10 +126,43 @@ def _pick(s: list[np.ndarray], start: int, steps, out: np.ndarray, d: np.ndarray
         np.add(out, d, out=out)
 
 
+def _bounds(lo, hi, outlier_mm: float, buf: _Tile, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Admissible samples x, |x - (lo + hi)/2| <= t, as lo_b <= x < lo_b + span, in uint16.
+
+    With d = hi - lo (>= 0: sorted), base = lo + d//2 and r = d % 2 the centre
+    is base + r/2. For frac(t) < 1/2: lo_b = base + r - K, hi_b = base + K;
+    otherwise lo_b = base - K, hi_b = base + K + r (K = floor t). Saturated so
+    that 1 <= lo_b (an invalid 0 is never admissible) and hi_b <= 65535.
+    """
+    k0 = math.floor(outlier_mm)
+    low_frac = outlier_mm - k0 < 0.5
+    d, q = buf.d[:size], buf.q[:size]
+    lo_b, span = buf.lo_b[:size], buf.span[:size]
+    np.subtract(hi, lo, out=d)
+    np.right_shift(d, 1, out=q)
+    np.bitwise_and(d, 1, out=d)  # d is now r
+    np.add(q, lo, out=q)  # q = base
+    hi_b = span  # computed in place, then turned into the span
+    if low_frac:
+        np.minimum(q, buf.top_minus_k0[:size], out=hi_b)
+        np.add(q, d, out=q)
+    else:
+        np.add(q, d, out=hi_b)
+        np.minimum(hi_b, buf.top_minus_k0[:size], out=hi_b)
+    np.add(hi_b, k0, out=hi_b)
+    np.maximum(q, buf.k0_plus_1[:size], out=lo_b)
+    np.subtract(lo_b, k0, out=lo_b)
+    # span = hi_b - lo_b + 1, but 0 where lo_b = hi_b + 1 (t < 1/2, no integer close enough)
+    np.subtract(hi_b, lo_b, out=span)
+    np.add(span, 1, out=span)
+    return lo_b, span
+
+
 def _average_tile(src: np.ndarray, out: np.ndarray, buf: _Tile, m: int, outlier_mm: float) -> None:
     n, size = src.shape
-    s = [b[:size] for b in buf.s]
-    tmp = buf.tmp[:size]
+    rows = buf.rows[:, :size]
+    s = list(rows[:n])
+    tmp = rows[n]
     net = sorting_network(n)
     if not net:
         np.copyto(s[0], src[0])
@@ -142,45 +182,26 @@ def _average_tile(src: np.ndarray, out: np.ndarray, buf: _Tile, m: int, outlier_
     hi_start, hi_steps = _selection_steps(n, m, "hi")
     _pick(s, lo_start, lo_steps, lo, d, mask)
     _pick(s, hi_start, hi_steps, hi, d, mask)
+    lo_b, span = _bounds(lo, hi, outlier_mm, buf, size)
 
-    # keep x when |x - (lo + hi)/2| <= outlier_mm: integer bounds lo_b and
-    # span (how many values are admissible), so that the per-sample test is
-    # one uint16 subtraction and compare: (x - lo_b) mod 2^16 < span.
-    f, g, hf = buf.f[:size], buf.g[:size], buf.h[:size]
-    one_f, zero_f, max_f = buf.one_f[:size], buf.zero_f[:size], buf.max_f[:size]
-    np.copyto(f, lo)
-    np.add(f, hi, out=f)
-    np.multiply(f, np.float32(0.5), out=f)  # centre
-    np.subtract(f, np.float32(outlier_mm), out=g)
-    np.ceil(g, out=g)
-    np.maximum(g, one_f, out=g)  # >= 1: an invalid 0 is never admissible
-    np.add(f, np.float32(outlier_mm), out=hf)
-    np.floor(hf, out=hf)
-    np.minimum(hf, max_f, out=hf)
-    np.subtract(hf, g, out=hf)
-    np.add(hf, one_f, out=hf)
-    np.maximum(hf, zero_f, out=hf)  # empty when no integer is close enough
-    lo_b, span = buf.lo_b[:size], buf.span[:size]
-    np.copyto(lo_b, g, casting="unsafe")
-    np.copyto(span, hf, casting="unsafe")
-
+    # every row at once (their order no longer matters); the spare row is
+    # zeroed, and 0 is never admissible: (0 - lo_b) mod 2^16 >= span
+    tmp.fill(0)
+    keep = buf.keep[:, :size]
+    np.subtract(rows, lo_b, out=rows)
+    np.less(rows, span, out=keep)
     count, total = buf.count[:size], buf.total[:size]
-    count.fill(0)
-    total.fill(0)
-    cview = mask.view(np.uint8)
-    for j in range(n):
-        np.subtract(s[j], lo_b, out=d)
-        np.less(d, span, out=mask)
-        np.add(count, cview, out=count)
-        np.multiply(d, mask, out=d)
-        np.add(total, d, out=total)
+    np.add.reduce(keep.view(np.uint8), axis=0, out=count)
+    np.multiply(rows, keep, out=rows)
+    np.add.reduce(rows, axis=0, out=total)
 
     # mean = lo_b + total / count, rounded like np.rint of the plain mean
+    f, g = buf.f[:size], buf.g[:size]
     np.copyto(f, total)
-    np.copyto(hf, count)
-    np.maximum(hf, one_f, out=hf)
-    np.divide(f, hf, out=f)
-    np.add(f, g, out=f)
+    np.copyto(g, count)
+    np.maximum(g, buf.one_f[:size], out=g)
+    np.divide(f, g, out=f)
+    np.add(f, lo_b, out=f)
     np.rint(f, out=f)
     np.copyto(out, f, casting="unsafe")
     np.greater_equal(count, m, out=mask)
@@ -188,12 +209,12 @@ def _average_tile(src: np.ndarray, out: np.ndarray, buf: _Tile, m: int, outlier_
 
 
 def average_depth(frames: np.ndarray, min_valid: int = 5, outlier_mm: float = 25.0,
-                  *, workers: int | None = None) -> np.ndarray:
+                  *, workers: int = 1) -> np.ndarray:
     """frames (N, H, W) uint16 (0 = invalid) -> (H, W) uint16.
 
     A pixel is valid when at least min(min_valid, N) samples lie within
     ``outlier_mm`` of the median of its valid samples; its value is their
-    mean, rounded to the millimetre. ``workers``: threads (default: up to 2).
+    mean, rounded to the millimetre (half to even). ``workers``: threads.
     """
     stack = _check(frames, min_valid, outlier_mm)
     n, h, w = stack.shape
@@ -201,17 +222,14 @@ def average_depth(frames: np.ndarray, min_valid: int = 5, outlier_mm: float = 25
     flat = stack.reshape(n, h * w)
     out = np.empty(h * w, np.uint16)
     tiles = [(a, min(a + TILE_PX, h * w)) for a in range(0, h * w, TILE_PX)]
-    if workers is None:
-        workers = min(MAX_WORKERS, os.cpu_count() or 1)
     workers = max(1, min(int(workers), len(tiles)))
-    # the kept offsets from lo_b are < span <= 2*outlier_mm + 1: uint16 sums
-    # suffice unless N times that could overflow
-    wide_sum = n * (2 * float(outlier_mm) + 1) > 65535
+    # beyond this every valid sample is admissible anyway; keeps the bounds in uint16
+    t = min(float(outlier_mm), 65534.0)
 
     def run(part: list[tuple[int, int]]) -> None:
-        buf = _Tile(n, TILE_PX if len(tiles) > 1 else h * w, wide_sum)
+        buf = _Tile(n, TILE_PX if len(tiles) > 1 else h * w, t)
         for a, b in part:
-            _average_tile(flat[:, a:b], out[a:b], buf, m, float(outlier_mm))
+            _average_tile(flat[:, a:b], out[a:b], buf, m, t)
 
     if workers == 1:
         run(tiles)
