@@ -176,6 +176,12 @@ class Cell:
         self.interlocks.safe_off()
         self.mcu.close()
         self.interlocks.close()
+        close_camera = getattr(self.camera, "close", None)
+        if close_camera:
+            try:
+                close_camera()
+            except Exception:  # noqa: BLE001 - at exit
+                pass
         if self.status_server:
             self.status_server.stop()
         if self.journal:
