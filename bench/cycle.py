@@ -1,0 +1,107 @@
+"""One cycle's time by state in the simulated cell; vision (capture to job sent) against the paper's 4.2 s.
+
+    .venv/bin/python bench/cycle.py [--cycles 3] [--time-scale 20] [--segmenter truth|model]
+
+Runs `edge simulate`'s machinery: the real daemon process, the plant's Modbus
+TCP server on loopback, the simulated MCU on a pty (115200 baud), the sim
+camera serving the 1280x720 spec samples. State times are wall-clock medians
+over the completed cycles; the cut states run on the simulated MCU's scaled
+time (``--time-scale``), the vision states in real time.
+
+Vision = from entering ``capture`` to the job handed to the link: writing the
+bundle (the camera's part beyond its depth frames, which this camera does not
+wait for), masks, plan, motion job, journal commit and the link's session
+handshake. Baselines in the same run: the same steps called directly in this
+process (no daemon, no journal, no link), and the source paper's 4.2 s.
+Target: <= 500 ms at 1280x720 on 2 cores, beyond the 10 depth frames
+themselves (333 ms at 30 fps, 667 ms in the 1 MP depth mode at 15 fps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from edge.bundle import read_bundle, write_bundle
+from edge.cell.journal import Journal
+from edge.cell.motion import plan_motion
+from edge.cell.simulation import FaultSpec, Simulation, default_sources, summarize
+from edge.config import CellConfig, with_overrides
+from edge.planner import plan_bundle
+
+PAPER_VISION_MS = 4200.0
+TARGET_VISION_MS = 500.0
+
+
+def direct_ms(sources: list[str], runs: int) -> dict[str, float]:
+    """The vision steps called in-process: the floor the daemon's overhead is measured against."""
+    out: dict[str, list[float]] = {"write bundle": [], "plan": [], "motion": []}
+    motion = CellConfig().motion
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(runs):
+            b = read_bundle(sources[i % len(sources)])
+            t0 = time.perf_counter()
+            write_bundle(b, Path(tmp) / f"b{i}")
+            t1 = time.perf_counter()
+            plan = plan_bundle(b, {k: b.truth[k] for k in ("body", "ribs", "spine")})
+            t2 = time.perf_counter()
+            plan_motion(plan.curves_mm, motion, i + 1)
+            t3 = time.perf_counter()
+            for (k, v), dt in zip(out.items(), (t1 - t0, t2 - t1, t3 - t2)):
+                v.append(dt * 1000)
+    return {k: statistics.median(v) for k, v in out.items()}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cycles", type=int, default=3)
+    ap.add_argument("--time-scale", type=float, default=20.0)
+    ap.add_argument("--segmenter", choices=("truth", "model"), default="truth")
+    args = ap.parse_args()
+    sources = default_sources()
+    if not sources:
+        raise SystemExit("bench/cycle.py: the spec samples (../shared/samples) are needed")
+    cfg = with_overrides(CellConfig(), simulate={"time_scale": args.time_scale}, planner={"save_overlay": False})
+    with tempfile.TemporaryDirectory() as tmp:
+        sim = Simulation(cfg, Path(tmp) / "sim", FaultSpec(), segmenter=args.segmenter)
+        obs = sim.run(args.cycles)
+        summary = summarize(sim, args.cycles)
+        j = Journal(sim.cfg.journal_path)
+        timings = [json.loads(r["timing_json"]) for r in j.cycles() if r["timing_json"]]
+        j.close()
+    if obs.stuck or not timings:
+        raise SystemExit(f"bench/cycle.py: the simulated cell did not complete a cycle: {obs.stuck}")
+    med = {k: statistics.median(t[k] for t in timings) for k in timings[0]}
+    direct = direct_ms(sources, max(5, args.cycles))
+
+    print(f"simulated cell, {summary['cycles_completed']}/{args.cycles} cycles, time scale {args.time_scale}, "
+          f"segmenter {args.segmenter}, 1280x720")
+    print(f"\n{'state':<16}{'median ms':>12}")
+    for state, ms in summary["state_ms"].items():
+        print(f"{state:<16}{ms:>12.1f}")
+    cut_ms = sum(v for k, v in summary["state_ms"].items() if k.startswith("cut_"))
+    print(f"{'(cut, total)':<16}{cut_ms:>12.1f}   = {cut_ms * args.time_scale / 1000:.0f} s of machine time")
+
+    capture_ms = summary["state_ms"].get("capture", float("nan"))
+    vision = med["vision_total"]
+    print(f"\n{'vision step':<34}{'daemon':>10}{'direct':>10}")
+    print(f"{'capture (write the bundle)':<34}{capture_ms:>10.1f}{direct['write bundle']:>10.1f}")
+    print(f"{'masks (' + args.segmenter + ')':<34}{med.get('segment', 0.0):>10.1f}{'':>10}")
+    print(f"{'plan (planner + lift)':<34}{med.get('plan', 0.0):>10.1f}{direct['plan']:>10.1f}")
+    print(f"{'motion job':<34}{med.get('motion', 0.0):>10.1f}{direct['motion']:>10.1f}")
+    rest = vision - capture_ms - sum(med.get(k, 0.0) for k in ("segment", "plan", "motion"))
+    print(f"{'journal + link handshake + ticks':<34}{rest:>10.1f}{'':>10}")
+    print(f"{'vision, capture to job sent':<34}{vision:>10.1f}"
+          f"{direct['write bundle'] + direct['plan'] + direct['motion']:>10.1f}")
+    print(f"\npaper: {PAPER_VISION_MS:.0f} ms; here {vision:.0f} ms = {PAPER_VISION_MS / vision:.1f}x faster; "
+          f"target <= {TARGET_VISION_MS:.0f} ms: {'met' if vision <= TARGET_VISION_MS else 'NOT met'}"
+          " (beyond the depth frames: +333 ms at 30 fps, +667 ms at 15 fps)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
