@@ -99,7 +99,7 @@ class McuLink:
                  heartbeat_s: float = 0.2, ack_timeout_s: float = 0.1, open_timeout_s: float = 3.0,
                  silence_timeout_s: float = 1.0, reconnect_s: float = 0.5,
                  stop_repeat_s: float = 0.1, nak_margin_s: float = 0.002, max_in_flight: int = 8,
-                 hello_retry_s: float = 0.08, rto_min_s: float = 0.02,
+                 hello_retry_s: float = 0.08, rto_min_s: float = 0.04,
                  serial_factory: Callable[..., serial.SerialBase] = serial.serial_for_url):
         self.url, self.baudrate, self.axes = url, baudrate, axes
         self.heartbeat_s, self.ack_timeout_s = heartbeat_s, ack_timeout_s
