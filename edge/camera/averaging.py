@@ -14,10 +14,10 @@ uint16 (invalid 0 sorts first), the median of the k valid samples is picked
 by uint16 arithmetic (k >= c is just "sorted[N - c] > 0"), and the samples
 within the bounds are counted and summed as offsets in uint16. Every step is
 a whole-tile numpy call, with tiles sized to stay in the L2 cache; the cost
-does not depend on the data. One thread by default: numpy's per-call GIL
-hand-offs ate the gain of a second thread on the 2-core cell PC, and the
-interlock loop shares the process (``workers=2`` is measured in
-bench/capture.py).
+does not depend on the data. One thread by default: on the 2-core machine
+this was measured on, numpy's per-call GIL hand-offs ate the gain of a second
+thread, and the cell's interlock loop shares the process (``workers=2`` is
+measured in bench/capture.py).
 """
 
 from __future__ import annotations

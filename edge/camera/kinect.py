@@ -66,6 +66,15 @@ def _mode(color_resolution: str, depth_mode: str, fps: int | None) -> tuple[str,
 
 
 class KinectCamera:
+    """Options: color_resolution (720p 1080p 1440p 1536p 2160p; 3072p is larger
+    than a bundle), depth_mode (NFOV_2X2BINNED NFOV_UNBINNED WFOV_2X2BINNED
+    WFOV_UNBINNED), fps (default: the fastest the two modes allow), n_frames,
+    min_valid, outlier_mm (averaging), frame_timeout_ms (per frame),
+    discard_frames (stale queued captures dropped first), keep_raw_frames
+    (depth_NN.png in the bundle), handeye_path (handeye.json giving
+    T_base_camera; none = identity, marked in meta), device_id,
+    min_depth_fraction (below it: depth_all_invalid)."""
+
     def __init__(self, *, color_resolution: str = "2160p", depth_mode: str = "WFOV_UNBINNED",
                  fps: int | None = None, n_frames: int = 10, min_valid: int = 5, outlier_mm: float = 25.0,
                  frame_timeout_ms: int = 1000, discard_frames: int = 2, keep_raw_frames: bool = False,

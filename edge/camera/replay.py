@@ -31,6 +31,11 @@ def bundle_folders(folder: Path) -> list[Path]:
 
 
 class ReplayCamera:
+    """Options: folder (of bundle folders), loop (start again after the last),
+    reaverage (recompute depth.png from depth_NN.png with min_valid and
+    outlier_mm), keep_raw_frames, with_truth (copy truth/ along),
+    min_depth_fraction."""
+
     def __init__(self, *, folder: str | Path, loop: bool = False, reaverage: bool = False,
                  min_valid: int = 5, outlier_mm: float = 25.0, keep_raw_frames: bool = True,
                  with_truth: bool = True, min_depth_fraction: float | None = None):

@@ -79,6 +79,12 @@ def _default_scene_fn() -> SceneFn:
 
 
 class SyntheticCamera:
+    """Options: seed (of the first capture), size [w, h], n_frames, min_valid,
+    outlier_mm, keep_raw_frames, failures (see above), timeout_delay_ms (how
+    long an injected timeout blocks), frame_period_ms (sleep so that a capture
+    takes at least n_frames of these, like the device), min_depth_fraction,
+    scene_fn (a generator of generate_scene's signature; tests)."""
+
     def __init__(self, *, seed: int = 0, size: tuple[int, int] | list[int] = (1280, 720), n_frames: int = 10,
                  min_valid: int = 5, outlier_mm: float = 25.0, keep_raw_frames: bool = False,
                  failures: str | Mapping | None = None, timeout_delay_ms: float = 0.0,
