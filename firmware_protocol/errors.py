@@ -7,7 +7,8 @@ bench tools can use it alone. The cell wraps it into its own fault type.
 Codes raised by this package:
 
 - ``job_rejected``      host-side check of a MotionJob failed (message says why)
-- ``mcu_busy``          a job is still streaming/executing, or the link holds a fault
+- ``mcu_busy``          a job is still streaming/executing (start_job), or the MCU is
+                        running (clear_fault: stop() first)
 - ``mcu_fault_<code>``  the MCU latched a fault: ``limit``, ``stall``, ``watchdog``,
                         ``checksum_storm``, ``buffer_overflow``, ``reset``,
                         ``protocol``, ``bad_segment``, ``session``
@@ -18,6 +19,7 @@ Codes raised by this package:
 - ``version_mismatch``  the MCU speaks another protocol version
 - ``axis_mismatch``     the MCU's lead / counts per revolution differ from ours
 - ``not_open``          the link is not open
+- ``clear_failed``      CLEAR did not bring the MCU to idle in time (axes still moving?)
 """
 
 from __future__ import annotations
