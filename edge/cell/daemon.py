@@ -224,9 +224,9 @@ class Cell:
             if self.state != "fault":
                 raise
             self._note_in_fault(exc.code, exc.message)
-            return
+            return self._tick_fault(io_ok=False)  # keep the MCU link pumped; no reset without the I/O
         if self.state == "fault":
-            return self._tick_fault()
+            return self._tick_fault(io_ok=True)
         top = top_state(self.state)
         if not self.io.estop_ok:
             raise EdgeError("estop", FAULTS["estop"][1])
@@ -323,13 +323,15 @@ class Cell:
             raise EdgeError("push_rod_timeout", f"the push rod did not reach its {limit} limit in "
                             f"{self.cfg.cell.push_out_timeout_s} s")
 
-    def _tick_fault(self) -> None:
+    def _tick_fault(self, io_ok: bool) -> None:
         if self.mcu.is_open:
             try:
                 self.mcu.poll(0.0)
             except EdgeError as exc:
                 self._note_in_fault(exc.code, exc.message)
                 self.mcu.close()  # reopened by the operator's reset
+        if not io_ok:
+            return
         if self.io.start_pressed:
             log.warning("start_ignored", reason="in fault: press reset first", fault=self.last_fault)
         if self.io.reset_pressed:

@@ -47,7 +47,7 @@ class PlantState:
     reset_until: float = 0.0
     heartbeat: int = 0
     heartbeat_frozen: bool = False
-    rod_extend_seen: int = 0  # how many times the valve was switched on
+    rod_stuck: bool = False  # the push rod jams where it is
 
 
 class PlantIo:
@@ -140,7 +140,8 @@ class PlantIo:
             dt = 1.0 / PLANT_HZ
             extend = self.outputs["push_rod_extend"]
             rate = dt / self.travel_s if self.travel_s > 0 else 1.0
-            p.rod_pos = min(1.0, p.rod_pos + rate) if extend else max(0.0, p.rod_pos - rate)
+            if not p.rod_stuck:
+                p.rod_pos = min(1.0, p.rod_pos + rate) if extend else max(0.0, p.rod_pos - rate)
             if p.clamp_wanted and not p.fixture_clamped and now >= self._clamp_at:
                 p.fixture_clamped = True
             if not p.clamp_wanted:

@@ -15,6 +15,7 @@ Fault spec (``--faults``, comma separated; each fires once):
 ``guard@STATE``        guard opened when the cell enters STATE
 ``modbus-restart@STATE`` the I/O server killed at STATE, back after 1 s
 ``kill@STATE``         ``kill -9`` of the daemon at STATE, then restarted
+``rod-stuck@STATE``    the push rod jams at STATE (freed by the operator)
 ``mcu-reset@Gk``       the MCU reboots in the middle of curve Gk
 ``camera-fail@N``      the N-th capture fails
 ``implausible@N``      the N-th capture shows a carcass without ribs
@@ -51,7 +52,7 @@ from .machine import CURVES, STATES
 from .plant_sim import PlantIo
 
 STATE_BY_CODE = {code: name for name, _, code in STATES}
-AT_STATE = ("estop", "guard", "modbus-restart", "kill")
+AT_STATE = ("estop", "guard", "modbus-restart", "kill", "rod-stuck")
 PLAIN_STATES = ("idle", "fixture_check", "capture", "plan", "push_out", *CURVES)
 MODBUS_DOWN_S = 1.0
 
@@ -128,10 +129,12 @@ def default_sources() -> list[str]:
 
 class Simulation:
     def __init__(self, base: CellConfig, out_dir: str | Path, faults: FaultSpec | None = None, *,
-                 sources: list[str] | None = None, seed: int = 0, segmenter: str = "truth"):
+                 sources: list[str] | None = None, seed: int = 0, segmenter: str = "truth",
+                 daemon_env: dict[str, str] | None = None):
         self.out = Path(out_dir).resolve()
         self.out.mkdir(parents=True, exist_ok=True)
         self.faults = faults or FaultSpec()
+        self.daemon_env = daemon_env or {}
         self.seed = seed
         self.sources = sources or default_sources()
         if not self.sources:
@@ -193,6 +196,7 @@ class Simulation:
         log = open(self.daemon_log, "ab")
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         env.pop("NOTIFY_SOCKET", None)
+        env.update(self.daemon_env)
         self.daemon = subprocess.Popen([sys.executable, "-m", "edge", "run", "--config", str(self.config_path)],
                                        stdout=log, stderr=log, env=env)
         log.close()
@@ -271,6 +275,8 @@ class Simulation:
             elif fault == "modbus-restart":
                 self.plant.kill_server()
                 threading.Timer(MODBUS_DOWN_S, self.plant.restart_server).start()
+            elif fault == "rod-stuck":
+                self.plant.set(rod_stuck=True)
             elif fault == "kill":
                 self.obs.kills.append(time.time())
                 self.daemon.send_signal(signal.SIGKILL)
@@ -286,7 +292,7 @@ class Simulation:
             self.obs.starts_in_fault.append(time.time())
             time.sleep(max(0.5, delay))
             self._wait(lambda s: s is not None, 1.0, "state")
-        self.plant.set(estop_ok=True, guard_closed=True)
+        self.plant.set(estop_ok=True, guard_closed=True, rod_stuck=False)
         time.sleep(max(MODBUS_DOWN_S + 0.3, delay) if self.obs.injected and
                    self.obs.injected[-1][1] == "modbus-restart" else delay)
         end = time.monotonic() + 15

@@ -199,3 +199,52 @@ def test_kill_9_during_a_cut_then_restart_starts_in_fault(tmp_path):
     assert restarted_t > kill_t
     check_no_cut_without_reset(sim, obs, restarted_t)  # the new daemon STOPs the MCU as it starts
     assert rows[1]["outcome"] == "completed"
+
+
+def test_push_rod_that_never_arrives_is_a_fault(tmp_path):
+    cfg = with_overrides(fast_config(), cell={"push_out_timeout_s": 0.5})
+    sim = Simulation(cfg, tmp_path / "sim", FaultSpec.parse("rod-stuck@push_out"), seed=1)
+    obs = sim.run(2)
+    assert obs.stuck is None, obs.stuck
+    s = summarize(sim, 2)
+    assert cycle_faults(s) == [(1, "push_rod_timeout")]
+    rows = check_journal_complete(sim)
+    assert rows[0]["events"][-2:] == ["push_out", "fault"] and rows[1]["outcome"] == "completed"
+
+
+def test_systemd_notify_ready_status_and_watchdog(tmp_path):
+    import socket
+    import threading
+    path = str(tmp_path / "notify.sock")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(path)
+    sock.settimeout(0.2)
+    got: list[tuple[float, str]] = []
+    done = threading.Event()
+
+    def listen():
+        import time
+        while not done.is_set():
+            try:
+                got.append((time.time(), sock.recv(4096).decode()))
+            except socket.timeout:
+                continue
+
+    t = threading.Thread(target=listen, daemon=True)
+    t.start()
+    sim = Simulation(fast_config(), tmp_path / "sim", FaultSpec(), seed=1,
+                     daemon_env={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "400000"})
+    obs = sim.run(1)
+    done.set()
+    t.join(1)
+    sock.close()
+    assert obs.stuck is None
+    msgs = [m for _, m in got]
+    ready = next(i for i, m in enumerate(msgs) if "READY=1" in m)
+    assert "STATUS=fault" in msgs[ready]  # the MCU boots latched: ready, and honest about it
+    statuses = [line[7:] for m in msgs for line in m.splitlines() if line.startswith("STATUS=")]
+    for state in ("idle", "capture", "cut_G1", "cut_G5", "push_out"):
+        assert any(st.startswith(state) for st in statuses), state
+    pings = [t for t, m in got if m == "WATCHDOG=1"]
+    assert len(pings) >= 5 and max(b - a for a, b in zip(pings, pings[1:])) < 0.4  # every WATCHDOG_USEC/2
+    assert "STOPPING=1" in msgs[-1]

@@ -54,5 +54,6 @@ def test_nothing_is_writable_from_the_network(server):
 def test_fault_numbers_are_stable_and_never_zero():
     assert fault_number(None) == 0
     assert len({n for n, _ in FAULTS.values()}) == len(FAULTS)  # one number per listed code
-    assert fault_number("mcu_fault_stall") == 60 and fault_number("camera_device_missing") == 20
+    assert fault_number("mcu_fault_stall") == 60 and fault_number("camera_lost") == 20
+    assert fault_number("depth_all_invalid") == 20 and fault_number("depth_invalid") == 46
     assert fault_number("something_new") == 99
