@@ -99,6 +99,7 @@ class KinectCamera:
         self._handeye_source = "none"
         self.serial: str | None = None
         self.temperature_c: float | None = None
+        self._lost = False
 
     # ------------------------------------------------------------ lifecycle
 
@@ -142,6 +143,7 @@ class KinectCamera:
             self._stop(device)
             raise CameraError("camera_open_failed", f"cannot read the Kinect's serial or calibration: {exc!r}") from None
         self._device = device
+        self._lost = False
         log.info("camera_opened", kind="kinect", serial=self.serial, color=self.color_resolution,
                  depth_mode=self.depth_mode, fps=self.fps, handeye=self._handeye_source)
 
@@ -161,6 +163,7 @@ class KinectCamera:
             log.warning("camera_stop_failed", error=repr(exc))
 
     def close(self) -> None:
+        self._lost = False
         device, self._device = self._device, None
         if device is not None:
             self._stop(device)
@@ -183,6 +186,10 @@ class KinectCamera:
             raise CameraError("capture_timeout", f"frame {index}: nothing from the Kinect within "
                                                  f"{self.frame_timeout_ms} ms") from None
         except k4a.K4AException as exc:
+            # the handle is dead: drop it, so that open() (an operator reset) starts afresh
+            device, self._device = self._device, None
+            self._lost = True
+            self._stop(device)
             raise CameraError("camera_lost", f"frame {index}: the Kinect stopped answering "
                                              f"(unplugged or powered off?): {exc!r}") from None
 
@@ -197,6 +204,8 @@ class KinectCamera:
 
     def capture(self, bundle_dir: Path) -> FrameBundle:
         if self._device is None or self._camera is None:
+            if self._lost:
+                raise CameraError("camera_lost", "the Kinect was lost; open() again once it is back")
             raise CameraError("camera_not_open", "capture() on a Kinect camera that is not open")
         t0 = time.perf_counter()
         started = utc_now()

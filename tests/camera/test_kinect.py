@@ -14,6 +14,7 @@ from edge.bundle import read_bundle
 from edge.camera.base import CameraError
 from edge.camera.factory import open_camera
 from edge.camera.kinect import KinectCamera
+from tests.camera.scenes import kinect_scene, truth_depth
 from tests.conftest import REPO
 
 FAST = dict(color_resolution="720p", frame_timeout_ms=100)
@@ -95,7 +96,6 @@ def test_capture_writes_a_bundle_with_the_factory_calibration(k4a, tmp_path):
 
 
 def test_averaged_depth_is_closer_to_the_truth_than_one_frame(k4a, tmp_path):
-    from tests.camera.scenes import truth_depth
     with KinectCamera(**FAST) as cam:
         bundle = cam.capture(tmp_path / "b")
     truth, body = truth_depth(1280, 720)
@@ -142,6 +142,21 @@ def test_device_unplugged_mid_capture(k4a, tmp_path):
             cam.capture(tmp_path / "c")
         assert err.value.code == "camera_lost"
     assert not (tmp_path / "b").exists() and not list(tmp_path.glob(".b.*"))
+
+
+def test_reopen_after_the_device_is_back(k4a, tmp_path):
+    k4a.RIG.devices[0].unplug_after = 3
+    cam = open_camera("kinect", n_frames=3, **FAST)
+    with pytest.raises(CameraError) as err:
+        cam.capture(tmp_path / "a")
+    assert err.value.code == "camera_lost" and not cam.info()["open"]
+    with pytest.raises(CameraError) as err:
+        cam.open()  # still unplugged
+    assert err.value.code == "camera_missing"
+    k4a.RIG.devices.append(k4a.SimDevice(scene=kinect_scene))  # plugged back in
+    cam.open()
+    assert cam.capture(tmp_path / "b").meta["n_frames"] == 3
+    cam.close()
 
 
 def test_black_colour_and_dead_depth_are_faults(k4a, tmp_path):
