@@ -11,7 +11,7 @@ stack takes seconds (``average_depth_reference`` below, the definition the
 fast version is tested against). Here the N samples of a tile of pixels are
 sorted by a sorting network of elementwise ``np.minimum``/``np.maximum`` in
 uint16 (invalid 0 sorts first), the median of the k valid samples is picked
-by uint16 arithmetic (k >= c is just "sorted[N - c] > 0"), and the samples
+by uint16 min/max (k >= c is just "sorted[N - c] > 0"), and the samples
 within the bounds are counted and summed as offsets in uint16. Every step is
 a whole-tile numpy call, with tiles sized to stay in the L2 cache; the cost
 does not depend on the data. One thread by default: on the 2-core machine
@@ -79,7 +79,8 @@ def _check(frames: np.ndarray, min_valid: int, outlier_mm: float) -> np.ndarray:
     return stack
 
 
-def _selection_steps(n: int, m: int, which: str) -> tuple[int, list[tuple[int, int]]]:
+@lru_cache(maxsize=None)
+def _selection_steps(n: int, m: int, which: str) -> tuple[int, tuple[tuple[int, int], ...]]:
     """How to pick sorted[idx(k)] for k valid samples, k in m..n.
 
     With zeros sorted first, the k valid samples sit at n-k .. n-1, so the
@@ -90,7 +91,7 @@ def _selection_steps(n: int, m: int, which: str) -> tuple[int, list[tuple[int, i
     def idx(k: int) -> int:
         return n - k + ((k - 1) // 2 if which == "lo" else k // 2)
 
-    steps = [(n - c, idx(c)) for c in range(m + 1, n + 1) if idx(c) != idx(c - 1)]
+    steps = tuple((n - c, idx(c)) for c in range(m + 1, n + 1) if idx(c) != idx(c - 1))
     return idx(m), steps
 
 
@@ -104,10 +105,13 @@ class _Tile:
         self.lo_b, self.span, self.q = (np.empty(size, np.uint16) for _ in range(3))
         self.mask = np.empty(size, bool)
         self.count = np.empty(size, np.uint8)
-        # kept offsets from lo_b are < span <= 2*floor(t) + 2: uint16 sums
-        # suffice unless N of them could overflow
-        wide = n * (2 * math.floor(outlier_mm) + 2) > 65535
+        self.below = np.empty((n, size), np.uint16)
+        self.rejected = np.empty(size, np.uint8)
+        # offsets from lo_b are summed capped at span <= 2*floor(t) + 2:
+        # uint16 sums suffice unless n + 1 of them could overflow
+        wide = (n + 1) * (2 * math.floor(outlier_mm) + 2) > 65535
         self.total = np.empty(size, np.uint32 if wide else np.uint16)
+        self.back = np.empty(size, self.total.dtype)
         self.f, self.g = np.empty(size, np.float32), np.empty(size, np.float32)
         # min/max against a scalar take numpy's slow broadcast path: constant rows
         k0 = math.floor(outlier_mm)
@@ -116,14 +120,21 @@ class _Tile:
         self.one_f = np.ones(size, np.float32)
 
 
-def _pick(s: list[np.ndarray], start: int, steps, out: np.ndarray, d: np.ndarray, mask: np.ndarray) -> None:
-    """out = s[idx(k)] per pixel, by uint16 arithmetic (wraps cancel exactly)."""
-    np.copyto(out, s[start])
+def _pick(s: list[np.ndarray], start: int, steps, out: np.ndarray, below: np.ndarray, d: np.ndarray) -> None:
+    """out = s[idx(k)] per pixel, as the minimum over c <= k of s[idx(c)].
+
+    idx(c) falls as c grows, so over the c with k >= c the minimum is at c = k.
+    k >= c is s[n-c] > 0, and then s[n-c] - 1 < s[idx(c)] (sorted), while an
+    invalid s[n-c] - 1 wraps to 65535: max(s[idx(c)], below[n-c]) is s[idx(c)]
+    where c counts and 65535 where it does not.
+    """
+    first = s[start]
     for ind, k in steps:
-        np.greater(s[ind], 0, out=mask)  # k >= c
-        np.subtract(s[k], out, out=d)
-        np.multiply(d, mask, out=d)
-        np.add(out, d, out=out)
+        np.maximum(s[k], below[ind], out=d)
+        np.minimum(first, d, out=out)
+        first = out
+    if first is not out:
+        np.copyto(out, first)
 
 
 def _bounds(lo, hi, outlier_mm: float, buf: _Tile, size: int) -> tuple[np.ndarray, np.ndarray]:
@@ -180,8 +191,11 @@ def _average_tile(src: np.ndarray, out: np.ndarray, buf: _Tile, m: int, outlier_
     lo, hi = buf.lo[:size], buf.hi[:size]
     lo_start, lo_steps = _selection_steps(n, m, "lo")
     hi_start, hi_steps = _selection_steps(n, m, "hi")
-    _pick(s, lo_start, lo_steps, lo, d, mask)
-    _pick(s, hi_start, hi_steps, hi, d, mask)
+    below = buf.below[:, :size]
+    for p in sorted({ind for ind, _ in lo_steps + hi_steps}):
+        np.subtract(s[p], 1, out=below[p])  # 0 wraps to 65535
+    _pick(s, lo_start, lo_steps, lo, below, d)
+    _pick(s, hi_start, hi_steps, hi, below, d)
     lo_b, span = _bounds(lo, hi, outlier_mm, buf, size)
 
     # every row at once (their order no longer matters); the spare row is
@@ -192,8 +206,14 @@ def _average_tile(src: np.ndarray, out: np.ndarray, buf: _Tile, m: int, outlier_
     np.less(rows, span, out=keep)
     count, total = buf.count[:size], buf.total[:size]
     np.add.reduce(keep.view(np.uint8), axis=0, out=count)
-    np.multiply(rows, keep, out=rows)
+    # sum min(offset, span): each rejected row adds exactly span, taken back
+    # after (cheaper than masking every row)
+    np.minimum(rows, span, out=rows)
     np.add.reduce(rows, axis=0, out=total)
+    rejected, back = buf.rejected[:size], buf.back[:size]
+    np.subtract(n + 1, count, out=rejected)
+    np.multiply(span, rejected, out=back, dtype=back.dtype)
+    np.subtract(total, back, out=total)
 
     # mean = lo_b + total / count, rounded like np.rint of the plain mean
     f, g = buf.f[:size], buf.g[:size]
