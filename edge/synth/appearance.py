@@ -37,11 +37,6 @@ def fbm(rng: np.random.Generator, shape: tuple[int, int], size_cells: float, oct
     return out / sd
 
 
-def _mix(a: np.ndarray, b, alpha: np.ndarray) -> np.ndarray:
-    al = alpha[..., None] if alpha.ndim == 2 else alpha
-    return a + (np.asarray(b, np.float32) - a) * al
-
-
 def _jitter_colour(rng, bgr, amount=0.08):
     return np.clip(np.asarray(bgr, np.float32) * rng.uniform(1 - amount, 1 + amount, 3), 0, 1).astype(np.float32)
 
@@ -51,42 +46,64 @@ def _jitter_colour(rng, bgr, amount=0.08):
 
 def paint_carcass(rng: np.random.Generator, p: SceneParams, cls: np.ndarray, canon_to_grid: np.ndarray,
                   anatomy, cell_mm: float, damage_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Albedo (H, W, 3), specular weight (H, W) and a small relief (mm) of the carcass cells."""
+    """Albedo (H, W, 3), specular weight (H, W) and a small relief (mm) of the carcass cells.
+
+    Painted on the carcass's bounding box only (the grid also holds the
+    margins for props and shadows).
+    """
+    h, w = cls.shape
+    albedo = np.zeros((h, w, 3), np.float32)
+    spec = np.zeros((h, w), np.float32)
+    relief = np.zeros((h, w), np.float32)
+    ys, xs = np.nonzero((cls > 0) | damage_mask)
+    if len(xs) == 0:
+        return albedo, spec, relief
+    y0, y1 = max(ys.min() - 2, 0), min(ys.max() + 3, h)
+    x0, x1 = max(xs.min() - 2, 0), min(xs.max() + 3, w)
+    c2g = canon_to_grid.copy()
+    c2g[:, 2] -= (x0, y0)
+    a, sp, r = _paint_crop(rng, p, cls[y0:y1, x0:x1], c2g, anatomy, cell_mm, damage_mask[y0:y1, x0:x1])
+    albedo[y0:y1, x0:x1], spec[y0:y1, x0:x1], relief[y0:y1, x0:x1] = a, sp, r
+    return albedo, spec, relief
+
+
+def _bbox(mask: np.ndarray, pad: int) -> tuple[slice, slice] | None:
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return None
+    h, w = mask.shape
+    return (slice(max(ys.min() - pad, 0), min(ys.max() + pad + 1, h)),
+            slice(max(xs.min() - pad, 0), min(xs.max() + pad + 1, w)))
+
+
+def _paint_crop(rng: np.random.Generator, p: SceneParams, cls: np.ndarray, canon_to_grid: np.ndarray,
+                anatomy, cell_mm: float, damage_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     h, w = cls.shape
     body = cls == BODY
     ribs = cls == RIBS
     spine = cls == SPINE
     carcass = body | ribs | spine | damage_mask
     mm = 1.0 / cell_mm  # cells per mm
-    albedo = np.zeros((h, w, 3), np.float32)
     spec = np.zeros((h, w), np.float32)
     relief = np.zeros((h, w), np.float32)
-    if not carcass.any():
-        return albedo, spec, relief
 
+    # meat: two tones in blotches, fine grain
     meat = np.asarray(p.meat_bgr, np.float32)
-    meat_dark = meat * np.float32(rng.uniform(0.45, 0.75))
+    meat_dark = meat * np.float32(rng.uniform(0.45, 0.8))
     n1 = fbm(rng, (h, w), 60 * mm)
     n2 = fbm(rng, (h, w), 14 * mm, octaves=2)
-    albedo[:] = meat
-    albedo = _mix(albedo, meat_dark, np.clip(0.5 + 0.25 * n1, 0, 1))
-    albedo *= (1.0 + 0.10 * n2)[..., None]
+    t = np.clip(0.5 + 0.25 * n1, 0, 1)
+    albedo = (meat + (meat_dark - meat) * t[..., None]) * (1.0 + 0.10 * n2)[..., None]
 
-    # fat: a band on the outline (thicker on the dorsal side) and patches
-    dist = cv2.distanceTransform(carcass.astype(np.uint8), cv2.DIST_L2, 5) / mm
+    # fat: a band on the outline, patches, marbling flecks and connective strokes in one blend
+    dist = cv2.distanceTransform(np.pad(carcass, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1] / mm
     band = rng.uniform(2.0, 18.0) * p.fat_cover
-    fat_edge = np.clip((band * (1 + 0.5 * fbm(rng, (h, w), 30 * mm)) - dist) / 4.0, 0, 1)
-    patches = np.clip((fbm(rng, (h, w), 45 * mm) - (2.3 - 1.0 * p.fat_cover)) * 1.5, 0, 1)
-    fat = np.maximum(fat_edge, patches * 0.9)
-    fat_col = np.asarray(p.fat_bgr, np.float32)
-    albedo = _mix(albedo, fat_col, fat * (~spine))
-    # marbling: small white flecks
-    fleck = np.clip((fbm(rng, (h, w), 5 * mm, octaves=2) - (2.6 - 1.2 * p.marbling)) * 2.0, 0, 1)
-    albedo = _mix(albedo, fat_col * 0.95, fleck * 0.8)
-    # connective tissue: a few pale curved strokes
+    fat = np.clip((band * (1 + 0.5 * fbm(rng, (h, w), 30 * mm)) - dist) / 4.0, 0, 1)
+    fat = np.maximum(fat, 0.9 * np.clip((fbm(rng, (h, w), 45 * mm) - (2.3 - 1.0 * p.fat_cover)) * 1.5, 0, 1))
+    fat = np.maximum(fat, 0.8 * np.clip((fbm(rng, (h, w), 5 * mm, octaves=2) - (2.6 - 1.2 * p.marbling)) * 2.0, 0, 1))
     sheet = np.zeros((h, w), np.float32)
     ys, xs = np.nonzero(body)
-    for _ in range(int(rng.integers(0, 10))):
+    for _ in range(int(rng.integers(0, 10)) if len(xs) else 0):
         k = int(rng.integers(0, len(xs)))
         pts = [(xs[k], ys[k])]
         ang = rng.uniform(0, 2 * np.pi)
@@ -96,67 +113,79 @@ def paint_carcass(rng: np.random.Generator, p: SceneParams, cls: np.ndarray, can
             pts.append((pts[-1][0] + step * np.cos(ang), pts[-1][1] + step * np.sin(ang)))
         cv2.polylines(sheet, [np.round(np.array(pts) * 16).astype(np.int32)], False, rng.uniform(0.3, 0.8),
                       max(1, int(rng.uniform(0.8, 2.5) * mm)), cv2.LINE_AA, 4)
-    albedo = _mix(albedo, fat_col, sheet * body)
+    fat = np.maximum(fat, sheet * body)
+    fat[spine] = 0
+    fat_col = np.asarray(p.fat_bgr, np.float32)
+    albedo += (fat_col - albedo) * fat[..., None]
 
     def to_grid(pts_mm):
         q = np.asarray(pts_mm, np.float64) @ canon_to_grid[:, :2].T + canon_to_grid[:, 2]
         return np.round(q * 16).astype(np.int32)
 
-    # ribs: pale bone strips between darker intercostal meat
-    if ribs.any():
-        inter = meat * np.float32(rng.uniform(0.55, 0.95))
-        albedo[ribs] = (albedo[ribs] * 0.4 + inter * 0.6)
-        bone = np.zeros((h, w), np.uint8)
-        n = len(anatomy.rib_lines)
-        spacing = (anatomy.facts["ribs_mm"][1] - anatomy.facts["ribs_mm"][0]) / max(n, 1)
-        width = max(1, int(round(spacing * rng.uniform(0.25, 0.55) * mm)))
-        for line in anatomy.rib_lines:
-            cv2.polylines(bone, [to_grid(line)], False, 255, width, cv2.LINE_AA, 4)
-        bone_f = (bone.astype(np.float32) / 255.0) * ribs
-        prof = cv2.GaussianBlur(bone_f, (0, 0), max(width / 4, 0.6))
-        bone_col = _jitter_colour(rng, p.bone_bgr)
-        albedo = _mix(albedo, bone_col * (0.75 + 0.25 * prof[..., None]), bone_f * p.rib_contrast)
-        relief += prof * np.float32(rng.uniform(0.5, 2.5)) * ribs
-        spec += bone_f * 0.3
-        # a thin membrane over part of the rib cage
-        albedo = _mix(albedo, fat_col, ribs * np.clip(0.25 * fbm(rng, (h, w), 40 * mm), 0, 0.3))
-
-    # spine: vertebral bodies, discs and the spinal canal along the band
-    if spine.any() or damage_mask.any():
-        bone_col = _jitter_colour(rng, p.bone_bgr)
-        marrow = _jitter_colour(rng, (0.35, 0.35, 0.75), 0.2)
-        sp = np.zeros((h, w), np.float32)
-        sp[spine] = 1.0
-        spongy = np.clip(0.5 + 0.35 * fbm(rng, (h, w), 4 * mm, octaves=2), 0, 1)
-        spine_col = _mix(np.broadcast_to(bone_col, (h, w, 3)).copy(), marrow, spongy * rng.uniform(0.2, 0.7))
-        axis, tau = anatomy.spine_axis, anatomy.spine_thickness_mm
-        lines = np.zeros((h, w), np.uint8)
-        s_axis = np.linspace(0, 1, len(axis))
-        for c in anatomy.vertebra_cuts:
-            i = int(np.clip(np.searchsorted(s_axis, c), 1, len(axis) - 1))
-            top = axis[i]
-            d = axis[i] - axis[i - 1]
-            nrm = np.array([-d[1], d[0]]) / max(np.hypot(*d), 1e-9)
-            nrm = nrm if nrm[1] > 0 else -nrm
-            seg = np.array([top - nrm * 5, top + nrm * (tau[i] + 5)])
-            cv2.polylines(lines, [to_grid(seg)], False, 255, max(1, int(rng.uniform(1.0, 3.0) * mm)), cv2.LINE_AA, 4)
-        canal_frac = rng.uniform(0.2, 0.5)
-        canal = axis + np.column_stack([np.zeros(len(axis)), tau * canal_frac])
-        cv2.polylines(lines, [to_grid(canal)], False, 160, max(1, int(rng.uniform(2.0, 5.0) * mm)), cv2.LINE_AA, 4)
-        disc_col = _jitter_colour(rng, (0.30, 0.28, 0.62), 0.2)
-        spine_col = _mix(spine_col, disc_col, lines.astype(np.float32) / 255.0)
-        albedo = _mix(albedo, spine_col, sp * rng.uniform(0.75, 1.0))
-        relief += cv2.GaussianBlur(sp, (0, 0), 3 * mm) * np.float32(rng.uniform(1.0, 4.0))
-        spec += sp * 0.4
-        # damage shows torn meat and blood, not bone
-        if damage_mask.any():
-            blood = _jitter_colour(rng, (0.08, 0.07, 0.35), 0.3)
-            albedo[damage_mask] = blood
-            relief[damage_mask] -= np.float32(rng.uniform(2.0, 6.0))
+    box = _bbox(ribs, 4)
+    if box is not None:
+        _paint_ribs(rng, p, anatomy, ribs[box], albedo[box], spec[box], relief[box], fat_col, meat, mm,
+                    lambda q: to_grid(q) - np.array([box[1].start, box[0].start]) * 16)
+    box = _bbox(spine | damage_mask, 4)
+    if box is not None:
+        _paint_spine(rng, p, anatomy, spine[box], damage_mask[box], albedo[box], spec[box], relief[box], mm,
+                     lambda q: to_grid(q) - np.array([box[1].start, box[0].start]) * 16)
 
     spec += carcass * np.float32(p.wetness) * (0.6 + 0.4 * np.clip(fbm(rng, (h, w), 8 * mm, 2), -1, 1))
     albedo *= carcass[..., None]
     return np.clip(albedo, 0, 1), np.clip(spec, 0, 1.5) * carcass, relief * carcass
+
+
+def _paint_ribs(rng, p, anatomy, ribs, albedo, spec, relief, fat_col, meat, mm, to_grid) -> None:
+    """Pale rib bones between darker intercostal meat, sometimes under a membrane (in place)."""
+    h, w = ribs.shape
+    inter = meat * np.float32(rng.uniform(0.55, 0.95))
+    albedo[ribs] = albedo[ribs] * 0.4 + inter * 0.6
+    bone = np.zeros((h, w), np.uint8)
+    n = len(anatomy.rib_lines)
+    spacing = (anatomy.facts["ribs_mm"][1] - anatomy.facts["ribs_mm"][0]) / max(n, 1)
+    width = max(1, int(round(spacing * rng.uniform(0.25, 0.55) * mm)))
+    for line in anatomy.rib_lines:
+        cv2.polylines(bone, [to_grid(line)], False, 255, width, cv2.LINE_AA, 4)
+    bone_f = (bone.astype(np.float32) / 255.0) * ribs
+    prof = cv2.GaussianBlur(bone_f, (0, 0), max(width / 4, 0.6))
+    bone_col = _jitter_colour(rng, p.bone_bgr) * (0.75 + 0.25 * prof[..., None])
+    albedo += (bone_col - albedo) * (bone_f * np.float32(p.rib_contrast))[..., None]
+    relief += prof * np.float32(rng.uniform(0.5, 2.5)) * ribs
+    spec += bone_f * 0.3
+    membrane = ribs * np.clip(0.25 * fbm(rng, (h, w), 40 * mm), 0, 0.3)
+    albedo += (fat_col - albedo) * membrane[..., None]
+
+
+def _paint_spine(rng, p, anatomy, spine, damage, albedo, spec, relief, mm, to_grid) -> None:
+    """Vertebral bodies with spongy marrow, discs and the spinal canal; damage as blood (in place)."""
+    h, w = spine.shape
+    bone_col = _jitter_colour(rng, p.bone_bgr)
+    marrow = _jitter_colour(rng, (0.35, 0.35, 0.75), 0.2)
+    spongy = np.clip(0.5 + 0.35 * fbm(rng, (h, w), 4 * mm, octaves=2), 0, 1) * np.float32(rng.uniform(0.2, 0.7))
+    spine_col = bone_col + (marrow - bone_col) * spongy[..., None]
+    axis, tau = anatomy.spine_axis, anatomy.spine_thickness_mm
+    lines = np.zeros((h, w), np.uint8)
+    s_axis = np.linspace(0, 1, len(axis))
+    for c in anatomy.vertebra_cuts:
+        i = int(np.clip(np.searchsorted(s_axis, c), 1, len(axis) - 1))
+        d = axis[i] - axis[i - 1]
+        nrm = np.array([-d[1], d[0]]) / max(np.hypot(*d), 1e-9)
+        nrm = nrm if nrm[1] > 0 else -nrm
+        seg = np.array([axis[i] - nrm * 5, axis[i] + nrm * (tau[i] + 5)])
+        cv2.polylines(lines, [to_grid(seg)], False, 255, max(1, int(rng.uniform(1.0, 3.0) * mm)), cv2.LINE_AA, 4)
+    canal = axis + np.column_stack([np.zeros(len(axis)), tau * rng.uniform(0.2, 0.5)])
+    cv2.polylines(lines, [to_grid(canal)], False, 160, max(1, int(rng.uniform(2.0, 5.0) * mm)), cv2.LINE_AA, 4)
+    disc_col = _jitter_colour(rng, (0.30, 0.28, 0.62), 0.2)
+    spine_col += (disc_col - spine_col) * (lines.astype(np.float32) / 255.0)[..., None]
+    sp = spine.astype(np.float32)
+    albedo += (spine_col - albedo) * (sp * np.float32(rng.uniform(0.75, 1.0)))[..., None]
+    relief += cv2.GaussianBlur(sp, (0, 0), 3 * mm) * np.float32(rng.uniform(1.0, 4.0))
+    spec += sp * 0.4
+    blood, dip = _jitter_colour(rng, (0.08, 0.07, 0.35), 0.3), np.float32(rng.uniform(2.0, 6.0))
+    if damage.any():  # torn meat and blood where bone is missing
+        albedo[damage] = blood
+        relief[damage] -= dip
 
 
 def paint_props(rng: np.random.Generator, cls: np.ndarray, prop_id: np.ndarray, materials: list[str],
@@ -296,41 +325,52 @@ def illuminant_bgr(kelvin: float, tint: float) -> np.ndarray:
     return bgr.astype(np.float32)
 
 
+def _normalised(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    norm = np.sqrt(np.einsum("ij,ij->i", v, v))
+    return v / norm[:, None], norm
+
+
 def shade(albedo: np.ndarray, spec_w: np.ndarray, normal: np.ndarray, points: np.ndarray,
           cam_xyz: np.ndarray, lights: list[tuple[np.ndarray, float]], ambient: float,
           shininess: float, shadow: np.ndarray | None) -> np.ndarray:
-    """Lambert plus Blinn-Phong for point lights; points/normal (..., 3) in the base frame."""
+    """Lambert plus Blinn-Phong for point lights; points/normal (N, 3) in the base frame."""
     out = albedo * np.float32(ambient)
-    view = cam_xyz - points
-    view /= np.linalg.norm(view, axis=-1, keepdims=True)
+    view, _ = _normalised(cam_xyz - points)
     for k, (pos, gain) in enumerate(lights):
-        ldir = pos - points
-        dist = np.linalg.norm(ldir, axis=-1, keepdims=True)
-        ldir /= dist
-        ref = float(np.linalg.norm(pos - cam_xyz * np.array([1, 1, 0])))
-        fall = (ref / dist[..., 0]) ** 2 * gain
-        lam = np.clip(np.einsum("...i,...i->...", normal, ldir), 0, None)
-        half = ldir + view
-        half /= np.linalg.norm(half, axis=-1, keepdims=True)
-        sp = np.clip(np.einsum("...i,...i->...", normal, half), 0, None) ** shininess
-        f = fall * (shadow if (shadow is not None and k == 0) else 1.0)
-        out = out + albedo * (lam * f)[..., None] + (spec_w * sp * f * 0.6)[..., None]
+        ldir, dist = _normalised(pos - points)
+        ref = float(np.linalg.norm(pos - cam_xyz * np.array([1, 1, 0], np.float32)))
+        fall = (np.float32(ref) / dist) ** 2 * np.float32(gain)
+        lam = np.clip(np.einsum("ij,ij->i", normal, ldir), 0, None)
+        half, _ = _normalised(ldir + view)
+        sp = np.clip(np.einsum("ij,ij->i", normal, half), 0, None) ** np.float32(shininess)
+        f = fall * shadow if (shadow is not None and k == 0) else fall
+        out += albedo * (lam * f)[:, None] + (spec_w * sp * f * np.float32(0.6))[:, None]
     return out.astype(np.float32)
 
 
 # ---------------------------------------------------------------- camera effects
 
 
-def camera_effects(rng: np.random.Generator, p: SceneParams, img: np.ndarray, illum: np.ndarray) -> np.ndarray:
-    """Light colour, imperfect white balance, exposure, vignetting, blur, noise, gamma, JPEG -> uint8."""
-    h, w = img.shape[:2]
+@lru_cache(maxsize=4)
+def _radial2(h: int, w: int) -> np.ndarray:
+    yy, xx = np.ogrid[:h, :w]
+    r2 = (((xx - w / 2) / (w / 2)) ** 2 + ((yy - h / 2) / (w / 2)) ** 2).astype(np.float32)
+    r2.setflags(write=False)
+    return r2
+
+
+def camera_gains(rng: np.random.Generator, p: SceneParams, illum: np.ndarray) -> np.ndarray:
+    """Per-channel gain of light colour, the camera's imperfect white balance and exposure."""
     awb = rng.uniform(0.5, 1.0)  # how much of the light colour the camera corrects
-    gains = illum ** (1 - awb) * rng.uniform(0.96, 1.04, 3)
-    img = img * (gains * p.exposure).astype(np.float32)
+    return (illum ** (1 - awb) * rng.uniform(0.96, 1.04, 3) * p.exposure).astype(np.float32)
+
+
+def camera_effects(rng: np.random.Generator, p: SceneParams, img: np.ndarray) -> np.ndarray:
+    """Vignetting, blur, sensor noise, tone curve and JPEG: float BGR (gains applied) -> uint8."""
+    h, w = img.shape[:2]
     if p.vignetting > 0:
-        yy, xx = np.ogrid[:h, :w]
-        r2 = ((xx - w / 2) / (w / 2)) ** 2 + ((yy - h / 2) / (w / 2)) ** 2
-        img = img * (1 - p.vignetting * r2.astype(np.float32))[..., None]
+        img *= (1 - np.float32(p.vignetting) * _radial2(h, w))[..., None]
+    # noise before blur would be smoothed away; real sensors add it after the optics
     if p.motion_blur_px > 0.5:
         k = int(np.ceil(p.motion_blur_px)) * 2 + 1
         ker = np.zeros((k, k), np.float32)
@@ -341,13 +381,15 @@ def camera_effects(rng: np.random.Generator, p: SceneParams, img: np.ndarray, il
         img = cv2.filter2D(img, -1, ker / ker.sum())
     if p.blur_sigma_px > 0.2:
         img = cv2.GaussianBlur(img, (0, 0), p.blur_sigma_px)
-    img = np.clip(img, 0, 1)
-    # shot + read noise, per channel, from the noise bank
+    # shot + read noise: sigma grows with the signal; one noise window per channel
+    sig = np.float32(p.noise_sigma)
     for c in range(3):
         ch = img[..., c]
-        ch += noise_tile(rng, h, w) * (p.noise_sigma * np.sqrt(0.25 + ch))
-    img = np.clip(img, 0, 1) ** np.float32(1.0 / p.gamma)  # tone curve varies between cameras
-    out = (img * 255.0 + 0.5).astype(np.uint8)
+        ch += noise_tile(rng, h, w) * (sig * (0.5 + 0.5 * ch))
+    out = cv2.convertScaleAbs(img, alpha=255.0)  # saturating, like the sensor
+    if abs(p.gamma - 1.0) > 1e-3:
+        lut = np.clip(255.0 * (np.arange(256) / 255.0) ** (1.0 / p.gamma) + 0.5, 0, 255).astype(np.uint8)
+        out = cv2.LUT(out, lut)
     if p.jpeg_quality:
         ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, p.jpeg_quality])
         if ok:

@@ -35,7 +35,7 @@ def camera_unit(width: int, height: int, unit: int) -> CameraIntrinsics:
                             tuple(round(float(d), 6) for d in dist))
 
 
-@lru_cache(maxsize=4)
+@lru_cache(maxsize=N_UNITS)
 def _rays_cached(cam: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
     xy = pixel_rays(cam)
     x = np.ascontiguousarray(xy[..., 0], dtype=np.float32)

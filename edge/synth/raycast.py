@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-MARCH_STEP_MM = 3.0
-BISECT_STEPS = 9  # 3 mm / 2^9 < 0.01 mm
+MARCH_STEP_MM = 4.0
+FAST_BISECT_STEPS = 6  # with cv2's bilinear (1/32-cell weights): to 0.06 mm
+EXACT_BISECT_STEPS = 5  # then, for depth, on the exact bilinear geometry: 0.3 mm / 32 < 0.01 mm
 
 
 @dataclass(frozen=True)
@@ -103,54 +104,79 @@ def ray_bundle(T_base_camera: np.ndarray, rx: np.ndarray, ry: np.ndarray, grid: 
 
 
 def cast(height: np.ndarray, rb: RayBundle, z_top: float) -> np.ndarray:
-    """Height (mm above the table) where each ray first meets the height field; 0 = table."""
+    """Height (mm above the table) where each ray first meets the height field; 0 = table.
+
+    March down in MARCH_STEP_MM levels from the highest thing within the
+    ray's reach, then bisect the first crossing (with cv2's bilinear, to
+    about 0.1 mm): enough for where the ray lands (class and colour);
+    ``refine`` brings it onto the exact geometry for depth.
+    """
     shape = rb.g0x.shape
     z_hit = np.zeros(shape, dtype=np.float64)
     if z_top <= 0 or rb.g0x.size == 0:
         return z_hit
-    # Only rays that pass over something raised need marching.
-    raised = (height > 0).astype(np.uint8)
     reach = float(np.max(np.hypot(rb.gsx, rb.gsy))) * z_top + 2.0
+    # The highest thing within a square of the ray's reach bounds where it can hit
+    # (square: OpenCV dilates with rectangles in time independent of their size).
     k = 2 * int(np.ceil(reach)) + 1
-    near = cv2.dilate(raised, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
-    cand = sample(near, rb.g0x, rb.g0y, nearest=True).astype(bool)
-    idx = np.flatnonzero(cand)
+    h32 = height.astype(np.float32, copy=False)
+    hmax = cv2.dilate(h32, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+    start = sample(hmax, rb.g0x, rb.g0y)
+    idx = np.flatnonzero(start > 0)
     if idx.size == 0:
         return z_hit
-    g0x, g0y = rb.g0x.ravel()[idx], rb.g0y.ravel()[idx]
-    gsx, gsy = rb.gsx.ravel()[idx], rb.gsy.ravel()[idx]
-    h32 = height.astype(np.float32, copy=False)
+    g0x = rb.g0x.ravel()[idx].astype(np.float32)
+    g0y = rb.g0y.ravel()[idx].astype(np.float32)
+    gsx = rb.gsx.ravel()[idx].astype(np.float32)
+    gsy = rb.gsy.ravel()[idx].astype(np.float32)
+    z = np.minimum(start.ravel()[idx], z_top).astype(np.float32) + np.float32(0.01)
     n = idx.size
-    hi = np.full(n, np.nan)  # last level above the surface
-    lo = np.full(n, np.nan)  # first level at or below it
-    levels = np.arange(z_top, -1e-9, -MARCH_STEP_MM)
-    if levels[-1] > 0:
-        levels = np.append(levels, 0.0)
+    lo = np.zeros(n, np.float32)  # first level at or below the surface
+    hi = np.zeros(n, np.float32)  # the level above it
     todo = np.arange(n)
-    prev = None
-    for z in levels:
-        hz = sample(h32, g0x[todo] + gsx[todo] * z, g0y[todo] + gsy[todo] * z)
-        got = hz >= z
-        if np.any(got):
-            w = todo[got]
-            lo[w] = z
-            hi[w] = z + MARCH_STEP_MM if prev is not None else z
-            todo = todo[~got]
-            if todo.size == 0:
-                break
-        prev = z
-    lo[np.isnan(lo)] = 0.0
-    hi[np.isnan(hi)] = 0.0
-    # Bisection with the exact bilinear geometry, so depth agrees with the height map.
+    step = np.float32(MARCH_STEP_MM)
+    while todo.size:
+        zt = z[todo]
+        hz = sample(h32, g0x[todo] + gsx[todo] * zt, g0y[todo] + gsy[todo] * zt)
+        got = (hz >= zt) | (zt <= 0)
+        w = todo[got]
+        lo[w] = np.maximum(zt[got], 0)
+        hi[w] = np.maximum(zt[got], 0) + step
+        todo = todo[~got]
+        z[todo] -= step
+    at_start = lo >= np.minimum(start.ravel()[idx], z_top)  # hit at the very first level: surface above start
+    hi[at_start] = lo[at_start]
+    # bisection on the exact geometry; a ray whose table point is bare table and
+    # that crossed nothing on the way down is table
     ref = (hi > lo) & ((lo > 0) | (sample(h32, g0x, g0y) > 0))
     a, b = lo[ref], hi[ref]
     gx, gy, sx_, sy_ = g0x[ref], g0y[ref], gsx[ref], gsy[ref]
-    for _ in range(BISECT_STEPS):
-        m = 0.5 * (a + b)
-        above = bilinear(height, gx + sx_ * m, gy + sy_ * m) < m
+    for _ in range(FAST_BISECT_STEPS):
+        m = np.float32(0.5) * (a + b)
+        above = sample(h32, gx + sx_ * m, gy + sy_ * m) < m
         b = np.where(above, m, b)
         a = np.where(above, a, m)
-    res = np.zeros(n)
+    res = lo.astype(np.float64)
     res[ref] = 0.5 * (a + b)
+    res[~ref & (lo <= 0)] = 0.0
     z_hit.ravel()[idx] = res
     return z_hit
+
+
+def refine(height: np.ndarray, rb: RayBundle, z_hit: np.ndarray) -> np.ndarray:
+    """``cast``'s heights brought onto the exact bilinear geometry (for the true depth)."""
+    out = z_hit.copy()
+    idx = np.flatnonzero(z_hit > 0)
+    if idx.size == 0:
+        return out
+    z = z_hit.ravel()[idx]
+    a, b = np.maximum(z - 0.15, 0.0), z + 0.15
+    gx, gy = rb.g0x.ravel()[idx], rb.g0y.ravel()[idx]
+    sx, sy = rb.gsx.ravel()[idx], rb.gsy.ravel()[idx]
+    for _ in range(EXACT_BISECT_STEPS):
+        m = 0.5 * (a + b)
+        above = bilinear(height, gx + sx * m, gy + sy * m) < m
+        b = np.where(above, m, b)
+        a = np.where(above, a, m)
+    out.ravel()[idx] = 0.5 * (a + b)
+    return out

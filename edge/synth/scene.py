@@ -17,6 +17,8 @@ for the parameters, the shape, the props, the looks and the depth noise, so
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
@@ -25,9 +27,9 @@ from edge.camera.averaging import average_depth
 from edge.synth import appearance as look
 from edge.synth.appearance import BODY, CLUTTER, FIXTURE, RIBS, SPINE
 from edge.synth.camera import camera_pose, camera_unit, rays
-from edge.synth.depth import noisy_frames
+from edge.synth.depth import NFOV_HALF_TAN, noisy_frames
 from edge.synth.params import GENERATOR_VERSION, SceneParams, draw_params
-from edge.synth.raycast import Grid, cast, ray_bundle, sample
+from edge.synth.raycast import Grid, cast, ray_bundle, refine, sample
 from edge.synth.shapes import Anatomy, draw_anatomy
 
 VIEW_MARGIN_MM = 70.0  # carcass kept this far inside the visible table
@@ -62,6 +64,9 @@ class Layout:
         rel = (anatomy.body - c0) @ M.T
         half_u = c[2] / self.cam.fx * (w / 2) - VIEW_MARGIN_MM
         half_v = c[2] / self.cam.fy * (h / 2) - VIEW_MARGIN_MM
+        if p.depth_fov_limited:  # keep the carcass where the narrow depth mode sees it
+            half_u = min(half_u, c[2] * NFOV_HALF_TAN[0] * 0.8 - VIEW_MARGIN_MM)
+            half_v = min(half_v, c[2] * NFOV_HALF_TAN[1] * 0.8 - VIEW_MARGIN_MM)
         off = []
         for k, half in enumerate((half_u, half_v)):
             a, b = -half - rel[:, k].min(), half - rel[:, k].max()
@@ -115,7 +120,7 @@ def draw_props(rng: np.random.Generator, p: SceneParams, layout: Layout, anatomy
             out = body_pl[k] - body_pl.mean(axis=0)
             centre = body_pl[k] + _unit(out) * rng.uniform(60, 160)
             props.append((_rect(centre, (size[0] * rng.uniform(1, 3), size[1] * 0.5), rng.uniform(0, 180)),
-                          height * 0.6, mat, "fixture"))
+                          height * 0.6, mat, "bar"))
     for _ in range(p.n_clutter):
         k = int(rng.integers(0, len(body_pl)))
         out = _unit(body_pl[k] - body_pl.mean(axis=0) + rng.normal(0, 30, 2))
@@ -209,18 +214,20 @@ def build_grid(rng_look, p: SceneParams, layout: Layout, anatomy: Anatomy, props
         m = _fill(shape, [to_g(q)]).astype(bool)
         if kind == "clutter":
             m &= ~keepout & (cls == 0)
+        elif kind == "bar" and (m & keepout).any():
+            continue  # side bars stand beside the carcass, never on it
         if not m.any():
             continue
         d = cv2.distanceTransform(np.pad(m, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1] * cell
-        r = 3.0 if kind == "fixture" else max(2.0, h_mm)
+        r = max(2.0, h_mm) if kind == "clutter" else 3.0
         hp = (h_mm * np.sqrt(1 - (1 - np.clip(d / r, 0, 1)) ** 2)).astype(np.float32)
         over = m & (hp >= height)
-        if kind == "fixture":
+        if kind != "clutter":
             # a clamp over a carcass end: the clamp is seen, the carcass under it is not
             over = m
             keepout |= m
         height[over] = hp[over]
-        cls[over] = FIXTURE if kind == "fixture" else CLUTTER
+        cls[over] = CLUTTER if kind == "clutter" else FIXTURE
         materials.append(mat)
         prop_id[over] = len(materials)
     look.paint_props(rng_look, cls, prop_id, materials, albedo, spec, p, cell)
@@ -268,26 +275,33 @@ def _shadow(height: np.ndarray, grid: Grid, key: np.ndarray, centre_xy: np.ndarr
     return cv2.GaussianBlur(lit, (0, 0), 2.0)
 
 
-def shade_grid(p: SceneParams, layout: Layout, grid: Grid, height, albedo, spec, lights, ambient):
+def shade_grid(p: SceneParams, layout: Layout, grid: Grid, cls, height, albedo, spec, lights, ambient):
+    """Shaded colour of every raised cell (others 0, then padded outwards by a cell) and the shadow map."""
     hh, ww = height.shape
-    dHr, dHc = np.gradient(height.astype(np.float32), grid.cell_mm)
-    n = np.empty((hh, ww, 3), np.float32)
-    n[..., 0] = -dHc * grid.e_u[0] - dHr * grid.e_v[0]
-    n[..., 1] = -dHc * grid.e_u[1] - dHr * grid.e_v[1]
-    n[..., 2] = 1.0
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    jj, ii = np.meshgrid(np.arange(ww, dtype=np.float32), np.arange(hh, dtype=np.float32))
-    pts = np.empty((hh, ww, 3), np.float32)
-    xy = grid.origin_xy.astype(np.float32)
-    cm = np.float32(grid.cell_mm)
-    pts[..., 0] = xy[0] + cm * (jj * grid.e_u[0] + ii * grid.e_v[0])
-    pts[..., 1] = xy[1] + cm * (jj * grid.e_u[1] + ii * grid.e_v[1])
-    pts[..., 2] = height
     centre = grid.to_table(np.array([ww / 2, hh / 2]))
     shadow = _shadow(height, grid, lights[0][0], centre)
+    idx = np.flatnonzero(cls > 0)
+    col = np.zeros((hh, ww, 3), np.float32)
+    if idx.size == 0:
+        return col, shadow
+    dHr, dHc = np.gradient(height.astype(np.float32), np.float32(grid.cell_mm))
+    gc, gr = dHc.ravel()[idx], dHr.ravel()[idx]
+    eu, ev = grid.e_u.astype(np.float32), grid.e_v.astype(np.float32)
+    n = np.column_stack([-gc * eu[0] - gr * ev[0], -gc * eu[1] - gr * ev[1], np.ones_like(gc)])
+    n /= np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
+    jj, ii = (idx % ww).astype(np.float32), (idx // ww).astype(np.float32)
+    xy = grid.origin_xy.astype(np.float32)
+    cm = np.float32(grid.cell_mm)
+    pts = np.column_stack([xy[0] + cm * (jj * eu[0] + ii * ev[0]), xy[1] + cm * (jj * eu[1] + ii * ev[1]),
+                           height.ravel()[idx]])
     shininess = 8.0 + 60.0 * p.wetness
-    col = look.shade(albedo, spec, n, pts, layout.T[:3, 3].astype(np.float32),
-                     [(q.astype(np.float32), g) for q, g in lights], ambient, shininess, shadow)
+    flat = look.shade(albedo.reshape(-1, 3)[idx], spec.ravel()[idx], n, pts, layout.T[:3, 3].astype(np.float32),
+                      [(q.astype(np.float32), g) for q, g in lights], ambient, shininess, shadow.ravel()[idx])
+    col.reshape(-1, 3)[idx] = flat
+    # pad outwards so bilinear lookups at an object's rim do not blend with black
+    grown = cv2.dilate(col, np.ones((3, 3), np.uint8))
+    empty = cls == 0
+    col[empty] = grown[empty]
     return col, shadow
 
 
@@ -336,24 +350,56 @@ def _image_rect(layout: Layout, grid: Grid, z_top: float) -> tuple[slice, slice]
 # ---------------------------------------------------------------- the scene
 
 
-def generate_scene(seed: int, *, size: tuple[int, int] = (1280, 720), with_depth: bool = True,
-                   raw_frames: bool = False, n_frames: int = 10, damaged_spine: bool | None = None) -> FrameBundle:
-    """A synthetic frame bundle with truth masks (and noise-free depth), deterministic by seed."""
+@dataclass(frozen=True, eq=False)
+class SceneBuild:
+    """Everything a scene is made of before it is imaged (for tests, calibration and the renderer)."""
+
+    params: SceneParams
+    anatomy: Anatomy
+    layout: Layout
+    props: list
+    grid: Grid
+    cls: np.ndarray  # grid classes (appearance.TABLE ... CLUTTER)
+    height: np.ndarray  # grid heights above the table, mm (the true geometry, bilinear between cells)
+    albedo: np.ndarray
+    spec: np.ndarray
+    r_look: np.random.Generator
+    r_depth: np.random.Generator
+
+
+def build_scene(seed: int, size: tuple[int, int] = (1280, 720), damaged_spine: bool | None = None) -> SceneBuild:
+    """Draw and lay out one scene; deterministic by seed, one random stream per concern."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    if n_frames < 1:
-        raise ValueError(f"n_frames must be >= 1, got {n_frames}")
     w, h = int(size[0]), int(size[1])
+    if w < 64 or h < 36:
+        raise ValueError(f"size must be at least 64x36, got {w}x{h}")
     streams = [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(5)]
     r_params, r_shape, r_props, r_look, r_depth = streams
     p = draw_params(r_params, (w, h), damaged_spine, int(seed))
-    anatomy = draw_anatomy(r_shape, p.breed, p.damaged_spine)
-    anatomy = _scaled(anatomy, p.scale)
+    anatomy = _scaled(draw_anatomy(r_shape, p.breed, p.damaged_spine), p.scale)
     layout = Layout(p, anatomy)
     props = draw_props(r_props, p, layout, anatomy)
     grid, cls_g, height, albedo, spec = build_grid(r_look, p, layout, anatomy, props)
+    return SceneBuild(p, anatomy, layout, props, grid, cls_g, height, albedo, spec, r_look, r_depth)
+
+
+def generate_scene(seed: int, *, size: tuple[int, int] = (1280, 720), with_depth: bool = True,
+                   raw_frames: bool = False, n_frames: int = 10, damaged_spine: bool | None = None) -> FrameBundle:
+    """A synthetic frame bundle with truth masks (and noise-free depth), deterministic by seed.
+
+    ``with_depth=False`` skips the depth (zeros, no ``depth_true``) and gives
+    the same colour and masks. Sizes below the Kinect's 1280x720 are allowed
+    here (training at low resolution) but cannot be written as bundles.
+    """
+    if n_frames < 1:
+        raise ValueError(f"n_frames must be >= 1, got {n_frames}")
+    sb = build_scene(seed, size, damaged_spine)
+    p, anatomy, layout, props, grid = sb.params, sb.anatomy, sb.layout, sb.props, sb.grid
+    cls_g, height, r_look, r_depth = sb.cls, sb.height, sb.r_look, sb.r_depth
+    w, h = p.size
     lights, ambient = _lights(p, layout, r_look)
-    col_g, shadow_g = shade_grid(p, layout, grid, height, albedo, spec, lights, ambient)
+    col_g, shadow_g = shade_grid(p, layout, grid, cls_g, height, sb.albedo, sb.spec, lights, ambient)
 
     # table in image space
     px_per_mm = layout.cam.fx / p.camera_height_mm
@@ -373,12 +419,17 @@ def generate_scene(seed: int, *, size: tuple[int, int] = (1280, 720), with_depth
     shadow_rect[~obj] = sample(shadow_g, rb.g0x[~obj], rb.g0y[~obj], border=1.0)
     shadow = np.ones((h, w), np.float32)
     shadow[rs, cs] = shadow_rect
-    amb = np.float32(ambient)
-    img = tex * (amb + diff[0] * shadow + diff[1])[..., None] + (tsp[0] * shadow + tsp[1])[..., None]
-    img_rect = img[rs, cs]
-    img_rect[obj] = sample(col_g, gx[obj], gy[obj])
+    # table: texture x (ambient + key light in/out of shadow + other light) + sheen,
+    # with the camera's gains folded into the same pass
     illum = look.illuminant_bgr(p.colour_temperature_k, p.tint)
-    color = look.camera_effects(r_look, p, img * illum, illum)
+    gains = look.camera_gains(r_look, p, illum) * illum
+    light = np.float32(ambient) + diff[0] * shadow + diff[1]
+    img = tex * light[..., None]
+    img += (tsp[0] * shadow + tsp[1])[..., None]
+    img *= gains
+    img_rect = img[rs, cs]
+    img_rect[obj] = sample(col_g, gx[obj], gy[obj]) * gains
+    color = look.camera_effects(r_look, p, img)
 
     cls_img = np.zeros((h, w), np.uint8)
     cls_img[rs, cs] = cls_rect
@@ -393,7 +444,7 @@ def generate_scene(seed: int, *, size: tuple[int, int] = (1280, 720), with_depth
         R, c = layout.T[:3, :3], layout.T[:3, 3]
         dz = R[2, 0] * rx + R[2, 1] * ry + R[2, 2]
         depth_f = (-c[2] / dz).astype(np.float64)
-        depth_f[rs, cs] = (z_hit - rb.cz) / rb.dz
+        depth_f[rs, cs] = (refine(height, rb, z_hit) - rb.cz) / rb.dz
         truth["depth_true"] = np.clip(np.rint(depth_f), 0, 65535).astype(np.uint16)
         z_img = np.zeros((h, w), np.float32)
         z_img[rs, cs] = z_hit

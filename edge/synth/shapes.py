@@ -193,12 +193,12 @@ def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy
     # --- ribs below the spine.
     gap = rng.uniform(0.006, 0.018)
     ur0 = rng.uniform(0.44, 0.52)
-    ur1 = rng.uniform(0.76, min(0.84, us1 - 0.03))
-    slant = rng.uniform(0.025, 0.09)  # anterior edge runs back from P2 down to P3
+    ur1 = rng.uniform(0.74, us1 - 0.06)  # room for the Γ5 ray to meet the spine before its end
+    slant = rng.uniform(0.07, 0.12)  # anterior edge runs back from P2 down to P3 (20-30° off vertical)
     up3 = ur1 - slant
     flap = rng.uniform(0.065, 0.11) * depth
     vb = _edge_at(body, up3, ventral=True) - flap
-    rise = rng.uniform(0.02, 0.06) * depth
+    rise = rng.uniform(0.035, 0.07) * depth  # P3 a clear ventral tip
     ud = ur0 + rng.uniform(0.01, 0.04)
     vd = min(vb - rise, _edge_at(body, ud, ventral=True) - 0.04 * depth)
     top_u = np.linspace(ur0 + 0.012, ur1, 40)
@@ -229,14 +229,6 @@ def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy
     n_vert = int(rng.integers(11, 19))
     cuts = np.sort(np.clip(np.linspace(0, 1, n_vert + 1)[1:-1] + rng.normal(0, 0.008, n_vert - 1), 0.01, 0.99))
 
-    # --- damage: breaks never split the part of the spine above the ribs, so
-    # the largest spine component still roofs the Γ3 and Γ5 rays.
-    damage: list[Damage] = []
-    if damaged:
-        kinds = rng.choice(["gap", "crack", "hole", "chip"], size=int(rng.integers(1, 4)))
-        for kind in kinds:
-            damage.append(_draw_damage(rng, str(kind), su, stop, tau, (ur0, ur1), L))
-
     relief = {
         "base_mm": float(rng.uniform(24.0, 38.0)),
         "leg_mm": float(rng.uniform(22.0, 40.0) * leg),
@@ -246,6 +238,15 @@ def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy
         "spine_rise_mm": float(rng.uniform(0.0, 6.0)),
         "edge_radius_mm": float(rng.uniform(8.0, 20.0)),
     }
+    # --- damage, drawn last so a damaged carcass is otherwise the same carcass.
+    # Breaks never split the part of the spine above the ribs, so the largest
+    # spine component still roofs the Γ3 and Γ5 rays.
+    damage: list[Damage] = []
+    if damaged:
+        kinds = rng.choice(["gap", "crack", "hole", "chip"], size=int(rng.integers(1, 4)))
+        for kind in kinds:
+            damage.append(_draw_damage(rng, str(kind), su, stop, tau, (ur0, ur1), L))
+
     facts = {
         "length_mm": round(L, 1), "depth_ratio": round(depth, 3), "leg_size": round(leg, 3),
         "spine_mm": [round(us0 * L, 1), round(us1 * L, 1)], "spine_bulge_at": round(float(sb), 3),
@@ -266,8 +267,10 @@ def _draw_damage(rng, kind, su, stop, tau, rib_span, L) -> Damage:
     if kind == "gap":
         # a full break through the band, only in the posterior or anterior end
         lo_u, hi_u = rib_span
-        left = su < lo_u - 0.03
-        right = su > hi_u + 0.01
+        # clear of where the Γ3 ray (up from P1) and the Γ5 ray (up and
+        # forward from P2) meet the spine
+        left = su < lo_u - 0.05
+        right = su > hi_u + 0.07
         choices = np.flatnonzero(left | right)
         choices = choices[(choices > 3) & (choices < m - 4)]
         if len(choices) == 0:
