@@ -79,11 +79,11 @@ class MotionSection:
     safe_z_mm: float = _opt(180.0, "approach / retract height between curves (absolute, base frame)")
     surface_margin_mm: float = _opt(30.0, "safe_z_mm must clear the highest carcass point by this", lo=0.0, hi=500.0)
     plunge_clearance_mm: float = _opt(10.0, "the plunge at plunge feed starts this far above the curve's highest point", lo=0.0, hi=200.0)
-    rapid_feed_mm_s: float = _opt(150.0, "feed for approach moves above the carcass", lo=0.1)
-    plunge_feed_mm_s: float = _opt(20.0, "feed for plunge and retract", lo=0.1)
-    cut_feed_mm_s: float = _opt(40.0, "feed along a curve with the saw on", lo=0.1)
-    max_feed_mm_s: float = _opt(200.0, "no segment may be faster than this", lo=0.1)
-    max_cut_feed_mm_s: float = _opt(60.0, "no segment with the saw on may be faster than this", lo=0.1)
+    rapid_feed_mm_s: float = _opt(250.0, "feed for approach moves above the carcass", lo=0.1)
+    plunge_feed_mm_s: float = _opt(60.0, "feed for plunge and retract", lo=0.1)
+    cut_feed_mm_s: float = _opt(120.0, "feed along a curve with the saw on", lo=0.1)
+    max_feed_mm_s: float = _opt(250.0, "no segment may be faster than this", lo=0.1)
+    max_cut_feed_mm_s: float = _opt(150.0, "no segment with the saw on may be faster than this", lo=0.1)
     park_x_mm: float = _opt(100.0, "where the gantry waits after the last curve (clear of the push rod)")
     park_y_mm: float = _opt(100.0, "")
     x_min_mm: float = _opt(0.0, "soft limits of the axes (the MCU's own, from the handshake, are checked too)")
@@ -169,11 +169,11 @@ class LoggingSection:
 
 @dataclass(frozen=True)
 class SimulateSection:
-    time_scale: float = _opt(1.0, "simulated time runs this many times faster (MCU and plant)", lo=0.01, hi=1000.0)
+    time_scale: float = _opt(10.0, "simulated time runs this many times faster (MCU and plant); 1 = real time", lo=0.01, hi=1000.0)
     push_rod_travel_s: float = _opt(1.5, "simulated push rod travel time, each way (before time_scale)", lo=0.0, hi=60.0)
     clamp_s: float = _opt(0.5, "simulated fixture clamp time", lo=0.0, hi=60.0)
     operator_delay_s: float = _opt(1.0, "simulated operator: pause before pressing a button", lo=0.0, hi=60.0)
-    cycle_timeout_s: float = _opt(120.0, "give up on a simulated cycle after this (wall clock)", lo=1.0, hi=3600.0)
+    cycle_timeout_s: float = _opt(300.0, "give up on a simulated cycle after this (wall clock)", lo=1.0, hi=3600.0)
     mcu_baud: int = _opt(115200, "line rate the simulated MCU paces its serial line at (0 = unpaced)", lo=0, hi=4_000_000)
 
 
