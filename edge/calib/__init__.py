@@ -3,5 +3,5 @@
 handeye: the pure fit (Kabsch + RANSAC, degeneracy checks, CalibrationError codes);
 marker: checkerboard detection and lifting; render/synthetic: simulated captures;
 positions: robot positions from a file or the MCU link; calibrate_cmd / accuracy_cmd: the commands.
-See CALIBRATION.md for the procedure and the marker offset.
+See docs/CALIBRATION.md for the procedure and the marker offset.
 """

@@ -72,7 +72,7 @@ def run_test(seed: int = 1, n_positions: int = 12, depth_noise: DepthNoise = Dep
     robot = calibration_positions(cell, n_positions, rng)
     captures = [(f"capture_{i:02d}", capture(cell, CALIBRATION_BOARD, T_base_marker(cell, p), rng, FRAMES,
                                              depth_noise, colour_noise)) for i, p in enumerate(robot)]
-    # the offset is "measured once" (CALIBRATION.md); here it is the simulation's value
+    # the offset is "measured once" (docs/CALIBRATION.md); here it is the simulation's value
     cal = calibrate_captures(captures, robot, cell.marker_offset_mm, CALIBRATION_BOARD)
     T = cal.fit.T_base_camera
     per_height, all_err = [], []

@@ -190,7 +190,7 @@ def _load(root: Path, args) -> tuple[list[tuple[str, FrameBundle]], np.ndarray, 
     offset = args.marker_offset_mm if args.marker_offset_mm is not None else file_offset
     if offset is None:
         raise CalibrationError("marker_offset_missing", "the marker's offset from the tool point is needed "
-                               "(--marker-offset-mm or marker_offset_mm in the positions file; see CALIBRATION.md)")
+                               "(--marker-offset-mm or marker_offset_mm in the positions file; see docs/CALIBRATION.md)")
     folders = sorted(p.name for p in root.iterdir() if p.is_dir() and (p / "color.png").exists())
     unmatched = sorted(set(folders) ^ set(positions))
     if unmatched:

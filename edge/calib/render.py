@@ -48,7 +48,7 @@ class DepthNoise:
     sensor_block_px: int = 2
     dropout: float = 0.003
     # systematic: the published proportional bound in full, and a 2 mm constant
-    # depth offset (see CALIBRATION.md for why not the 11 mm worst case)
+    # depth offset (see docs/CALIBRATION.md for why not the 11 mm worst case)
     offset_mm: float = 2.0
     scale: float = 0.001
 
