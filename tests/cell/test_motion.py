@@ -126,7 +126,7 @@ def test_check_job_catches_what_a_planner_bug_could_produce():
     check_job(_job(*ok), M)
     cases = {
         "motion_below_table": [ok[0], (100, 100, 1.0, 20, True), *ok[2:]],
-        "motion_feed_limit": [ok[0], ok[1], (120, 100, 3, 150, True), ok[3]],
+        "motion_feed_limit": [ok[0], ok[1], (120, 100, 3, M.max_cut_feed_mm_s + 10, True), ok[3]],
         "motion_unsafe_travel": [ok[0], ok[1], ok[2], ok[3], (300, 300, 50, 100, False), (300, 300, 180, 20, False)],
         "motion_not_finite": [ok[0], (float("inf"), 100, 3, 20, True), *ok[2:]],
     }
