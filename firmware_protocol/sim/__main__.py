@@ -25,6 +25,7 @@ import tty
 
 from ..codec import LineSplitter
 from .core import McuCore, SimConfig
+from .motion import JUNCTION_DEVIATION_MM
 from .wire import Noise, Wire
 
 
@@ -44,6 +45,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--watchdog-ms", type=float, default=1000.0)
     p.add_argument("--status-ms", type=float, default=100.0)
     p.add_argument("--spinup-ms", type=float, default=300.0, help="saw spin-up, simulated ms")
+    p.add_argument("--junction-deviation-mm", type=float, default=JUNCTION_DEVIATION_MM,
+                   help="corner speed limit of the look-ahead planner (GRBL's $11)")
     p.add_argument("--boot-id", help="8 hex digits (default random)")
     p.add_argument("--seed", type=int, help="seed for noise and boot ids")
     p.add_argument("--link", help="keep a symlink at this path pointing to the current pty")
@@ -155,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = SimConfig(buffer_slots=args.buffer, watchdog_s=args.watchdog_ms / 1000,
                     status_s=args.status_ms / 1000, time_scale=args.time_scale,
                     saw_spinup_s=args.spinup_ms / 1000, boot_id=args.boot_id,
+                    junction_deviation_mm=args.junction_deviation_mm,
                     reset_at_segment=args.reset_at_segment, stall_at_segment=args.stall_at_segment,
                     seed=args.seed)
     seed = args.seed

@@ -4,6 +4,12 @@
 time, like the host's heartbeat); motion runs on simulated time, ``time_scale``
 times faster. ``on_line`` takes one received line, ``tick`` advances time,
 ``take_output`` returns the encoded frames to transmit.
+
+Motion (``motion.py``) is planned through junctions over the queued segments
+(the look-ahead is the queue, ``buffer_slots`` deep): a segment's exit speed is
+raised when the next ones arrive, and the last known segment always ends at
+rest. A saw change, a curve or job marker and a zero-length segment are
+junctions the machine stops at (the saw never starts or stops while moving).
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ from typing import Callable, Optional
 
 from .. import codec as c
 from ..axes import DEFAULT_AXES, Axes
-from .motion import Move, Stopping
+from .motion import JUNCTION_DEVIATION_MM, Line, Profile, brake_pieces, plan_chain
 
 IDLE, RUNNING, STOPPED, FAULT = "idle", "running", "stopped", "fault"
 
@@ -28,6 +34,7 @@ class SimConfig:
     status_s: float = 0.1
     time_scale: float = 1.0
     saw_spinup_s: float = 0.3           # simulated seconds before moving with a fresh saw
+    junction_deviation_mm: float = JUNCTION_DEVIATION_MM
     nak_holdoff_s: float = 0.0            # >0 rate-limits NAKs per expected value
     storm_lines: int = 16
     boot_id: Optional[str] = None
@@ -62,11 +69,14 @@ class McuCore:
         self.ooo: dict[int, c.Message] = {}            # frames that overtook a lost one
         self.rx_job: Optional[dict] = None             # structure of the job being received
         self.job_id, self.executed, self.done = 0, 0, False
-        self.move: Optional[Move] = None
-        self.stopping: Optional[Stopping] = None
+        self.seg: Optional[Line] = None                # the whole segment being executed
+        self.move: Optional[Profile] = None            # its profile from where it was last planned
+        self.speed = 0.0                               # path speed where the last move ended
+        self.replan = False                            # segments arrived: raise the exit speed
+        self.braking: collections.deque = collections.deque()   # (profile, seg_info, reaches end)
         self.seg_info: Optional[tuple[str, int, bool]] = None
         self.move_t = 0.0                              # simulated seconds into self.move
-        self.stop_t = 0.0                              # simulated seconds into self.stopping
+        self.stop_t = 0.0                              # simulated seconds into self.braking[0]
         self.dwell_left = 0.0
         self.saw_on = False
         self.stall_frozen = False
@@ -87,7 +97,7 @@ class McuCore:
 
     @property
     def at_rest(self) -> bool:
-        return self.move is None and self.stopping is None
+        return self.move is None and not self.braking
 
     def position_counts(self) -> tuple[int, int, int]:
         return self.axes.to_counts(self.pos)
@@ -250,21 +260,28 @@ class McuCore:
         if self.free <= 0:                # ooo frames hold their slots: popped before _take
             return self._latch(now, "buffer_overflow")
         self.queue.append(msg)
+        if isinstance(msg, c.Seg) and self.move is not None:
+            self.replan = True
         if state_changed:
             self._status(now)
 
     # ------------------------------------------------------------ faults and stop
     def _halt_motion(self, freeze: bool) -> None:
+        """Saw off and queue dropped at once; the axes brake at full rate along the planned
+        path (through queued segments if the braking needs them) or, ``freeze``, stop dead."""
+        if self.move is not None and not freeze:
+            s, v = self.move.distance(self.move_t), self.move.speed(self.move_t)
+            ahead = self._chain_ahead(self.move.line.end, self.seg_info[2])
+            lines = [self.move.line.rest_from(self.pos, s)] + [line for line, _ in ahead]
+            infos = [self.seg_info] + [(m.curve, m.index, m.saw_on) for _, m in ahead]
+            self.braking.extend((p, info, full) for (p, full), info
+                                in zip(brake_pieces(lines, v), infos))
+            self.stop_t = 0.0
+        self.move, self.seg, self.speed, self.replan = None, None, 0.0, False
+        if not self.braking:
+            self.seg_info = None
         self.queue.clear()
         self.saw_on = False
-        if self.move is not None and self.stopping is None:
-            if freeze:
-                self.move = None
-            else:
-                s = self.move.distance(self.move_t)
-                stopping = Stopping(self.move, s, self.move.speed(self.move_t))
-                self.move, self.stop_t = None, 0.0
-                self.stopping = stopping if stopping.duration > 0 else None
         self.dwell_left = 0.0
 
     def _stop(self, now: float) -> None:
@@ -307,17 +324,8 @@ class McuCore:
 
     def _advance(self, dt: float, now: float) -> None:
         while dt > 0:
-            if self.stopping is not None:
-                st = self.stopping
-                used = min(dt, st.duration - self.stop_t)
-                self.stop_t += used
-                dt -= used
-                self.pos = st.move.point(st.distance(self.stop_t))
-                if self.stop_t >= st.duration - 1e-12:
-                    self.stopping, self.seg_info = None, None
-                    if self.state == RUNNING:
-                        self.state = STOPPED
-                    self._status(now)
+            if self.braking:
+                dt = self._advance_braking(dt, now)
                 continue
             if self.dwell_left > 0:
                 used = min(dt, self.dwell_left)
@@ -331,28 +339,73 @@ class McuCore:
                 return
             self._execute(self.queue.popleft(), now)
 
+    def _advance_braking(self, dt: float, now: float) -> float:
+        piece, info, reaches_end = self.braking[0]
+        self.seg_info = info
+        used = min(dt, piece.duration - self.stop_t)
+        self.stop_t += used
+        self.pos = piece.line.point(piece.distance(self.stop_t))
+        if self.stop_t >= piece.duration - 1e-12:
+            self.braking.popleft()
+            self.stop_t, self.pos = 0.0, piece.line.end
+            if reaches_end:                   # braked through this segment's end: it ran, once
+                self._log_executed(info)
+            if not self.braking:
+                self.seg_info = None
+                if self.state == RUNNING:
+                    self.state = STOPPED
+                self._status(now)
+        return dt - used
+
+    def _chain_ahead(self, start, saw_on: bool) -> list[tuple[Line, c.Seg]]:
+        """The queued segments the machine may run through without stopping, as lines."""
+        out, p = [], start
+        for msg in self.queue:
+            if not isinstance(msg, c.Seg) or msg.saw_on != saw_on:
+                break                         # a marker or a saw change: stop there
+            line = Line.between(p, self.axes.to_mm((msg.x, msg.y, msg.z)), msg.feed_um_s / 1000.0,
+                                self.axes)
+            out.append((line, msg))
+            if line.length == 0.0:
+                break                         # no direction: stop there
+            p = line.end
+        return out
+
+    def _plan_move(self, line: Line, v0: float) -> None:
+        lines = [line] + [ln for ln, _ in self._chain_ahead(line.end, self.seg_info[2])]
+        exits = plan_chain(lines, v0, self.cfg.junction_deviation_mm)
+        self.move, self.move_t, self.replan = Profile.plan(line, v0, exits[0]), 0.0, False
+
+    def _log_executed(self, info: tuple[str, int, bool]) -> None:
+        self.executed += 1
+        self.exec_log({"job_id": self.job_id, "curve": info[0], "segment": info[1],
+                       "x_mm": round(self.pos[0], 4), "y_mm": round(self.pos[1], 4),
+                       "z_mm": round(self.pos[2], 4), "saw_on": self.saw_on})
+
     def _advance_move(self, dt: float, now: float) -> float:
+        if self.replan:                       # more segments known: plan on from here, this speed
+            mv = self.move
+            s = mv.distance(self.move_t)
+            self._plan_move(mv.line.rest_from(self.pos, s), mv.speed(self.move_t))
         mv = self.move
-        curve, index, _ = self.seg_info
-        if self._stall_armed and self.executed == self.cfg.stall_at_segment \
-                and self.move_t + dt >= mv.duration / 2:
-            self.move_t = mv.duration / 2
-            self.pos = mv.point(mv.distance(self.move_t))
-            self._stall_armed = False
-            self._latch(now, "stall")
-            return 0.0
         used = min(dt, mv.duration - self.move_t)
+        if self._stall_armed and self.executed == self.cfg.stall_at_segment:
+            left = mv.line.length - mv.distance(self.move_t + used)
+            if left <= self.seg.length / 2:   # the axis stops following halfway through
+                self.pos = self.seg.point(self.seg.length / 2)
+                self._stall_armed = False
+                self._latch(now, "stall")
+                return 0.0
         self.move_t += used
-        self.pos = mv.point(mv.distance(self.move_t))
+        self.pos = mv.line.point(mv.distance(self.move_t))
         if self.move_t >= mv.duration - 1e-12:
-            self.pos, self.move = mv.end, None
-            self.executed += 1
-            self.exec_log({"job_id": self.job_id, "curve": curve, "segment": index,
-                           "x_mm": round(self.pos[0], 4), "y_mm": round(self.pos[1], 4),
-                           "z_mm": round(self.pos[2], 4), "saw_on": self.saw_on})
+            self.pos, self.move, self.speed = mv.line.end, None, mv.v1
+            self._log_executed(self.seg_info)
         return dt - used
 
     def _execute(self, msg: c.Message, now: float) -> None:
+        if not isinstance(msg, c.Seg):
+            self.speed = 0.0                  # markers are junctions the plan stops at
         if isinstance(msg, c.Seg):
             if self._reset_armed and self.executed == self.cfg.reset_at_segment:
                 self._reset_armed = False
@@ -362,9 +415,9 @@ class McuCore:
                 self.dwell_left = self.cfg.saw_spinup_s
             self.saw_on = msg.saw_on
             target = self.axes.to_mm((msg.x, msg.y, msg.z))
-            self.move = Move.plan(self.pos, target, msg.feed_um_s / 1000.0, self.axes)
-            self.move_t = 0.0
+            self.seg = Line.between(self.pos, target, msg.feed_um_s / 1000.0, self.axes)
             self.seg_info = (msg.curve, msg.index, msg.saw_on)
+            self._plan_move(self.seg, self.speed)
         elif isinstance(msg, c.JobEnd):
             self.saw_on, self.done, self.state, self.seg_info = False, True, IDLE, None
             self._status(now)
