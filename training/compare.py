@@ -65,7 +65,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("data/compare"))
     p.add_argument("--budget-s", type=float, default=300.0, help="training wall-clock budget per network")
-    p.add_argument("--scenes", type=int, default=1500)
+    p.add_argument("--steps", type=int, default=0,
+                   help="train each network for this many steps of 8 instead (equal data; use on a shared, busy machine)")
+    p.add_argument("--scenes", type=int, default=1000)
     p.add_argument("--networks", nargs="*", default=["sepunet", "deeplabv3plus_r18"])
     p.add_argument("--skip-training", action="store_true")
     args = p.parse_args(argv)
@@ -87,11 +89,14 @@ def main(argv: list[str] | None = None) -> int:
         }
         if not args.skip_training:
             run = args.out / f"run_{name}"
-            train.main(["--out", str(run), "--network", name, "--scenes", str(args.scenes), "--steps", "100000",
-                        "--warmup", "20", "--time-budget-s", str(args.budget_s), "--val-every", "1000000"])
+            budget = ["--steps", str(args.steps)] if args.steps else ["--steps", "100000", "--time-budget-s", str(args.budget_s)]
+            t0 = time.monotonic()
+            train.main(["--out", str(run), "--network", name, "--scenes", str(args.scenes), *budget, "--warmup", "20",
+                        "--low-res-frac", "0", "--val-every", "1000000", "--ckpt-every", "1000000"])
+            row["train_wall_s"] = round(time.monotonic() - t0, 1)
             metrics = json.loads((run / "val_metrics.json").read_text())
             ck = torch.load(run / "final.pt", map_location="cpu", weights_only=False)
-            row.update(budget_s=args.budget_s, steps=ck["step"], val_iou=metrics)
+            row.update(budget=f"{args.steps} steps x 8" if args.steps else f"{args.budget_s:.0f} s", steps=ck["step"], val_iou=metrics)
         rows.append(row)
         print(json.dumps(row), flush=True)
     (args.out / "compare.json").write_text(json.dumps(rows, indent=1))

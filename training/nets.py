@@ -65,7 +65,7 @@ class GatedContext(nn.Module):
 
 
 class SepUNet(nn.Module):
-    def __init__(self, widths: tuple[int, int, int, int] = (16, 32, 64, 96), num_classes: int = NUM_CLASSES):
+    def __init__(self, widths: tuple[int, int, int, int] = (16, 32, 96, 160), num_classes: int = NUM_CLASSES):
         super().__init__()
         w1, w2, w3, w4 = widths
         self.stem = nn.Sequential(conv_bn(3, w1, 3, 2), SepConv(w1, w1))  # 1/2

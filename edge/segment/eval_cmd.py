@@ -25,6 +25,7 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", metavar="ONNX", help="model file (default: the shipped one, hash-checked)")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads")
     p.add_argument("--size", default="1280x720", help="colour resolution WxH of the generated scenes")
+    p.add_argument("--workers", type=int, default=1, help="processes (each with its own session of --threads threads)")
     p.add_argument("--quiet", action="store_true", help="no per-scene progress lines")
 
 
@@ -57,13 +58,37 @@ def table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def run(args: argparse.Namespace) -> int:
+_worker: dict = {}
+
+
+def _init_worker(model: str | None, threads: int, size: tuple[int, int]) -> None:
     from edge.segment import Segmenter, load_default
-    from edge.segment.evaluate import Report
+
+    _worker["seg"] = Segmenter(model, intra_op_threads=threads) if model else load_default(intra_op_threads=threads)
+    _worker["size"] = size
+
+
+def _eval_seed(seed: int) -> dict:
+    from edge.planner import plan_bundle
+    from edge.segment.evaluate import score
+    from edge.synth import generate_scene
+
+    bundle = generate_scene(seed, size=_worker["size"], with_depth=True)
+    t = time.perf_counter()
+    masks = _worker["seg"].segment(bundle.color_bgr)
+    seg_ms = (time.perf_counter() - t) * 1e3
+    truth = {k: bundle.truth[k] for k in ("body", "ribs", "spine")}
+    row = score(seed, masks, truth, lambda m: plan_bundle(bundle, m))
+    row["segment_ms"] = round(seg_ms, 2)
+    return row
+
+
+def run(args: argparse.Namespace) -> int:
+    from edge.segment.evaluate import summarise
     from edge.segment.seeds import overlaps_reserved
 
-    if args.count < 1:
-        print("edge eval-model: --count must be at least 1", file=sys.stderr)
+    if args.count < 1 or args.workers < 1:
+        print("edge eval-model: --count and --workers must be at least 1", file=sys.stderr)
         return 2
     clash = overlaps_reserved(args.seed, args.count)
     if clash is not None:
@@ -72,38 +97,44 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         size = _size(args.size)
-        seg = Segmenter(args.model, intra_op_threads=args.threads) if args.model else load_default(intra_op_threads=args.threads)
+        _init_worker(args.model, args.threads, size)  # also checks the model before any worker starts
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
         return 2
-    from edge.planner import plan_bundle
-    from edge.synth import generate_scene
-
-    report = Report()
+    seg = _worker["seg"]
+    seeds = range(args.seed, args.seed + args.count)
     t0 = time.monotonic()
-    seg_ms = []
-    for seed in range(args.seed, args.seed + args.count):
-        bundle = generate_scene(seed, size=size, with_depth=True)
-        t = time.perf_counter()
-        masks = seg.segment(bundle.color_bgr)
-        seg_ms.append((time.perf_counter() - t) * 1e3)
-        truth = {k: bundle.truth[k] for k in ("body", "ribs", "spine")}
-        row = report.add(seed, masks, truth, lambda m, b=bundle: plan_bundle(b, m))
-        if not args.quiet:
-            status = "ok" if row.get("success") else row.get("error") or row.get("truth_error") or "off"
-            print(f"seed {seed}: IoU carcass {row['iou']['carcass']:.4f} ribs {row['iou']['ribs']:.4f} "
-                  f"spine {row['iou']['spine']:.4f}  plan {status} {row.get('keypoint_mm', '')} {row.get('curve_mm', '')}",
-                  flush=True)
-    summary = report.summary()
+    rows = []
+    if args.workers == 1:
+        results = map(_eval_seed, seeds)
+        pool = None
+    else:
+        from multiprocessing import get_context
+
+        pool = get_context("spawn").Pool(args.workers, _init_worker, (args.model, args.threads, size))
+        results = pool.imap(_eval_seed, seeds)
+    try:
+        for row in results:
+            rows.append(row)
+            if not args.quiet:
+                status = "ok" if row.get("success") else row.get("error") or row.get("truth_error") or "off"
+                print(f"seed {row['seed']}: IoU carcass {row['iou']['carcass']:.4f} ribs {row['iou']['ribs']:.4f} "
+                      f"spine {row['iou']['spine']:.4f}  plan {status} {row.get('keypoint_mm', '')} {row.get('curve_mm', '')}",
+                      flush=True)
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+    summary = summarise(rows)
+    seg_ms = sorted(r["segment_ms"] for r in rows)
     summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, seeds=[args.seed, args.seed + args.count - 1],
-                   size=list(size), segment_ms_median=float(sorted(seg_ms)[len(seg_ms) // 2]),
-                   wall_s=round(time.monotonic() - t0, 1))
+                   size=list(size), segment_ms_median=seg_ms[len(seg_ms) // 2], wall_s=round(time.monotonic() - t0, 1))
     print(f"\n{args.count} scenes, seeds {args.seed}..{args.seed + args.count - 1}, {size[0]}x{size[1]}, "
           f"model {seg.path.name} ({seg.sha256[:12]})")
     print(table(summary))
     if args.json:
         tmp = f"{args.json}.tmp"
         with open(tmp, "w") as f:
-            json.dump({**summary, "per_scene": report.per_scene}, f, indent=1)
+            json.dump({**summary, "per_scene": rows}, f, indent=1)
         os.replace(tmp, args.json)
     return 0

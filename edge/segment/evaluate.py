@@ -10,8 +10,6 @@ nothing about the model: it is counted apart, not in the rate.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from edge.errors import PlanError
@@ -46,58 +44,55 @@ def iou(pred: np.ndarray, truth: np.ndarray) -> tuple[int, int]:
     return int(np.count_nonzero(pred & truth)), int(np.count_nonzero(pred | truth))
 
 
-@dataclass
-class Report:
-    scenes: int = 0
-    per_scene: list[dict] = field(default_factory=list)
-    inter: dict[str, int] = field(default_factory=lambda: dict.fromkeys(CLASSES, 0))
-    union: dict[str, int] = field(default_factory=lambda: dict.fromkeys(CLASSES, 0))
-
-    def add(self, seed: int, masks: dict[str, np.ndarray], truth: dict[str, np.ndarray], plan_fn) -> dict:
-        row: dict = {"seed": seed, "iou": {}}
-        for c in CLASSES:
-            i, u = iou(masks[MASK_OF[c]], truth[MASK_OF[c]])
-            self.inter[c] += i
-            self.union[c] += u
-            row["iou"][c] = i / u if u else 1.0
-        try:
-            ref = plan_fn(truth)
-        except PlanError as exc:
-            row.update(planned=False, truth_error=exc.code)
-        else:
-            row["planned"] = True
-            try:
-                got = plan_fn(masks)
-            except PlanError as exc:
-                row.update(success=False, error=exc.code)
-            else:
-                kp, cv = compare_plans(got, ref)
-                row.update(success=kp <= TOLERANCE_MM and cv <= TOLERANCE_MM, keypoint_mm=round(kp, 2), curve_mm=round(cv, 2))
-        self.scenes += 1
-        self.per_scene.append(row)
+def score(seed: int, masks: dict[str, np.ndarray], truth: dict[str, np.ndarray], plan_fn) -> dict:
+    """One scene's row: IoU per class (with the raw counts) and the plan comparison."""
+    row: dict = {"seed": seed, "iou": {}, "counts": {}}
+    for c in CLASSES:
+        i, u = iou(masks[MASK_OF[c]], truth[MASK_OF[c]])
+        row["counts"][c] = [i, u]
+        row["iou"][c] = i / u if u else 1.0
+    try:
+        ref = plan_fn(truth)
+    except PlanError as exc:
+        row.update(planned=False, truth_error=exc.code)
         return row
+    row["planned"] = True
+    try:
+        got = plan_fn(masks)
+    except PlanError as exc:
+        row.update(success=False, error=exc.code)
+        return row
+    kp, cv = compare_plans(got, ref)
+    row.update(success=kp <= TOLERANCE_MM and cv <= TOLERANCE_MM, keypoint_mm=round(kp, 2), curve_mm=round(cv, 2))
+    return row
 
-    def summary(self) -> dict:
-        planned = [r for r in self.per_scene if r.get("planned")]
-        ok = sum(1 for r in planned if r["success"])
-        errors: dict[str, int] = {}
-        for r in planned:
-            if "error" in r:
-                errors[r["error"]] = errors.get(r["error"], 0) + 1
-        kp = [r["keypoint_mm"] for r in planned if "keypoint_mm" in r]
-        cv = [r["curve_mm"] for r in planned if "curve_mm" in r]
-        return {
-            "scenes": self.scenes,
-            "iou": {c: float(np.mean([r["iou"][c] for r in self.per_scene])) if self.per_scene else 0.0 for c in CLASSES},
-            "iou_pooled": {c: self.inter[c] / self.union[c] if self.union[c] else 0.0 for c in CLASSES},
-            "iou_min": {c: float(min(r["iou"][c] for r in self.per_scene)) if self.per_scene else 0.0 for c in CLASSES},
-            "success_rate": ok / len(planned) if planned else 0.0,
-            "planned_from_truth": len(planned),
-            "truth_unplannable": self.scenes - len(planned),
-            "plan_errors": errors,
-            "keypoint_mm_median": float(np.median(kp)) if kp else None,
-            "keypoint_mm_p99": float(np.percentile(kp, 99)) if kp else None,
-            "curve_mm_median": float(np.median(cv)) if cv else None,
-            "curve_mm_p99": float(np.percentile(cv, 99)) if cv else None,
-            "tolerance_mm": TOLERANCE_MM,
-        }
+
+def summarise(rows: list[dict]) -> dict:
+    planned = [r for r in rows if r.get("planned")]
+    ok = sum(1 for r in planned if r["success"])
+    errors: dict[str, int] = {}
+    for r in planned:
+        if "error" in r:
+            errors[r["error"]] = errors.get(r["error"], 0) + 1
+    kp = [r["keypoint_mm"] for r in planned if "keypoint_mm" in r]
+    cv = [r["curve_mm"] for r in planned if "curve_mm" in r]
+
+    def pooled(c: str) -> float:
+        u = sum(r["counts"][c][1] for r in rows)
+        return sum(r["counts"][c][0] for r in rows) / u if u else 0.0
+
+    return {
+        "scenes": len(rows),
+        "iou": {c: float(np.mean([r["iou"][c] for r in rows])) if rows else 0.0 for c in CLASSES},
+        "iou_pooled": {c: pooled(c) for c in CLASSES},
+        "iou_min": {c: float(min(r["iou"][c] for r in rows)) if rows else 0.0 for c in CLASSES},
+        "success_rate": ok / len(planned) if planned else 0.0,
+        "planned_from_truth": len(planned),
+        "truth_unplannable": len(rows) - len(planned),
+        "plan_errors": errors,
+        "keypoint_mm_median": float(np.median(kp)) if kp else None,
+        "keypoint_mm_p99": float(np.percentile(kp, 99)) if kp else None,
+        "curve_mm_median": float(np.median(cv)) if cv else None,
+        "curve_mm_p99": float(np.percentile(cv, 99)) if cv else None,
+        "tolerance_mm": TOLERANCE_MM,
+    }
