@@ -1,6 +1,6 @@
 """One cycle's time by state in the simulated cell; vision (capture to job sent) against the paper's 4.2 s.
 
-    .venv/bin/python bench/cycle.py [--cycles 3] [--time-scale 20] [--segmenter truth|model]
+    .venv/bin/python bench/cycle.py [--cycles 3] [--time-scale 4] [--segmenter truth|model]
 
 Runs `edge simulate`'s machinery: the real daemon process, the plant's Modbus
 TCP server on loopback, the simulated MCU on a pty (115200 baud), the sim
@@ -15,6 +15,15 @@ handshake. Baselines in the same run: the same steps called directly in this
 process (no daemon, no journal, no link), and the source paper's 4.2 s.
 Target: <= 500 ms at 1280x720 on 2 cores, beyond the 10 depth frames
 themselves (333 ms at 30 fps, 667 ms in the 1 MP depth mode at 15 fps).
+
+Whole cut = the sum of the cut_G1..G5 states times the time scale, in
+simulated (machine) seconds, against the paper's 22.6 s. Baselines in the
+same run, over the very jobs the cell ran (from its journal): the MCU's core
+in-process with its queue always fed (no serial line; the floor for this
+planner and these jobs) and every segment from rest to rest (the simulator's
+earlier planner). The serial line is not scaled: above a time scale of about
+4 it cannot deliver 2 mm segments as fast as the scaled MCU runs them, and
+the cell's number then measures the line, not the machine.
 """
 
 from __future__ import annotations
@@ -32,9 +41,43 @@ from edge.cell.motion import plan_motion
 from edge.cell.simulation import FaultSpec, Simulation, default_sources, summarize
 from edge.config import CellConfig, with_overrides
 from edge.planner import plan_bundle
+from firmware_protocol.axes import DEFAULT_AXES
+from firmware_protocol.job import CurveJob, MotionJob, Segment
+from firmware_protocol.sim.core import McuCore, SimConfig
+from firmware_protocol.sim.replay import rest_to_rest_s, run_job
 
 PAPER_VISION_MS = 4200.0
 TARGET_VISION_MS = 500.0
+PAPER_CUT_S = 22.6
+
+
+def _job(obj: dict) -> MotionJob:
+    return MotionJob(obj["job_id"], tuple(CurveJob(c["curve"], tuple(Segment(*s) for s in c["segments"]))
+                                          for c in obj["curves"]))
+
+
+def mcu_alone_s(jobs: list[MotionJob]) -> dict[str, list[float]]:
+    """Each job's machine time on the MCU core without the line, in the cell's order (positions carry over)."""
+    cfg = SimConfig()
+    core = McuCore(cfg, 0.0)
+    out: dict[str, list[float]] = {"look-ahead": [], "rest to rest": [], "saw on at cut feed": [],
+                                   "plunge + retract": [], "travel, saw off": []}
+    for job in jobs:
+        start = core.pos
+        log = run_job(core, job)
+        out["look-ahead"].append(log[-1]["t_s"])
+        out["rest to rest"].append(rest_to_rest_s(job, DEFAULT_AXES, start, cfg.saw_spinup_s))
+        segs = [s for c in job.curves for s in c.segments]
+        split = dict.fromkeys(list(out)[2:], 0.0)
+        t_prev, z_prev = 0.0, start[2]
+        for seg, rec in zip(segs, log):   # the cell's cuts run level, its plunges and retracts in z
+            kind = "travel, saw off" if not seg.saw_on else (
+                "saw on at cut feed" if abs(seg.z_mm - z_prev) < 1e-6 else "plunge + retract")
+            split[kind] += rec["t_s"] - t_prev
+            t_prev, z_prev = rec["t_s"], seg.z_mm
+        for k, v in split.items():
+            out[k].append(v)
+    return out
 
 
 def direct_ms(sources: list[str], runs: int) -> dict[str, float]:
@@ -59,7 +102,7 @@ def direct_ms(sources: list[str], runs: int) -> dict[str, float]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=3)
-    ap.add_argument("--time-scale", type=float, default=20.0)
+    ap.add_argument("--time-scale", type=float, default=4.0)
     ap.add_argument("--segmenter", choices=("truth", "model"), default="truth")
     args = ap.parse_args()
     sources = default_sources()
@@ -72,6 +115,7 @@ def main() -> int:
         summary = summarize(sim, args.cycles)
         j = Journal(sim.cfg.journal_path)
         timings = [json.loads(r["timing_json"]) for r in j.cycles() if r["timing_json"]]
+        jobs = [_job(json.loads(r["job_json"])) for r in j.cycles() if r["job_json"]]
         j.close()
     if obs.stuck or not timings:
         raise SystemExit(f"bench/cycle.py: the simulated cell did not complete a cycle: {obs.stuck}")
@@ -85,6 +129,21 @@ def main() -> int:
         print(f"{state:<16}{ms:>12.1f}")
     cut_ms = sum(v for k, v in summary["state_ms"].items() if k.startswith("cut_"))
     print(f"{'(cut, total)':<16}{cut_ms:>12.1f}   = {cut_ms * args.time_scale / 1000:.0f} s of machine time")
+
+    cell_cut_s = cut_ms * args.time_scale / 1000
+    alone = {k: statistics.median(v) for k, v in mcu_alone_s(jobs).items()}
+    print(f"\n{'whole cut, machine time':<44}{'median s':>10}")
+    print(f"{'cell (cut_G1..G5 x time scale)':<44}{cell_cut_s:>10.1f}")
+    print(f"{'MCU alone, look-ahead (same jobs, no line)':<44}{alone['look-ahead']:>10.1f}")
+    for k in ("saw on at cut feed", "plunge + retract", "travel, saw off"):
+        print(f"{'  of which ' + k:<44}{alone[k]:>10.1f}")
+    print(f"{'MCU alone, rest to rest (earlier simulator)':<44}{alone['rest to rest']:>10.1f}")
+    print(f"{'paper (whole cut)':<44}{PAPER_CUT_S:>10.1f}")
+    print(f"cell / paper = {cell_cut_s / PAPER_CUT_S:.1f}x; look-ahead saves "
+          f"{alone['rest to rest'] - alone['look-ahead']:.0f} s per cycle over rest to rest")
+    if cell_cut_s > 1.15 * alone["look-ahead"]:
+        print(f"note: the cell is {cell_cut_s / alone['look-ahead']:.1f}x slower than the MCU alone: at time "
+              f"scale {args.time_scale:g} the serial line, not the machine, sets the pace")
 
     capture_ms = summary["state_ms"].get("capture", float("nan"))
     vision = med["vision_total"]

@@ -10,9 +10,11 @@ from hypothesis import strategies as st
 
 from firmware_protocol import codec as c
 from firmware_protocol.axes import DEFAULT_AXES as A
+from firmware_protocol.job import CurveJob, MotionJob, Segment
 from firmware_protocol.sim.core import McuCore, SimConfig
 from firmware_protocol.sim.motion import (JUNCTION_DEVIATION_MM, Line, Profile, brake_pieces,
                                           chain_time_s, junction_speed, plan_chain)
+from firmware_protocol.sim.replay import rest_to_rest_s, run_job
 
 ACC = 2000.0        # X and Y path acceleration of the default axes, mm/s^2
 
@@ -190,3 +192,16 @@ def test_stall_freezes_halfway_through_its_segment():
                            home_mm=pts[0], stall_at_segment=20)
     assert (core.state, core.fault) == ("fault", "stall") and len(log) == 20
     assert core.pos[0] == pytest.approx(pts[20][0] - 1.0)
+
+
+def test_replay_runs_a_job_in_process_and_rest_to_rest_is_the_sum_of_single_moves():
+    pts = [(100.0 + 2.0 * i, 100.0, 50.0) for i in range(51)]
+    job = MotionJob(4, (CurveJob("G1", tuple(Segment(*p, 120.0, False) for p in pts)),))
+    core = McuCore(SimConfig(boot_id="C0FFEE01", home_mm=pts[0]), 0.0)
+    log = run_job(core, job, dt_s=0.0005)
+    assert [r["segment"] for r in log] == list(range(51)) and core.done
+    assert log[-1]["t_s"] == pytest.approx(chain_time_s(polyline(pts, 120.0)), abs=0.002)
+    # rest to rest: 50 triangles of 2 mm at 2000 mm/s^2 (never reaching 120 mm/s), 2*sqrt(d/a) each
+    assert rest_to_rest_s(job, A, pts[0], 0.3) == pytest.approx(50 * 2 * math.sqrt(2.0 / ACC))
+    with pytest.raises(ValueError):
+        run_job(McuCore(SimConfig(time_scale=2.0), 0.0), job)
