@@ -76,16 +76,17 @@ class MotionSection:
     table_z_mm: float = _opt(0.0, "height of the cutting table plane in the base frame")
     table_clearance_mm: float = _opt(2.0, "the saw never goes below table_z_mm + this", lo=0.0, hi=50.0)
     cut_height_mm: float = _opt(3.0, "saw tip height above the table while cutting (>= table_clearance_mm)", lo=0.0, hi=200.0)
-    safe_z_mm: float = _opt(180.0, "approach / retract height between curves (absolute, base frame)")
+    safe_z_mm: float = _opt(120.0, "approach / retract height between curves (absolute, base frame)")
     surface_margin_mm: float = _opt(30.0, "safe_z_mm must clear the highest carcass point by this", lo=0.0, hi=500.0)
     plunge_clearance_mm: float = _opt(10.0, "the plunge at plunge feed starts this far above the curve's highest point", lo=0.0, hi=200.0)
     rapid_feed_mm_s: float = _opt(250.0, "feed for approach moves above the carcass", lo=0.1)
-    plunge_feed_mm_s: float = _opt(60.0, "feed for plunge and retract", lo=0.1)
+    plunge_feed_mm_s: float = _opt(60.0, "feed for the plunge into the meat, saw on", lo=0.1)
+    retract_feed_mm_s: float = _opt(150.0, "feed for the retract out of the meat, saw on (up through its own kerf)", lo=0.1)
     cut_feed_mm_s: float = _opt(120.0, "feed along a curve with the saw on", lo=0.1)
     max_feed_mm_s: float = _opt(250.0, "no segment may be faster than this", lo=0.1)
     max_cut_feed_mm_s: float = _opt(150.0, "no segment with the saw on may be faster than this", lo=0.1)
-    park_x_mm: float = _opt(100.0, "where the gantry waits after the last curve (clear of the push rod)")
-    park_y_mm: float = _opt(100.0, "")
+    park_x_mm: float = _opt(1200.0, "where the gantry waits after the last curve (clear of the push rod)")
+    park_y_mm: float = _opt(300.0, "")
     x_min_mm: float = _opt(0.0, "soft limits of the axes (the MCU's own, from the handshake, are checked too)")
     x_max_mm: float = _opt(2600.0, "")
     y_min_mm: float = _opt(0.0, "")
@@ -169,7 +170,7 @@ class LoggingSection:
 
 @dataclass(frozen=True)
 class SimulateSection:
-    time_scale: float = _opt(10.0, "simulated time runs this many times faster (MCU and plant); 1 = real time", lo=0.01, hi=1000.0)
+    time_scale: float = _opt(4.0, "simulated time runs this many times faster (MCU and plant); 1 = real time; above ~4 the unscaled 115200 baud line, not the machine, sets the pace", lo=0.01, hi=1000.0)
     push_rod_travel_s: float = _opt(1.5, "simulated push rod travel time, each way (before time_scale)", lo=0.0, hi=60.0)
     clamp_s: float = _opt(0.5, "simulated fixture clamp time", lo=0.0, hi=60.0)
     operator_delay_s: float = _opt(1.0, "simulated operator: pause before pressing a button", lo=0.0, hi=60.0)
@@ -270,10 +271,10 @@ def _cross_checks(cfg: CellConfig) -> None:
         bad("motion.park_x_mm", "park position outside the soft limits")
     if m.smooth_window % 2 == 0:
         bad("motion.smooth_window", f"must be odd, got {m.smooth_window}")
-    for name in ("rapid_feed_mm_s", "plunge_feed_mm_s", "cut_feed_mm_s"):
+    for name in ("rapid_feed_mm_s", "plunge_feed_mm_s", "retract_feed_mm_s", "cut_feed_mm_s"):
         if getattr(m, name) > m.max_feed_mm_s:
             bad(f"motion.{name}", f"exceeds motion.max_feed_mm_s {m.max_feed_mm_s}")
-    for name in ("plunge_feed_mm_s", "cut_feed_mm_s"):
+    for name in ("plunge_feed_mm_s", "retract_feed_mm_s", "cut_feed_mm_s"):
         if getattr(m, name) > m.max_cut_feed_mm_s:
             bad(f"motion.{name}", f"exceeds motion.max_cut_feed_mm_s {m.max_cut_feed_mm_s}")
     for group in ("inputs", "outputs"):

@@ -14,8 +14,8 @@ Per curve, in cutting order G1..G5:
 4. between curves the gantry travels at ``safe_z_mm`` with the saw off; it
    comes straight down fast to ``plunge_clearance_mm`` above the curve's
    highest point, plunges with the saw on at the plunge feed, and retracts
-   the same way; the highest carcass point must stay ``surface_margin_mm``
-   below the safe height.
+   up through its own kerf at the retract feed, then rises fast, saw off; the
+   highest carcass point must stay ``surface_margin_mm`` below the safe height.
 
 After the last curve the gantry parks, saw off, at the safe height. The whole
 job is then checked (soft limits of the config and of the MCU, feed limits,
@@ -97,7 +97,7 @@ def _curve_job(name: str, pts: np.ndarray, m: MotionSection) -> CurveJob:
             Segment(x0, y0, above_z, m.rapid_feed_mm_s, False),        # straight down, clear of the carcass
             Segment(x0, y0, cut_z, m.plunge_feed_mm_s, True)]          # plunge, saw on
     segs += [Segment(float(x), float(y), cut_z, m.cut_feed_mm_s, True) for x, y in track[1:]]
-    segs += [Segment(xn, yn, above_z, m.plunge_feed_mm_s, True),       # retract out of the meat
+    segs += [Segment(xn, yn, above_z, m.retract_feed_mm_s, True),      # retract out of the meat
              Segment(xn, yn, m.safe_z_mm, m.rapid_feed_mm_s, False)]   # and up, saw off
     return CurveJob(name, tuple(segs))
 
