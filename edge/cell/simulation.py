@@ -296,11 +296,13 @@ class Simulation:
         time.sleep(max(MODBUS_DOWN_S + 0.3, delay) if self.obs.injected and
                    self.obs.injected[-1][1] == "modbus-restart" else delay)
         end = time.monotonic() + 15
+        stuck_before = self.obs.stuck
         while time.monotonic() < end:
             self.plant.press("reset")
             self.obs.resets.append(time.time())
             try:
                 self._wait(lambda s: s == "idle", 1.5, "idle after reset")
+                self.obs.stuck = stuck_before  # an operator presses again; a slow first try is not stuck
                 return
             except TimeoutError:
                 continue

@@ -73,5 +73,7 @@ def test_nothing_committed_is_lost_to_kill_9(tmp_path):
     assert len(rows) >= last  # every cycle reported as written is there
     for r in rows[:last]:
         assert r["job_json"] and [s for _, s in j.events(r["id"])] == ["fixture_check", "cut_G1"]
-    assert all(i.had_cut for i in j.recover())
+    # Every cycle reported written had begun cutting; the kill may land inside the next one,
+    # between its begin and its first cut state.
+    assert all(i.had_cut for i in j.recover() if i.cycle_id <= last)
     assert wait_for(lambda: j.db.execute("PRAGMA integrity_check").fetchone()[0] == "ok")
