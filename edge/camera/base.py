@@ -57,6 +57,23 @@ class Camera(Protocol):
     def info(self) -> dict[str, Any]: ...
 
 
+class ManagedCamera:
+    """`with camera:` opens and closes it (shared by every implementation)."""
+
+    def open(self) -> None:  # pragma: no cover - each camera defines it
+        raise NotImplementedError
+
+    def close(self) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def __enter__(self):
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 @dataclasses.dataclass(frozen=True)
 class Averaging:
     """How N raw depth frames become depth.png (see averaging.average_depth)."""

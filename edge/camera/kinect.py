@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from edge.bundle import MAX_SIZE, MIN_SIZE, CameraIntrinsics, FrameBundle
-from edge.camera.base import Averaging, CameraError, finish_capture, load_handeye, utc_now
+from edge.camera.base import Averaging, CameraError, ManagedCamera, finish_capture, load_handeye, utc_now
 from edge.logs import get_logger
 
 log = get_logger(__name__)
@@ -65,7 +65,7 @@ def _mode(color_resolution: str, depth_mode: str, fps: int | None) -> tuple[str,
     return res_name, w, h, depth_mode, fps
 
 
-class KinectCamera:
+class KinectCamera(ManagedCamera):
     """Options: color_resolution (720p 1080p 1440p 1536p 2160p; 3072p is larger
     than a bundle), depth_mode (NFOV_2X2BINNED NFOV_UNBINNED WFOV_2X2BINNED
     WFOV_UNBINNED), fps (default: the fastest the two modes allow), n_frames,
@@ -168,13 +168,6 @@ class KinectCamera:
         if device is not None:
             self._stop(device)
             log.info("camera_closed", kind="kinect", serial=self.serial)
-
-    def __enter__(self) -> "KinectCamera":
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     # ------------------------------------------------------------ capture
 

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from edge.bundle import BundleError, FrameBundle, read_bundle
-from edge.camera.base import Averaging, CameraError, finish_capture, utc_now
+from edge.camera.base import Averaging, CameraError, ManagedCamera, finish_capture, utc_now
 from edge.logs import get_logger
 
 log = get_logger(__name__)
@@ -30,7 +30,7 @@ def bundle_folders(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_dir() and (p / "color.png").is_file())
 
 
-class ReplayCamera:
+class ReplayCamera(ManagedCamera):
     """Options: folder (of bundle folders), loop (start again after the last),
     reaverage (recompute depth.png from depth_NN.png with min_valid and
     outlier_mm), keep_raw_frames, with_truth (copy truth/ along),
@@ -63,13 +63,6 @@ class ReplayCamera:
 
     def close(self) -> None:
         self._queue = None
-
-    def __enter__(self) -> "ReplayCamera":
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def capture(self, bundle_dir: Path) -> FrameBundle:
         if self._queue is None:

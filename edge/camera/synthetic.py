@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from edge.bundle import FrameBundle
-from edge.camera.base import Averaging, CameraError, finish_capture, utc_now
+from edge.camera.base import Averaging, CameraError, ManagedCamera, finish_capture, utc_now
 from edge.logs import get_logger
 
 log = get_logger(__name__)
@@ -78,7 +78,7 @@ def _default_scene_fn() -> SceneFn:
     return generate_scene
 
 
-class SyntheticCamera:
+class SyntheticCamera(ManagedCamera):
     """Options: seed (of the first capture), size [w, h], n_frames, min_valid,
     outlier_mm, keep_raw_frames, failures (see above), timeout_delay_ms (how
     long an injected timeout blocks), frame_period_ms (sleep so that a capture
@@ -122,13 +122,6 @@ class SyntheticCamera:
 
     def close(self) -> None:
         self._open = False
-
-    def __enter__(self) -> "SyntheticCamera":
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def capture(self, bundle_dir: Path) -> FrameBundle:
         if not self._open:
