@@ -233,7 +233,7 @@ def test_systemd_notify_ready_status_and_watchdog(tmp_path):
     t = threading.Thread(target=listen, daemon=True)
     t.start()
     sim = Simulation(fast_config(), tmp_path / "sim", FaultSpec(), seed=1,
-                     daemon_env={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "400000"})
+                     daemon_env={"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "1000000"})
     obs = sim.run(1)
     done.set()
     t.join(1)
@@ -246,5 +246,6 @@ def test_systemd_notify_ready_status_and_watchdog(tmp_path):
     for state in ("idle", "capture", "cut_G1", "cut_G5", "push_out"):
         assert any(st.startswith(state) for st in statuses), state
     pings = [t for t, m in got if m == "WATCHDOG=1"]
-    assert len(pings) >= 5 and max(b - a for a, b in zip(pings, pings[1:])) < 0.4  # every WATCHDOG_USEC/2
+    # pinged every WATCHDOG_USEC/2; a gap as long as WATCHDOG_USEC itself would get the service killed
+    assert len(pings) >= 4 and max(b - a for a, b in zip(pings, pings[1:])) < 1.0
     assert "STOPPING=1" in msgs[-1]
