@@ -94,7 +94,9 @@ def main(argv: list[str] | None = None) -> int:
             train.main(["--out", str(run), "--network", name, "--scenes", str(args.scenes), *budget, "--warmup", "20",
                         "--low-res-frac", "0", "--val-every", "1000000", "--ckpt-every", "1000000"])
             row["train_wall_s"] = round(time.monotonic() - t0, 1)
-            metrics = json.loads((run / "val_metrics.json").read_text())
+            got = json.loads((run / "val_metrics.json").read_text())
+            metrics = {c: got[c] for c in ("carcass", "ribs", "spine")}
+            row["final_weights"] = got.get("chosen", "ema")
             ck = torch.load(run / "final.pt", map_location="cpu", weights_only=False)
             row.update(budget=f"{args.steps} steps x 8" if args.steps else f"{args.budget_s:.0f} s", steps=ck["step"], val_iou=metrics)
         rows.append(row)

@@ -14,6 +14,7 @@ uninterrupted one.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -161,6 +162,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--time-budget-s", type=float, default=0,
                    help="comparisons only: the schedule runs on wall-clock time and training stops after this long")
     p.add_argument("--resume", action="store_true")
+    p.add_argument("--finalise-only", action="store_true", help="skip training: pick and export the final weights from last.pt")
     p.add_argument("--export", type=Path, help="export the final EMA weights to this ONNX file")
     return p.parse_args(argv)
 
@@ -185,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
                                        data.synth_items(args.scene_seed, args.scenes), workers=args.render_workers, log=log))
         weights.append(1.0 - (args.bundle_weight if args.bundles else 0.0))
     if args.bundles:
-        name = "bundles_" + str(abs(hash(tuple(str(b) for b in args.bundles))) % 10**8)
+        name = "bundles_" + hashlib.sha256("\n".join(str(b) for b in args.bundles).encode()).hexdigest()[:12]
         caches.append(data.build_cache(args.cache_root / name, data.bundle_items(args.bundles), workers=1, log=log))
         weights.append(args.bundle_weight if not args.no_synth else 1.0)
     if not caches:
@@ -198,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     elif args.bundles:
         val = caches[-1]
 
+    if args.finalise_only:
+        return finalise(args, caches, weights, val, log)
     model = nets.build(args.network).to(memory_format=torch.channels_last)
     if args.init:
         init = torch.load(args.init, map_location="cpu", weights_only=False)
@@ -264,20 +268,58 @@ def main(argv: list[str] | None = None) -> int:
             checkpoint()
             log(f"time limit reached at step {step}; resume with --resume")
             return 0
-    checkpoint(final=True)
-    log(f"done: {step} steps in {(time.monotonic() - t0) / 60:.1f} min; final weights {args.out / 'final.pt'}")
+    checkpoint()
+    log(f"done: {step} steps in {(time.monotonic() - t0) / 60:.1f} min")
+    return finalise(args, caches, weights, val, log)
+
+
+@torch.no_grad()
+def recalibrate_bn(model: torch.nn.Module, stream: Stream, start: int, batches: int, batch: int) -> None:
+    """Re-estimate BatchNorm statistics for (EMA-averaged) weights: averaged weights and
+    averaged statistics do not match, which costs accuracy until the learning rate is tiny."""
+    bns = [m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    for bn in bns:
+        bn.reset_running_stats()
+        bn.momentum = None  # cumulative average over the batches below
+    model.train()
+    for b in range(batches):
+        items = [stream[start + b * batch + i] for i in range(batch)]
+        x = normalise(torch.stack([it[0] for it in items]).float())
+        model(x)
+    for bn in bns:
+        bn.momentum = 0.1
+    model.eval()
+
+
+def finalise(args: argparse.Namespace, caches: list[data.Cache], weights: list[float], val: data.Cache | None, log) -> int:
+    """Pick the final weights from last.pt: the live model, or the EMA with BatchNorm re-estimated,
+    whichever has the higher mean validation IoU; write final.pt (and export)."""
+    ck = torch.load(args.out / "last.pt", map_location="cpu", weights_only=False)
+    live = nets.build(args.network)
+    live.load_state_dict(ck["model"])
+    ema = nets.build(args.network)
+    ema.load_state_dict(ck["ema"])
+    # Full-resolution samples from a stream index range no training step used.
+    stream = Stream(caches, weights, args.seed + 1, args.full_frac, 10**9)
+    recalibrate_bn(ema, stream, 0, 40, args.batch)
+    candidates = {"live": live, "ema_bn_recalibrated": ema}
+    scores = {}
     if val is not None:
-        probe = nets.build(args.network)
-        probe.load_state_dict(ema.state)
-        metrics = evaluate(probe, val)
-        (args.out / "val_metrics.json").write_text(json.dumps(metrics, indent=1))
-        log(f"final val IoU (EMA, {len(val)} scenes) {json.dumps(metrics)}")
+        for name, net in candidates.items():
+            scores[name] = evaluate(net, val)
+            log(f"final val IoU ({name}, {len(val)} scenes) {json.dumps(scores[name])}")
+        chosen = max(scores, key=lambda n: (sum(scores[n].values()), n == "live"))
+    else:
+        chosen = "live"
+    save_atomic({"network": args.network, "model": candidates[chosen].state_dict(), "step": ck["step"], "chosen": chosen,
+                 "val_iou": scores.get(chosen)}, args.out / "final.pt")
+    (args.out / "val_metrics.json").write_text(json.dumps({"chosen": chosen, **scores.get(chosen, {}), "all": scores}, indent=1))
+    log(f"final weights: {chosen} -> {args.out / 'final.pt'}")
     if args.export:
         from training import export
 
         return export.main([str(args.out / "final.pt"), str(args.export), "--record"])
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())
