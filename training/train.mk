@@ -8,6 +8,7 @@ BIN ?= $(VENV)/bin
 TRAIN_OUT ?= data/run_sepunet
 TRAIN_SEED ?= 20261213
 SEGMENT_MODEL ?= models/segment_sepunet.onnx
+TRAIN_ARGS ?=  # e.g. TRAIN_ARGS="--steps 6000 --scenes 3000" for a longer run than the 45-minute recipe
 
 .PHONY: train train-compare train-venv
 
@@ -16,7 +17,7 @@ train-venv:
 	$(BIN)/python -m pip install --quiet -e '.[train]'
 
 train: train-venv
-	$(BIN)/python -m training.train --out $(TRAIN_OUT) --seed $(TRAIN_SEED) --resume --export $(SEGMENT_MODEL)
+	$(BIN)/python -m training.train --out $(TRAIN_OUT) --seed $(TRAIN_SEED) --resume $(TRAIN_ARGS) --export $(SEGMENT_MODEL)
 	cp $(TRAIN_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
 
 train-compare: train-venv

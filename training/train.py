@@ -162,6 +162,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--time-budget-s", type=float, default=0,
                    help="comparisons only: the schedule runs on wall-clock time and training stops after this long")
     p.add_argument("--resume", action="store_true")
+    p.add_argument("--bn-batches", type=int, default=40, help="batches for re-estimating the EMA's BatchNorm statistics")
     p.add_argument("--finalise-only", action="store_true", help="skip training: pick and export the final weights from last.pt")
     p.add_argument("--export", type=Path, help="export the final EMA weights to this ONNX file")
     return p.parse_args(argv)
@@ -301,7 +302,7 @@ def finalise(args: argparse.Namespace, caches: list[data.Cache], weights: list[f
     ema.load_state_dict(ck["ema"])
     # Full-resolution samples from a stream index range no training step used.
     stream = Stream(caches, weights, args.seed + 1, args.full_frac, 10**9)
-    recalibrate_bn(ema, stream, 0, 40, args.batch)
+    recalibrate_bn(ema, stream, 0, args.bn_batches, args.batch)
     candidates = {"live": live, "ema_bn_recalibrated": ema}
     scores = {}
     if val is not None:
