@@ -16,9 +16,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-# The main job: the simulated cell (Modbus plant, simulated MCU on a pty, synthetic camera, the real daemon).
+# The main job: the simulated cell (Modbus plant, simulated MCU on a pty, a camera serving the spec samples,
+# the shipped segmentation model, the real daemon).
 demo: $(STAMP)
-	$(BIN)/edge simulate --cycles 3 --seed 1 --out $(OUT)/simulate --json $(OUT)/simulate/summary.json
+	$(BIN)/edge simulate --cycles 3 --seed 1 --segmenter model --out $(OUT)/simulate --json $(OUT)/simulate/summary.json
 
 # Plan the spec samples from their truth masks, overlays beside the results.
 plan-samples: $(STAMP)
