@@ -16,10 +16,14 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-# The main job: the simulated cell (Modbus plant, simulated MCU on a pty, a camera serving the spec samples,
-# the shipped segmentation model, the real daemon).
+# The main job: the simulated cell (Modbus plant, simulated MCU on a pty, a camera serving freshly generated
+# scenes (seeds outside the model's training range), the shipped segmentation model, the real daemon).
+DEMO_SCENES ?= $(OUT)/scenes
 demo: $(STAMP)
-	$(BIN)/edge simulate --cycles 3 --seed 1 --segmenter model --out $(OUT)/simulate --json $(OUT)/simulate/summary.json
+	test -d $(DEMO_SCENES) || $(BIN)/edge synth --out $(DEMO_SCENES) --count 3 --seed 7000000
+	rm -rf $(OUT)/simulate
+	$(BIN)/edge simulate --cycles 3 --seed 1 --segmenter model --sources $(DEMO_SCENES)/scene_* \
+	  --out $(OUT)/simulate --json $(OUT)/simulate/summary.json
 
 # Plan the spec samples from their truth masks, overlays beside the results.
 plan-samples: $(STAMP)

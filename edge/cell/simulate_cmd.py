@@ -67,6 +67,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"edge simulate: --faults {exc.message}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="edge-simulate-"))
+    if out.is_dir() and any(out.iterdir()):
+        # The summary reads the journal: a second run there would count the first one's cycles too.
+        print(f"edge simulate: {out} already holds a run; remove it or pass another --out", file=sys.stderr)
+        return 2
     sim = Simulation(base, out, faults, sources=args.sources, seed=args.seed, segmenter=args.segmenter)
     obs = sim.run(args.cycles)
     summary = summarize(sim, args.cycles)
