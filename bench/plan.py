@@ -11,8 +11,6 @@ crop buys. Targets: <= 30 ms at 1280x720, <= 150 ms at 3840x2160 on 2 cores.
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 from pathlib import Path
 from unittest import mock
 
@@ -23,18 +21,10 @@ from edge.bundle import read_bundle
 from edge.planner import lift_plan, plan_masks
 from edge.planner import plan as plan_module
 
+from timing import median_ms  # bench/timing.py (bench/ is on sys.path when run as a script)
+
 PAPER_VISION_MS = 4200.0
 TARGET_MS = {(1280, 720): 30.0, (3840, 2160): 150.0}
-
-
-def median_ms(fn, runs: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(runs):
-        t = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(times)
 
 
 def scaled(bundle, size):

@@ -12,8 +12,6 @@ Target: <= 40 ms at 1280x720.
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 from pathlib import Path
 
 import cv2
@@ -22,20 +20,11 @@ import numpy as np
 from edge.segment import Segmenter, load_default
 from edge.segment import preprocess as pp
 
+from timing import median_ms  # bench/timing.py (bench/ is on sys.path when run as a script)
+
 PAPER_MS = 7800.0
 TARGET_MS = {(1280, 720): 40.0}
 REPO = Path(__file__).resolve().parents[1]
-
-
-def median_ms(fn, runs: int) -> float:
-    fn()
-    fn()  # warm-up: the first runs allocate onnxruntime's arenas
-    times = []
-    for _ in range(runs):
-        t = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(times)
 
 
 def main() -> int:
@@ -55,12 +44,12 @@ def main() -> int:
     ok = True
     for size in ((1280, 720), (3840, 2160)):
         img = cv2.resize(base, size, interpolation=cv2.INTER_CUBIC)
-        total = median_ms(lambda: seg.segment(img), runs)
+        total = median_ms(lambda: seg.segment(img), runs, warmups=2)
         lw, lh = pp.locate_size(*size)
         x_loc = pp.to_input(pp.resize(img, (lw, lh)))
-        locate = median_ms(lambda: seg._run(x_loc), runs)
+        locate = median_ms(lambda: seg._run(x_loc), runs, warmups=2)
         x_crop = np.zeros((1, 3, pp.SEGMENT_SIZE[1], pp.SEGMENT_SIZE[0]), np.float32)
-        crop = median_ms(lambda: seg._run(x_crop), runs)
+        crop = median_ms(lambda: seg._run(x_crop), runs, warmups=2)
         target = TARGET_MS.get(size)
         verdict = "" if target is None else (f"<= {target:.0f} " + ("ok" if total <= target else "MISSED"))
         ok &= target is None or total <= target
