@@ -22,3 +22,13 @@ train: train-venv
 
 train-compare: train-venv
 	$(BIN)/python -m training.compare --out data/compare
+
+# The second round that produced the shipped model: fine-tune the recipe's weights at a lower peak lr on the
+# same cache (the shipped run used --time-budget-s 2000 on a loaded machine and stopped at step 1739;
+# this target fixes the step count so it is repeatable).
+FT_OUT ?= data/run_ft
+.PHONY: train-finetune
+train-finetune: train-venv
+	$(BIN)/python -m training.train --out $(FT_OUT) --init $(TRAIN_OUT)/final.pt --scenes 1000 --steps 1740 \
+	  --lr 1.5e-3 --warmup 30 --low-res-frac 0 --seed 7 --resume --export $(SEGMENT_MODEL)
+	cp $(FT_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
