@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -17,6 +16,7 @@ import cv2
 
 from edge.bundle import BundleError, read_bundle, read_masks
 from edge.errors import EdgeError
+from edge.files import write_bytes_atomic
 from edge.planner import lift_plan, plan_masks
 from edge.result import error_to_json, plan_to_json
 
@@ -29,15 +29,6 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", metavar="ONNX", help="segmentation model (default: the shipped one)")
     p.add_argument("--out", metavar="RESULT.json", help="write the result here (default: standard output)")
     p.add_argument("--overlay", metavar="PICTURE.png", help="draw regions, P1..P7 and G1..G5 on the colour image")
-
-
-def _write_atomic(path: str, data: bytes) -> None:
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _segmenter(model_path: str | None):
@@ -91,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     text = json.dumps(result, indent=1).encode()
     if args.out:
-        _write_atomic(args.out, text)
+        write_bytes_atomic(args.out, text)
     else:
         sys.stdout.buffer.write(text + b"\n")
     if args.overlay:
@@ -103,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         if not ok:
             print(f"edge plan: cannot encode overlay {args.overlay}", file=sys.stderr)
             return EXIT_USAGE
-        _write_atomic(args.overlay, buf.tobytes())
+        write_bytes_atomic(args.overlay, buf.tobytes())
     if result["ok"]:
         print(f"edge plan: ok, {result['timing_ms']['total']:.0f} ms", file=sys.stderr)
         return EXIT_OK

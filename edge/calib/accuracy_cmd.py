@@ -24,12 +24,12 @@ import sys
 
 import numpy as np
 
+from edge.files import write_json_atomic
 from edge.geometry import invert_rigid, project, rigid_transform, rotation_xyz, transform
 
 from .calibrate_cmd import calibrate_captures
 from .handeye import CalibrationError, rotation_error_deg
 from .marker import detect_corners, lift_corners
-from .positions import write_json_atomic
 from .render import ColourNoise, DepthNoise
 from .synthetic import CALIBRATION_BOARD, TABLE_BOARD, SimCell, T_base_marker, board_visible, calibration_positions, capture, make_cell, point_at_depth
 

@@ -24,10 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from edge.bundle import BundleError, FrameBundle, read_bundle
+from edge.files import write_json_atomic
 
 from .handeye import CalibrationError, HandEyeFit, Limits, fit_handeye, rotation_error_deg
 from .marker import Checkerboard, MarkerObservation, observe_marker
-from .positions import load_positions, write_json_atomic
+from .positions import load_positions
 
 EXIT_OK, EXIT_USAGE, EXIT_REFUSED = 0, 2, 3
 _INPUT_CODES = {"positions_invalid", "capture_invalid", "marker_offset_missing"}

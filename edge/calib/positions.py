@@ -16,12 +16,13 @@ import csv
 import json
 import math
 import os
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
+
+from edge.files import write_json_atomic
 
 from .handeye import CalibrationError
 
@@ -82,21 +83,6 @@ def write_positions(path: str | os.PathLike, positions: dict[str, Sequence[float
     if marker_offset_mm is not None:
         obj = {"marker_offset_mm": [round(float(x), 4) for x in marker_offset_mm], **obj}
     write_json_atomic(path, obj)
-
-
-def write_json_atomic(path: str | os.PathLike, obj: object) -> None:
-    dest = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(obj, f, indent=1)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, dest)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def read_settled_position(read_position_mm: Callable[[], Sequence[float]], reads: int = 3,

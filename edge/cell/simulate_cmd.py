@@ -11,11 +11,11 @@ faulted and reset), 1 when the cell got stuck, 2 for a bad command line.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 from pathlib import Path
 
+from edge.files import write_json_atomic
 from edge.config import CellConfig, ConfigError, EXIT_CONFIG, load_config, with_overrides
 
 from .simulation import FaultSpec, Simulation, SpecError, summarize, vision_ms
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     print(table(summary, vision_ms(sim)))
     print(f"journal, bundles, overlays and logs: {out}")
     if args.json_path:
-        Path(args.json_path).write_text(json.dumps(summary, indent=1) + "\n")
+        write_json_atomic(args.json_path, summary)
     if obs.stuck:
         print(f"edge simulate: {obs.stuck}", file=sys.stderr)
         return 1

@@ -10,11 +10,10 @@ on (edge.segment.seeds) are refused. Exit 0 after a completed evaluation
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 
+from edge.files import write_json_atomic
 from edge.errors import EdgeError
 
 
@@ -133,8 +132,5 @@ def run(args: argparse.Namespace) -> int:
           f"model {seg.path.name} ({seg.sha256[:12]})")
     print(table(summary))
     if args.json:
-        tmp = f"{args.json}.tmp"
-        with open(tmp, "w") as f:
-            json.dump({**summary, "per_scene": rows}, f, indent=1)
-        os.replace(tmp, args.json)
+        write_json_atomic(args.json, {**summary, "per_scene": rows})
     return 0

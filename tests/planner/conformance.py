@@ -4,14 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from edge.segment.evaluate import hausdorff  # the symmetric Hausdorff the model evaluation uses
+
 POINT_TOL_PX = 1.5
 CURVE_TOL_PX = 2.0
-
-
-def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
-    a, b = np.asarray(a, float).reshape(-1, 2), np.asarray(b, float).reshape(-1, 2)
-    d = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
-    return float(max(d.min(axis=1).max(), d.min(axis=0).max()))
 
 
 def compare(plan, expected: dict) -> dict[str, float]:

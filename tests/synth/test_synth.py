@@ -9,6 +9,7 @@ import pytest
 from edge.bundle import check_rigid, read_bundle
 from edge.cli import main as edge_main
 from edge.geometry import backproject, transform
+from edge.planner.regions import largest_component
 from edge.synth import DAMAGED_SHARE, draw_params, generate_scene
 from edge.synth.raycast import bilinear
 from edge.synth.scene import build_scene
@@ -34,10 +35,7 @@ def depth_scene():
 
 
 def _largest(mask: np.ndarray) -> np.ndarray:
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    if n <= 1:
-        return np.zeros_like(mask, bool)
-    return lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return largest_component(mask) > 0  # the planner's own reduction, as bool
 
 
 def _centroid(mask: np.ndarray) -> np.ndarray:

@@ -1,0 +1,27 @@
+"""Atomic writes: the old file or the new one, and no temp file left behind."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from edge.files import write_bytes_atomic, write_json_atomic
+
+
+def test_replaces_whole_and_leaves_no_temp(tmp_path):
+    p = tmp_path / "r.json"
+    p.write_text("old")
+    write_json_atomic(p, {"ok": True})
+    assert json.loads(p.read_text()) == {"ok": True} and p.read_text().endswith("\n")
+    assert [x.name for x in tmp_path.iterdir()] == ["r.json"]
+
+
+def test_a_failed_write_keeps_the_old_file(tmp_path):
+    p = tmp_path / "r.json"
+    p.write_text("old")
+    with pytest.raises(TypeError):
+        write_json_atomic(p, {"x": object()})  # not serialisable: fails before anything is written
+    with pytest.raises(TypeError):
+        write_bytes_atomic(p, "not bytes")  # fails inside the write: the temp file is removed
+    assert p.read_text() == "old" and [x.name for x in tmp_path.iterdir()] == ["r.json"]
