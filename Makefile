@@ -8,7 +8,9 @@ STAMP := $(VENV)/.installed
 SAMPLES ?= ../shared/samples
 OUT ?= out
 
-.PHONY: demo test bench plan-samples clean
+PROPERTY_TESTS := tests/planner/test_properties.py tests/protocol tests/cell/test_motion.py tests/camera/test_averaging.py
+
+.PHONY: demo test test-explore bench plan-samples clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,6 +35,10 @@ plan-samples: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+# property tests with fresh random examples (CI draws the same ones every run)
+test-explore: $(STAMP)
+	HYPOTHESIS_PROFILE=explore $(BIN)/python -m pytest -q $(PROPERTY_TESTS)
 
 bench: $(STAMP)
 	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b || exit $$?; done

@@ -121,6 +121,7 @@ class McuLink:
         self.info: Optional[McuInfo] = None
         self._boot_id: Optional[str] = None
         self._raw: Optional[c.Status] = None
+        self._statuses = 0                 # STA frames of this boot taken (clear_fault waits on one)
         self._job: Optional[_Job] = None
         self._errors: list[McuError] = []
         self._fault_known: Optional[tuple[str, str]] = None
@@ -219,12 +220,15 @@ class McuLink:
                 raise McuError("link_lost", "serial port is not available")
         self._handshake(deadline)
         self._errors.clear()
-        next_clear = 0.0
+        next_clear, seen = 0.0, self._statuses
         while time.monotonic() < deadline:
             if time.monotonic() >= next_clear:
+                seen = self._statuses
                 self._write(c.encode(0, c.Clear()))
                 next_clear = time.monotonic() + 0.1
-            self._pump(min(deadline, next_clear))
+            # CLEAR is answered by a STA at once: return on it, not after the resend period
+            # (a main loop blocked here for 100 ms misses button edges)
+            self._pump(min(deadline, next_clear), until=lambda: self._statuses != seen)
             st = self._raw
             if st is not None and st.state == "idle" and self._ser is not None:
                 self._fault_known = None
@@ -452,6 +456,7 @@ class McuLink:
         if st.boot_id != self._boot_id:
             return
         self._raw = st
+        self._statuses += 1
         self._stale = False
         if st.state == "fault":
             if self._fault_known != (st.boot_id, st.fault):

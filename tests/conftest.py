@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# CI must not fail by chance: property tests draw the same examples every run
+# (derandomize). `make test-explore` (HYPOTHESIS_PROFILE=explore) draws fresh,
+# many more, to look for new failures; add any it finds as an @example.
+settings.register_profile("ci", derandomize=True)
+settings.register_profile("explore", max_examples=400, derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"

@@ -34,6 +34,9 @@ from edge.errors import EdgeError
 FC_COILS, FC_DISCRETE, FC_HOLDING, FC_INPUT = 1, 2, 3, 4
 PLANT_HZ = 200.0
 BUTTON_PULSE_S = 0.15
+# A hand cannot press a button again the instant it let go; the daemon's debounce
+# (30 ms by default) would rightly merge two presses closer than this.
+BUTTON_GAP_S = 0.1
 
 
 @dataclass
@@ -161,6 +164,10 @@ class PlantIo:
     # ------------------------------------------------------------ what the operator does
 
     def press(self, button: str) -> None:
+        """A pulse of BUTTON_PULSE_S, at least BUTTON_GAP_S after this button's last release."""
+        with self._lock:
+            released_at = getattr(self.plant, f"{button}_until")
+        time.sleep(max(0.0, released_at + BUTTON_GAP_S - time.monotonic()))
         with self._lock:
             setattr(self.plant, f"{button}_until", time.monotonic() + BUTTON_PULSE_S)
 

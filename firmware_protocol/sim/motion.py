@@ -114,8 +114,12 @@ class Profile:
         L, a = line.length, line.a
         if L == 0.0:
             return cls(line, v0, v0, v0, 0.0, 0.0, 0.0)
-        # whatever the passes said, stay within what the line's acceleration allows (float slack)
-        v1 = min(max(v1, math.sqrt(max(0.0, v0 * v0 - 2 * a * L))), math.sqrt(v0 * v0 + 2 * a * L))
+        # whatever the passes said, stay within what the line's acceleration allows; a
+        # residual at rounding level (a brake that stops exactly at the end) is rest
+        residual = v0 * v0 - 2 * a * L
+        if residual <= 1e-12 * max(1.0, v0 * v0):
+            residual = 0.0
+        v1 = min(max(v1, math.sqrt(residual)), math.sqrt(v0 * v0 + 2 * a * L))
         cap = line.v_max if v_max is None else v_max
         vp = min(cap, math.sqrt(a * L + 0.5 * (v0 * v0 + v1 * v1)))
         vp = max(vp, v0, v1)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from firmware_protocol import codec as c
@@ -55,6 +55,8 @@ def test_a_right_angle_is_slowed_to_the_junction_limit():
 @given(st.lists(st.tuples(st.floats(100, 400), st.floats(100, 400), st.floats(0, 100)),
                 min_size=2, max_size=40),
        st.floats(1.0, 250.0), st.floats(0.0, 1.0))
+# entering at exactly the speed that stops at the end: rounding once left 1.3e-6 mm/s
+@example([(268.0, 238.75, 1.5), (352.0, 100.0, 24.36328125)], 125.0, 1.0)
 def test_last_known_move_ends_at_rest_and_speeds_are_reachable(points, feed, entry_share):
     lines = [ln for ln in polyline(points, feed) if ln.length > 0.0]
     if not lines:
