@@ -32,16 +32,29 @@ import numpy as np
 TILE_PX = 32768  # pixels per tile: ~2 MB of working set for N = 10, one core's L2
 
 
+# The smallest known network for 10 inputs (29 comparators, 8 layers; Waksman
+# 1969, as listed by Knuth, TAOCP 5.3.4) against Batcher's 32: the sort is
+# about half of the averaging time, and N = 10 is the cell's frame count.
+BEST_KNOWN = {
+    10: ((0, 8), (1, 9), (2, 7), (3, 5), (4, 6), (0, 2), (1, 4), (5, 8), (7, 9), (0, 3), (2, 4),
+         (5, 7), (6, 9), (0, 1), (3, 6), (8, 9), (1, 5), (2, 3), (4, 8), (6, 7), (1, 2), (3, 5),
+         (4, 6), (7, 8), (2, 3), (4, 5), (6, 7), (3, 4), (5, 6)),
+}
+
+
 @lru_cache(maxsize=None)
 def sorting_network(n: int) -> tuple[tuple[int, int], ...]:
     """Comparators (i, j), i < j, that sort n values ascending (min goes to i).
 
+    A best known network where one is listed (``BEST_KNOWN``), otherwise
     Batcher's odd-even merge sort for the next power of two, with every
     comparator that touches a padding position dropped: padding is +inf and
     never moves, so those comparators are no-ops.
     """
     if n < 1:
         raise ValueError("n must be >= 1")
+    if n in BEST_KNOWN:
+        return BEST_KNOWN[n]
     p = 1
     while p < n:
         p *= 2
@@ -100,7 +113,7 @@ class _Tile:
 
     def __init__(self, n: int, size: int, outlier_mm: float):
         self.rows = np.empty((n + 1, size), np.uint16)  # n sorted samples + the comparators' spare
-        self.keep = np.empty((n + 1, size), bool)
+        self.keep = np.empty((n, size), bool)
         self.lo, self.hi, self.d = (np.empty(size, np.uint16) for _ in range(3))
         self.lo_b, self.span, self.q = (np.empty(size, np.uint16) for _ in range(3))
         self.mask = np.empty(size, bool)
@@ -108,16 +121,17 @@ class _Tile:
         self.below = np.empty((n, size), np.uint16)
         self.rejected = np.empty(size, np.uint8)
         # offsets from lo_b are summed capped at span <= 2*floor(t) + 2:
-        # uint16 sums suffice unless n + 1 of them could overflow
-        wide = (n + 1) * (2 * math.floor(outlier_mm) + 2) > 65535
+        # uint16 sums suffice unless n of them could overflow
+        wide = n * (2 * math.floor(outlier_mm) + 2) > 65535
         self.total = np.empty(size, np.uint32 if wide else np.uint16)
         self.back = np.empty(size, self.total.dtype)
-        self.f, self.g = np.empty(size, np.float32), np.empty(size, np.float32)
+        self.f = np.empty(size, np.float32)
+        self.nonzero = np.empty(size, np.uint8)
         # min/max against a scalar take numpy's slow broadcast path: constant rows
         k0 = math.floor(outlier_mm)
         self.k0_plus_1 = np.full(size, k0 + 1, np.uint16)
         self.top_minus_k0 = np.full(size, 65535 - k0, np.uint16)
-        self.one_f = np.ones(size, np.float32)
+        self.one_u8 = np.ones(size, np.uint8)
 
 
 def _pick(s: list[np.ndarray], start: int, steps, out: np.ndarray, below: np.ndarray, d: np.ndarray) -> None:
@@ -169,11 +183,31 @@ def _bounds(lo, hi, outlier_mm: float, buf: _Tile, size: int) -> tuple[np.ndarra
     return lo_b, span
 
 
+@lru_cache(maxsize=None)
+def _slots(n: int) -> tuple[tuple[int, ...], int]:
+    """Which buffer row each wire (and the spare) starts in, so that the spare ends in row n.
+
+    The network swaps the spare with a wire at every comparator; starting
+    from this assignment the n sorted wires end up in rows 0..n-1 (in some
+    order), so the rest of the averaging works on one contiguous (n, size)
+    block and never on the spare.
+    """
+    wires, spare = list(range(n)), n
+    for i, _ in sorting_network(n):
+        wires[i], spare = spare, wires[i]
+    start = list(range(n + 1))  # start[slot] = row; slot n is the spare
+    if spare != n:
+        start[spare], start[n] = n, spare
+    return tuple(start[:n]), start[n]
+
+
 def _average_tile(src: np.ndarray, out: np.ndarray, buf: _Tile, m: int, outlier_mm: float) -> None:
     n, size = src.shape
-    rows = buf.rows[:, :size]
-    s = list(rows[:n])
-    tmp = rows[n]
+    block = buf.rows[:, :size]
+    wire_rows, spare_row = _slots(n)
+    s = [block[r] for r in wire_rows]
+    tmp = block[spare_row]
+    rows = block[:n]  # the sorted wires, once the network has run
     net = sorting_network(n)
     if not net:
         np.copyto(s[0], src[0])
@@ -198,10 +232,8 @@ def _average_tile(src: np.ndarray, out: np.ndarray, buf: _Tile, m: int, outlier_
     _pick(s, hi_start, hi_steps, hi, below, d)
     lo_b, span = _bounds(lo, hi, outlier_mm, buf, size)
 
-    # every row at once (their order no longer matters); the spare row is
-    # zeroed, and 0 is never admissible: (0 - lo_b) mod 2^16 >= span
-    tmp.fill(0)
-    keep = buf.keep[:, :size]
+    # every row at once (their order no longer matters)
+    keep = buf.keep[:n, :size]
     np.subtract(rows, lo_b, out=rows)
     np.less(rows, span, out=keep)
     count, total = buf.count[:size], buf.total[:size]
@@ -211,19 +243,18 @@ def _average_tile(src: np.ndarray, out: np.ndarray, buf: _Tile, m: int, outlier_
     np.minimum(rows, span, out=rows)
     np.add.reduce(rows, axis=0, out=total)
     rejected, back = buf.rejected[:size], buf.back[:size]
-    np.subtract(n + 1, count, out=rejected)
+    np.subtract(n, count, out=rejected)
     np.multiply(span, rejected, out=back, dtype=back.dtype)
     np.subtract(total, back, out=total)
 
-    # mean = lo_b + total / count, rounded like np.rint of the plain mean
-    f, g = buf.f[:size], buf.g[:size]
-    np.copyto(f, total)
-    np.copyto(g, count)
-    np.maximum(g, buf.one_f[:size], out=g)
-    np.divide(f, g, out=f)
-    np.add(f, lo_b, out=f)
-    np.rint(f, out=f)
-    np.copyto(out, f, casting="unsafe")
+    # mean = lo_b + total / count in float32 (exact integers in, one correctly
+    # rounded division), rounded like np.rint of the plain mean; the casts
+    # happen inside the ufunc loops, not as passes of their own
+    f, nonzero = buf.f[:size], buf.nonzero[:size]
+    np.maximum(count, buf.one_u8[:size], out=nonzero)
+    np.divide(total, nonzero, out=f, dtype=np.float32)
+    np.add(f, lo_b, out=f, dtype=np.float32)
+    np.rint(f, out=out, casting="unsafe")
     np.greater_equal(count, m, out=mask)
     np.multiply(out, mask, out=out)
 
