@@ -36,6 +36,9 @@ import numpy as np
 
 from edge.segment import preprocess as pp
 from edge.segment.seeds import TRAIN_SEEDS, VAL_SEEDS  # one definition, shared with eval-model
+from edge.synth import GENERATOR_VERSION
+
+LEGACY_GENERATOR = "edge.synth 1.0"  # caches written before the generator was recorded
 
 CONTEXT = 1.40625  # the cached crop is this many times the runtime crop box (720 / 512)
 CROP_SIZE = (720, 405)  # (w, h) = CONTEXT x SEGMENT_SIZE
@@ -123,11 +126,15 @@ def build_cache(folder: str | Path, items: Iterable[tuple[str, object]], *, work
     """Render ``items`` (("synth", seed) or ("bundles", folder)) into ``folder``; reuse it when complete and identical."""
     folder = Path(folder)
     items = [[k, str(v) if k == "bundles" else int(v)] for k, v in items]  # lists: compare equal after a JSON round trip
-    want = {"version": CACHE_VERSION, "items": items}
+    # synthetic scenes are only the same scenes under the same generator version
+    want = {"version": CACHE_VERSION, "items": items,
+            "generator": GENERATOR_VERSION if any(k == "synth" for k, _ in items) else None}
     meta_path = folder / "meta.json"
     if meta_path.exists():
         meta = json.loads(meta_path.read_text())
-        if meta.get("version") == want["version"] and meta.get("items") == items and meta.get("complete"):
+        rendered_by = meta.get("generator", LEGACY_GENERATOR if any(k == "synth" for k, _ in items) else None)
+        if (meta.get("version") == want["version"] and meta.get("items") == items and meta.get("complete")
+                and rendered_by == want["generator"]):
             log(f"cache {folder}: reusing {len(items)} scenes")
             return open_cache(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -50,6 +50,12 @@ def table(summary: dict) -> str:
     if summary["keypoint_mm_median"] is not None:
         lines.append(f"key-point error median {summary['keypoint_mm_median']:.2f} mm, p99 {summary['keypoint_mm_p99']:.2f} mm; "
                      f"curve Hausdorff median {summary['curve_mm_median']:.2f} mm, p99 {summary['curve_mm_p99']:.2f} mm")
+    ctl = summary.get("truth_one_px")
+    if ctl:
+        kp = "-" if ctl["keypoint_mm_median"] is None else f"{ctl['keypoint_mm_median']:.2f} mm"
+        cv = "-" if ctl["curve_mm_median"] is None else f"{ctl['curve_mm_median']:.2f} mm"
+        lines.append(f"control, the truth masks eroded/dilated by 1 px: success {ctl['success_rate'] * 100:.2f} %, "
+                     f"key-point median {kp}, curve median {cv} (the criterion's own ceiling)")
     if summary["truth_unplannable"]:
         lines.append(f"{summary['truth_unplannable']} scene(s) not counted: the planner rejects their truth masks")
     if summary["plan_errors"]:

@@ -6,10 +6,18 @@ points within ``TOLERANCE_MM`` (3-D distance, robot base frame) and on all five
 curves within ``TOLERANCE_MM`` (symmetric Hausdorff distance between the
 lifted polylines). A scene whose truth masks the planner itself rejects says
 nothing about the model: it is counted apart, not in the rate.
+
+The control ``truth ±1 px``: the same comparison for the truth masks
+eroded, and dilated, by one pixel (3×3 cross), i.e. a segmenter whose only
+error is one pixel of boundary everywhere. The key points are extremes of
+regions and the notch is the minimum of a width profile, so a pixel can move
+them by centimetres; the control's success rate is about the best that the
+criterion lets any segmenter reach on these scenes.
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from edge.errors import PlanError
@@ -64,7 +72,21 @@ def score(seed: int, masks: dict[str, np.ndarray], truth: dict[str, np.ndarray],
         return row
     kp, cv = compare_plans(got, ref)
     row.update(success=kp <= TOLERANCE_MM and cv <= TOLERANCE_MM, keypoint_mm=round(kp, 2), curve_mm=round(cv, 2))
+    row["one_px"] = [_one_px(truth, op, ref, plan_fn) for op in (cv2.erode, cv2.dilate)]
     return row
+
+
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+
+
+def _one_px(truth: dict[str, np.ndarray], op, ref, plan_fn) -> dict:
+    """The control: the truth masks moved by one pixel of boundary, compared like the model's."""
+    masks = {k: op(v.astype(np.uint8), _CROSS).astype(bool) for k, v in truth.items()}
+    try:
+        kp, cv = compare_plans(plan_fn(masks), ref)
+    except PlanError as exc:
+        return {"success": False, "error": exc.code}
+    return {"success": kp <= TOLERANCE_MM and cv <= TOLERANCE_MM, "keypoint_mm": round(kp, 2), "curve_mm": round(cv, 2)}
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -95,4 +117,19 @@ def summarise(rows: list[dict]) -> dict:
         "curve_mm_median": float(np.median(cv)) if cv else None,
         "curve_mm_p99": float(np.percentile(cv, 99)) if cv else None,
         "tolerance_mm": TOLERANCE_MM,
+        "truth_one_px": _control(planned),
+    }
+
+
+def _control(planned: list[dict]) -> dict | None:
+    """Success rate and median errors of the truth ±1 px control (both variants pooled)."""
+    runs = [c for r in planned for c in r.get("one_px", ())]
+    if not runs:
+        return None
+    kp = [c["keypoint_mm"] for c in runs if "keypoint_mm" in c]
+    cv = [c["curve_mm"] for c in runs if "curve_mm" in c]
+    return {
+        "success_rate": sum(c["success"] for c in runs) / len(runs),
+        "keypoint_mm_median": float(np.median(kp)) if kp else None,
+        "curve_mm_median": float(np.median(cv)) if cv else None,
     }

@@ -144,7 +144,8 @@ def _paint_ribs(rng, p, anatomy, ribs, albedo, spec, relief, fat_col, meat, mm, 
     bone = np.zeros((h, w), np.uint8)
     n = len(anatomy.rib_lines)
     spacing = (anatomy.facts["ribs_mm"][1] - anatomy.facts["ribs_mm"][0]) / max(n, 1)
-    width = max(1, int(round(spacing * rng.uniform(0.25, 0.55) * mm)))
+    # from thin bright lines (a trimmed rack) to wide bones under meat
+    width = max(1, int(round(spacing * rng.uniform(0.10, 0.55) * mm)))
     for line in anatomy.rib_lines:
         cv2.polylines(bone, [to_grid(line)], False, 255, width, cv2.LINE_AA, 4)
     bone_f = (bone.astype(np.float32) / 255.0) * ribs
@@ -157,30 +158,52 @@ def _paint_ribs(rng, p, anatomy, ribs, albedo, spec, relief, fat_col, meat, mm, 
     albedo += (fat_col - albedo) * membrane[..., None]
 
 
+SPINE_LOOKS = ("marrow", "blocks", "plain")
+
+
 def _paint_spine(rng, p, anatomy, spine, damage, albedo, spec, relief, mm, to_grid) -> None:
-    """Vertebral bodies with spongy marrow, discs and the spinal canal; damage as blood (in place)."""
+    """Vertebral bodies, discs and the spinal canal, in one of three looks; damage as blood (in place).
+
+    ``marrow``: pink spongy bone (a saw cut through the bodies); ``blocks``:
+    pale bone split into small blocks by disc and mid-line grooves, with a
+    dark canal line (a cleaner cut, closer to the bone); ``plain``: a pale
+    band with faint discs. A segmenter must not learn one of them.
+    """
     h, w = spine.shape
-    bone_col = _jitter_colour(rng, p.bone_bgr)
+    look = SPINE_LOOKS[int(rng.choice(3, p=(0.4, 0.35, 0.25)))]
+    bone_col = _jitter_colour(rng, p.bone_bgr, 0.12)
     marrow = _jitter_colour(rng, (0.35, 0.35, 0.75), 0.2)
-    spongy = np.clip(0.5 + 0.35 * fbm(rng, (h, w), 4 * mm, octaves=2), 0, 1) * np.float32(rng.uniform(0.2, 0.7))
+    spongy_share = {"marrow": rng.uniform(0.2, 0.7), "blocks": rng.uniform(0.0, 0.25), "plain": rng.uniform(0.0, 0.15)}[look]
+    spongy = np.clip(0.5 + 0.35 * fbm(rng, (h, w), 4 * mm, octaves=2), 0, 1) * np.float32(spongy_share)
     spine_col = bone_col + (marrow - bone_col) * spongy[..., None]
     axis, tau = anatomy.spine_axis, anatomy.spine_thickness_mm
     lines = np.zeros((h, w), np.uint8)
     s_axis = np.linspace(0, 1, len(axis))
-    for c in anatomy.vertebra_cuts:
+    cuts = np.asarray(anatomy.vertebra_cuts, float)
+    if look == "blocks" and len(cuts) > 1:  # two or three blocks per vertebra
+        k = int(rng.integers(2, 4))
+        cuts = np.interp(np.arange((len(cuts) - 1) * k + 1) / k, np.arange(len(cuts)), cuts)
+    groove = 255 if look != "plain" else int(rng.integers(60, 140))
+    for c in cuts:
         i = int(np.clip(np.searchsorted(s_axis, c), 1, len(axis) - 1))
         d = axis[i] - axis[i - 1]
         nrm = np.array([-d[1], d[0]]) / max(np.hypot(*d), 1e-9)
         nrm = nrm if nrm[1] > 0 else -nrm
         seg = np.array([axis[i] - nrm * 5, axis[i] + nrm * (tau[i] + 5)])
-        cv2.polylines(lines, [to_grid(seg)], False, 255, max(1, int(rng.uniform(1.0, 3.0) * mm)), cv2.LINE_AA, 4)
+        cv2.polylines(lines, [to_grid(seg)], False, groove, max(1, int(rng.uniform(1.0, 3.0) * mm)), cv2.LINE_AA, 4)
     canal = axis + np.column_stack([np.zeros(len(axis)), tau * rng.uniform(0.2, 0.5)])
     cv2.polylines(lines, [to_grid(canal)], False, 160, max(1, int(rng.uniform(2.0, 5.0) * mm)), cv2.LINE_AA, 4)
     disc_col = _jitter_colour(rng, (0.30, 0.28, 0.62), 0.2)
     spine_col += (disc_col - spine_col) * (lines.astype(np.float32) / 255.0)[..., None]
+    if look == "blocks":  # a mid-line groove and a dark canal line along the band
+        mid = axis + np.column_stack([np.zeros(len(axis)), tau * rng.uniform(0.35, 0.65)])
+        dark = np.zeros((h, w), np.uint8)
+        cv2.polylines(dark, [to_grid(mid)], False, 255, max(1, int(rng.uniform(1.5, 4.0) * mm)), cv2.LINE_AA, 4)
+        canal_col = _jitter_colour(rng, (0.10, 0.10, 0.45), 0.25)
+        spine_col += (canal_col - spine_col) * (dark.astype(np.float32) / 255.0 * rng.uniform(0.6, 1.0))[..., None]
     sp = spine.astype(np.float32)
     albedo += (spine_col - albedo) * (sp * np.float32(rng.uniform(0.75, 1.0)))[..., None]
-    relief += cv2.GaussianBlur(sp, (0, 0), 3 * mm) * np.float32(rng.uniform(1.0, 4.0))
+    relief += cv2.GaussianBlur(sp, (0, 0), 3 * mm) * np.float32(rng.uniform(1.0, 4.0) if look != "plain" else rng.uniform(0.3, 1.5))
     spec += sp * 0.4
     blood, dip = _jitter_colour(rng, (0.08, 0.07, 0.35), 0.3), np.float32(rng.uniform(2.0, 6.0))
     if damage.any():  # torn meat and blood where bone is missing
