@@ -50,6 +50,11 @@ def table(summary: dict) -> str:
     if summary["keypoint_mm_median"] is not None:
         lines.append(f"key-point error median {summary['keypoint_mm_median']:.2f} mm, p99 {summary['keypoint_mm_p99']:.2f} mm; "
                      f"curve Hausdorff median {summary['curve_mm_median']:.2f} mm, p99 {summary['curve_mm_p99']:.2f} mm")
+    loc = summary.get("located_rate")
+    if loc:
+        lines.append("located within the tolerance, one by one: " + ", ".join(
+            f"{k} {v * 100:.0f} %" for k, v in loc.items() if k != "curves")
+            + (f"; curves {loc['curves'] * 100:.1f} % (paper: 98.4 % of cutting curves located)" if "curves" in loc else ""))
     ctl = summary.get("truth_one_px")
     if ctl:
         kp = "-" if ctl["keypoint_mm_median"] is None else f"{ctl['keypoint_mm_median']:.2f} mm"

@@ -41,11 +41,18 @@ def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
     return max(directed(a, b), directed(b, a))
 
 
+def plan_errors(pred, truth) -> dict[str, float]:
+    """Per key point (3-D distance) and per curve (Hausdorff), mm, keyed P1..P7, G1..G5."""
+    out = {k: float(np.linalg.norm(np.asarray(pred.keypoints_mm[k]) - np.asarray(truth.keypoints_mm[k])))
+           for k in truth.keypoints_mm}
+    out.update({k: hausdorff(pred.curves_mm[k], truth.curves_mm[k]) for k in truth.curves_mm})
+    return out
+
+
 def compare_plans(pred, truth) -> tuple[float, float]:
     """(worst key-point error, worst curve Hausdorff), mm."""
-    kp = max(float(np.linalg.norm(np.asarray(pred.keypoints_mm[k]) - np.asarray(truth.keypoints_mm[k]))) for k in truth.keypoints_mm)
-    cv = max(hausdorff(pred.curves_mm[k], truth.curves_mm[k]) for k in truth.curves_mm)
-    return kp, cv
+    e = plan_errors(pred, truth)
+    return max(e[k] for k in truth.keypoints_mm), max(e[k] for k in truth.curves_mm)
 
 
 def iou(pred: np.ndarray, truth: np.ndarray) -> tuple[int, int]:
@@ -70,8 +77,10 @@ def score(seed: int, masks: dict[str, np.ndarray], truth: dict[str, np.ndarray],
     except PlanError as exc:
         row.update(success=False, error=exc.code)
         return row
-    kp, cv = compare_plans(got, ref)
-    row.update(success=kp <= TOLERANCE_MM and cv <= TOLERANCE_MM, keypoint_mm=round(kp, 2), curve_mm=round(cv, 2))
+    errors = plan_errors(got, ref)
+    kp, cv = (max(errors[k] for k in keys) for keys in (ref.keypoints_mm, ref.curves_mm))
+    row.update(success=kp <= TOLERANCE_MM and cv <= TOLERANCE_MM, keypoint_mm=round(kp, 2), curve_mm=round(cv, 2),
+               errors_mm={k: round(v, 2) for k, v in errors.items()})
     row["one_px"] = [_one_px(truth, op, ref, plan_fn) for op in (cv2.erode, cv2.dilate)]
     return row
 
@@ -118,7 +127,21 @@ def summarise(rows: list[dict]) -> dict:
         "curve_mm_p99": float(np.percentile(cv, 99)) if cv else None,
         "tolerance_mm": TOLERANCE_MM,
         "truth_one_px": _control(planned),
+        # the paper's "cutting curves located" counts curves one by one, not whole plans
+        "located_rate": _located(planned),
     }
+
+
+def _located(planned: list[dict]) -> dict[str, float] | None:
+    """Per key point and curve: the share of plans (refused plans count as misses) within the tolerance."""
+    if not planned:
+        return None
+    names = sorted({k for r in planned for k in r.get("errors_mm", {})}, key=lambda k: (k[0] != "P", k))
+    out = {k: sum(r.get("errors_mm", {}).get(k, np.inf) <= TOLERANCE_MM for r in planned) / len(planned) for k in names}
+    curves = [k for k in names if k.startswith("G")]
+    if curves:
+        out["curves"] = float(np.mean([out[k] for k in curves]))
+    return out
 
 
 def _control(planned: list[dict]) -> dict | None:

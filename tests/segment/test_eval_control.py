@@ -24,3 +24,16 @@ def test_perfect_masks_succeed_and_the_control_moves_the_plan():
     ctl = summary["truth_one_px"]
     assert ctl["success_rate"] == np.mean([eroded["success"], dilated["success"]])
     assert ctl["keypoint_mm_median"] == np.median([eroded["keypoint_mm"], dilated["keypoint_mm"]])
+
+
+def test_located_rate_counts_points_and_curves_one_by_one():
+    rows = [
+        {"planned": True, "success": False, "errors_mm": {"P1": 3.0, "P2": 40.0, "G1": 2.0, "G2": 12.0}},
+        {"planned": True, "success": False, "error": "notch_not_found"},  # a refused plan misses everything
+        {"planned": False, "truth_error": "region_missing"},  # not counted at all
+    ]
+    for r in rows:
+        r.update(iou={"carcass": 1.0, "ribs": 1.0, "spine": 1.0},
+                 counts={"carcass": [1, 1], "ribs": [1, 1], "spine": [1, 1]})
+    loc = summarise(rows)["located_rate"]
+    assert loc == {"P1": 0.5, "P2": 0.0, "G1": 0.5, "G2": 0.0, "curves": 0.25}
