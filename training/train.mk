@@ -2,6 +2,7 @@
 #   make train          the recipe: render the cache, train SepUNet with a fixed seed, export,
 #                       record the SHA-256 (about 45 min on 2 cores; resumes an interrupted run)
 #   make train-compare  the short-budget comparison against DeepLab v3+ / ResNet-18 (models/README.md)
+#   make train-finetune, then make train-finetune-looks: the second and third rounds behind the shipped model
 PYTHON ?= python3
 VENV ?= .venv
 BIN ?= $(VENV)/bin
@@ -32,3 +33,14 @@ train-finetune: train-venv
 	$(BIN)/python -m training.train --out $(FT_OUT) --init $(TRAIN_OUT)/final.pt --scenes 1000 --steps 1740 \
 	  --lr 1.5e-3 --warmup 30 --low-res-frac 0 --seed 7 --resume --export $(SEGMENT_MODEL)
 	cp $(FT_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
+
+# The third round: the second round's weights fine-tuned on 600 scenes of generator 1.1 (the spine and rib
+# looks added after the first two rounds; seeds 1 100 000 on, so a cache of its own). The shipped run used
+# --time-budget-s 1800 on the 2-core machine; the step count below is where it stopped.
+LOOKS_OUT ?= data/run_ft3
+LOOKS_STEPS ?= 1600
+.PHONY: train-finetune-looks
+train-finetune-looks: train-venv
+	$(BIN)/python -m training.train --out $(LOOKS_OUT) --init $(FT_OUT)/final.pt --scenes 600 --scene-seed 1100000 \
+	  --steps $(LOOKS_STEPS) --lr 1.5e-3 --warmup 30 --low-res-frac 0 --seed 11 --resume --export $(SEGMENT_MODEL)
+	cp $(LOOKS_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
