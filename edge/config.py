@@ -61,6 +61,9 @@ class SegmenterSection:
     model_path: str = _opt("", "ONNX model file; empty = the shipped default model")
     expected_sha256: str = _opt("", "refuse a model file whose SHA-256 differs; empty = the shipped model's own")
     intra_op_threads: int = _opt(2, "onnxruntime intra-op threads", lo=1, hi=64)
+    min_rib_confidence: float = _opt(0.95, "refuse masks whose ribs the model is less sure of (mean probability; "
+                                     "0 = no gate; the default is set for the shipped model)", lo=0.0, hi=1.0)
+    min_spine_confidence: float = _opt(0.88, "the same for the spine", lo=0.0, hi=1.0)
 
 
 @dataclass(frozen=True)

@@ -319,7 +319,10 @@ def finalise(args: argparse.Namespace, caches: list[data.Cache], weights: list[f
     if args.export:
         from training import export
 
-        return export.main([str(args.out / "final.pt"), str(args.export), "--record"])
+        # only a model exported into models/ is the shipped one; a trial export elsewhere must
+        # not re-point the runtime's hash at itself
+        shipped = args.export.resolve().parent == (REPO / "models").resolve()
+        return export.main([str(args.out / "final.pt"), str(args.export)] + (["--record"] if shipped else []))
     return 0
 
 if __name__ == "__main__":

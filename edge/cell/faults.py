@@ -27,6 +27,7 @@ FAULTS: dict[str, tuple[int, str]] = {
     "model_missing": (32, "the segmentation model file is missing"),
     "model_hash_mismatch": (33, "the segmentation model file is not the expected one"),
     "model_invalid": (34, "the segmentation model cannot be loaded"),
+    "segmentation_unsure": (35, "the segmentation model is unsure of the ribs or spine: nothing planned"),
     "plan_failed": (40, "the cut plan failed"),
     "region_missing": (41, "implausible carcass: body, ribs or spine missing"),
     "region_too_small": (42, "implausible carcass: ribs or spine too small"),

@@ -9,6 +9,8 @@ Fault codes (SegmentError.code):
   model_invalid        the file is not a loadable ONNX model with the expected input and output
   image_invalid        the colour image is not an HxWx3 uint8 array of a supported size
   inference_failed     onnxruntime raised while running the model
+  segmentation_unsure  the model's mean probability over the ribs or spine it found is below the gate
+                       (infer.MIN_CONFIDENCE, or the config's): such masks are never planned
 """
 
 from __future__ import annotations

@@ -63,6 +63,8 @@ def table(summary: dict) -> str:
                      f"key-point median {kp}, curve median {cv} (the criterion's own ceiling)")
     if summary["truth_unplannable"]:
         lines.append(f"{summary['truth_unplannable']} scene(s) not counted: the planner rejects their truth masks")
+    if summary.get("refused_unsure"):
+        lines.append(f"refused by the confidence gate (segmentation_unsure, nothing cut): {summary['refused_unsure']} scene(s)")
     if summary["plan_errors"]:
         lines.append(f"plans refused on model masks: {summary['plan_errors']}")
     return "\n".join(lines)
@@ -71,10 +73,26 @@ def table(summary: dict) -> str:
 _worker: dict = {}
 
 
+def gate(row: dict, confidence: dict[str, float] | None) -> dict:
+    """Record what the cell's confidence gate (the default thresholds) says of these masks.
+
+    A refused scene is not a success (nothing is cut) but is safe: the cell faults.
+    """
+    from edge.segment.infer import MIN_CONFIDENCE
+
+    row["confidence"] = None if confidence is None else {k: round(v, 4) for k, v in confidence.items()}
+    row["unsure"] = confidence is not None and any(confidence[k] < v for k, v in MIN_CONFIDENCE.items())
+    if row["unsure"] and row.get("success"):
+        row["success"] = False
+    return row
+
+
 def _init_worker(model: str | None, threads: int, size: tuple[int, int]) -> None:
     from edge.segment import Segmenter, load_default
 
-    _worker["seg"] = Segmenter(model, intra_op_threads=threads) if model else load_default(intra_op_threads=threads)
+    # no gate inside: the masks are scored either way, the gate's verdict is recorded beside them
+    _worker["seg"] = (Segmenter(model, intra_op_threads=threads, min_confidence={}) if model
+                      else load_default(intra_op_threads=threads, min_confidence={}))
     _worker["size"] = size
 
 
@@ -90,7 +108,7 @@ def _eval_seed(seed: int) -> dict:
     truth = {k: bundle.truth[k] for k in ("body", "ribs", "spine")}
     row = score(seed, masks, truth, lambda m: plan_bundle(bundle, m))
     row["segment_ms"] = round(seg_ms, 2)
-    return row
+    return gate(row, _worker["seg"].last_confidence)
 
 
 def run(args: argparse.Namespace) -> int:

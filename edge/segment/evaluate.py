@@ -121,6 +121,7 @@ def summarise(rows: list[dict]) -> dict:
         "planned_from_truth": len(planned),
         "truth_unplannable": len(rows) - len(planned),
         "plan_errors": errors,
+        "refused_unsure": sum(1 for r in rows if r.get("unsure")),
         "keypoint_mm_median": float(np.median(kp)) if kp else None,
         "keypoint_mm_p99": float(np.percentile(kp, 99)) if kp else None,
         "curve_mm_median": float(np.median(cv)) if cv else None,

@@ -27,9 +27,10 @@ def default_model_path() -> Path:
     return Path(__file__).resolve().parents[2] / "models" / _shipped()[0]
 
 
-def load_default(*, intra_op_threads: int = 2) -> "Segmenter":
+def load_default(*, intra_op_threads: int = 2, min_confidence: dict[str, float] | None = None) -> "Segmenter":
     """The shipped model, refused unless its SHA-256 is the recorded one."""
-    return Segmenter(default_model_path(), expected_sha256=_shipped()[1], intra_op_threads=intra_op_threads)
+    return Segmenter(default_model_path(), expected_sha256=_shipped()[1], intra_op_threads=intra_op_threads,
+                     min_confidence=min_confidence)
 
 
 def _session(data: bytes, path: Path, intra_op_threads: int):
@@ -49,12 +50,32 @@ def _session(data: bytes, path: Path, intra_op_threads: int):
         raise SegmentError("model_invalid", f"{path} is not a loadable ONNX model: {exc}") from None
 
 
-class Segmenter:
-    """Colour image in, full-resolution bool masks 'body', 'ribs', 'spine' out."""
+# Below these mean probabilities (preprocess.region_confidence) the masks are
+# refused (segmentation_unsure). Set from the shipped model: on 40 held-out
+# scenes of the project's generator the lowest were ribs 0.972, spine 0.957;
+# on the other generator's three samples ribs >= 0.976, spine >= 0.911; a
+# red ellipse without bones (tests/segment/test_quality.py), which the
+# planner's area checks let through, gave ribs 0.922, spine 0.820.
+MIN_CONFIDENCE = {"ribs": 0.95, "spine": 0.88}
 
-    def __init__(self, model_path: str | Path, *, expected_sha256: str | None = None, intra_op_threads: int = 2):
+
+class Segmenter:
+    """Colour image in, full-resolution bool masks 'body', 'ribs', 'spine' out.
+
+    ``min_confidence``: per class ('ribs', 'spine'), the least mean probability
+    that ``segment`` accepts; below it SegmentError('segmentation_unsure') and
+    nothing is planned. None: MIN_CONFIDENCE; {}: no gate (evaluation).
+    """
+
+    def __init__(self, model_path: str | Path, *, expected_sha256: str | None = None, intra_op_threads: int = 2,
+                 min_confidence: dict[str, float] | None = None):
         if not isinstance(intra_op_threads, int) or intra_op_threads < 1:
             raise ValueError(f"intra_op_threads must be a positive int, got {intra_op_threads!r}")
+        self.min_confidence = dict(MIN_CONFIDENCE if min_confidence is None else min_confidence)
+        unknown = set(self.min_confidence) - {"carcass", "ribs", "spine"}
+        if unknown or not all(0.0 <= v <= 1.0 for v in self.min_confidence.values()):
+            raise ValueError(f"min_confidence must map carcass/ribs/spine to 0..1, got {min_confidence!r}")
+        self.last_confidence: dict[str, float] | None = None
         self.path = Path(model_path)
         data, self.sha256 = read_verified(self.path, expected_sha256)
         self._sess = _session(data, self.path, intra_op_threads)
@@ -85,13 +106,23 @@ class Segmenter:
         body_low = np.argmax(coarse, axis=0) != pp.LABEL_BACKGROUND
         found = pp.box_of_mask(body_low, W / body_low.shape[1], H / body_low.shape[0])
         if found is None:
+            self.last_confidence = None
             return np.zeros((H, W), np.uint8)  # no carcass: the planner reports region_missing
         box = pp.crop_box(*found)
         logits = self._run(pp.to_input(pp.extract(img, box)))[0]
+        self.last_confidence = pp.region_confidence(logits)
         return pp.labels_from_logits(logits, box, (W, H))
 
     def segment(self, color_bgr: np.ndarray) -> dict[str, np.ndarray]:
-        return pp.masks_from_labels(self.labels(color_bgr))
+        """The masks, or SegmentError('segmentation_unsure') when the model is unsure of them."""
+        masks = pp.masks_from_labels(self.labels(color_bgr))
+        conf = self.last_confidence
+        if conf is not None:
+            low = {k: round(conf[k], 3) for k, v in self.min_confidence.items() if conf[k] < v}
+            if low:
+                raise SegmentError("segmentation_unsure", f"the model is unsure of {', '.join(low)}: mean "
+                                   f"probability {low} below {self.min_confidence}; nothing is planned from these masks")
+        return masks
 
 
 def _check_image(img: object) -> np.ndarray:

@@ -126,3 +126,20 @@ def labels_from_masks(body: np.ndarray, ribs: np.ndarray, spine: np.ndarray) -> 
 
 def masks_from_labels(labels: np.ndarray) -> dict[str, np.ndarray]:
     return {"body": labels != LABEL_BACKGROUND, "ribs": labels == LABEL_RIBS, "spine": labels == LABEL_SPINE}
+
+
+def region_confidence(logits: np.ndarray) -> dict[str, float]:
+    """Mean soft-max probability of the winning class over the pixels each class wins (model resolution).
+
+    'ribs' and 'spine' are what the planner's key points hang on; a class that
+    wins no pixel has confidence 0.
+    """
+    z = np.asarray(logits, np.float32)
+    z = np.exp(z - z.max(axis=0, keepdims=True))
+    p = z / z.sum(axis=0, keepdims=True)
+    win = np.argmax(p, axis=0)
+    out = {}
+    for name, label in (("carcass", LABEL_CARCASS), ("ribs", LABEL_RIBS), ("spine", LABEL_SPINE)):
+        sel = win == label
+        out[name] = float(p[label][sel].mean()) if sel.any() else 0.0
+    return out

@@ -180,8 +180,8 @@ def _paint_spine(rng, p, anatomy, spine, damage, albedo, spec, relief, mm, to_gr
     lines = np.zeros((h, w), np.uint8)
     s_axis = np.linspace(0, 1, len(axis))
     cuts = np.asarray(anatomy.vertebra_cuts, float)
-    if look == "blocks" and len(cuts) > 1:  # two or three blocks per vertebra
-        k = int(rng.integers(2, 4))
+    if look == "blocks" and len(cuts) > 1:  # two to five blocks per vertebra
+        k = int(rng.integers(2, 6))
         cuts = np.interp(np.arange((len(cuts) - 1) * k + 1) / k, np.arange(len(cuts)), cuts)
     groove = 255 if look != "plain" else int(rng.integers(60, 140))
     for c in cuts:

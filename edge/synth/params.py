@@ -15,7 +15,7 @@ import numpy as np
 
 from edge.synth.shapes import BREEDS
 
-GENERATOR_VERSION = "edge.synth 1.1"  # 1.1: three spine looks, thinner rib bones possible
+GENERATOR_VERSION = "edge.synth 1.2"  # 1.1: three spine looks, thinner rib bones; 1.2: thinner spines, denser blocks
 DAMAGED_SHARE = 0.15
 TABLES = ("stainless", "plastic", "white", "belt")
 

@@ -109,7 +109,7 @@ def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy
     vt0 = rng.uniform(0.060, 0.085) * depth
     vt1 = rng.uniform(0.065, 0.095) * depth
     bow = rng.uniform(-0.008, 0.006)  # <0 arched up
-    tau0 = rng.uniform(0.036, 0.052)
+    tau0 = rng.uniform(0.026, 0.052)  # from a trimmed, thin chine to a thick one
     cover = rng.uniform(0.010, 0.022)  # fat and back meat above the spine
 
     def spine_top(u):

@@ -9,7 +9,8 @@ import pytest
 from edge.bundle import read_bundle
 from edge.errors import PlanError
 from edge.planner import plan_bundle, plan_masks
-from edge.segment.evaluate import compare_plans
+from edge.segment import Segmenter, SegmentError, default_model_path
+from edge.segment.evaluate import plan_errors
 from edge.segment.seeds import overlaps_reserved
 
 # Regression floors under what the model card reports for this model (they flag
@@ -17,11 +18,12 @@ from edge.segment.seeds import overlaps_reserved
 FLOOR = {"body": 0.95, "ribs": 0.78, "spine": 0.85}  # the project's generator, held-out seeds
 # The spec samples come from another, independent generator: the model has
 # never seen that look, and does worse there (models/README.md).
-FLOOR_SAMPLES = {"body": 0.90, "ribs": 0.75, "spine": 0.40}
+FLOOR_SAMPLES = {"body": 0.90, "ribs": 0.75, "spine": 0.50}
 SCENE_SEEDS = (900_001, 900_002, 900_003, 900_004)
 # Far looser than the 10 mm target (which this model does not reach): catches a
-# mask that is misplaced or mis-scaled, not a few millimetres.
-SANITY_KEYPOINT_MM = 150.0
+# mask that is misplaced or mis-scaled, not a few millimetres. The median over
+# the seven points: one extreme point on a flat edge can jump by 15 cm alone.
+SANITY_KEYPOINT_MM = 50.0
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -68,8 +70,9 @@ def test_model_masks_plan_near_the_truth_plan(segmenter):
         b = generate_scene(seed, with_depth=True)
         ref = plan_bundle(b, {k: b.truth[k] for k in ("body", "ribs", "spine")})
         got = plan_bundle(b, segmenter.segment(b.color_bgr))
-        kp, _ = compare_plans(got, ref)
-        assert kp <= SANITY_KEYPOINT_MM, f"seed {seed}: key point {kp:.1f} mm off"
+        errors = plan_errors(got, ref)
+        kp = float(np.median([errors[k] for k in ref.keypoints_mm]))
+        assert kp <= SANITY_KEYPOINT_MM, f"seed {seed}: key points a median {kp:.1f} mm off ({errors})"
 
 
 def _non_carcass_images(sample: np.ndarray) -> dict[str, np.ndarray]:
@@ -86,10 +89,31 @@ def _non_carcass_images(sample: np.ndarray) -> dict[str, np.ndarray]:
     return {"blank": blank, "black": np.zeros((h, w, 3), np.uint8), "noise": noise, "checker": checker, "red_blob": blob}
 
 
-def test_non_carcass_images_are_refused_by_the_planner(segmenter, sample_bundles):
+def test_non_carcass_images_are_refused(segmenter, sample_bundles):
+    """By the confidence gate or by the planner's plausibility checks: never a plan."""
     sample = cv2.imread(str(sample_bundles[0] / "color.png"))
     for name, img in _non_carcass_images(sample).items():
-        m = segmenter.segment(img)
-        with pytest.raises(PlanError) as err:
+        with pytest.raises((PlanError, SegmentError)) as err:
+            m = segmenter.segment(img)
             plan_masks(m["body"], m["ribs"], m["spine"])
-        assert err.value.code.startswith("region_") or err.value.code in {"notch_not_found", "degenerate_geometry"}, name
+        code = err.value.code
+        assert code == "segmentation_unsure" or code.startswith("region_") or code in {
+            "notch_not_found", "degenerate_geometry"}, name
+
+
+def test_the_confidence_gate_refuses_a_boneless_red_blob(segmenter, sample_bundles):
+    # the planner's area checks alone let the shipped model's masks of this blob through
+    blob = _non_carcass_images(cv2.imread(str(sample_bundles[0] / "color.png")))["red_blob"]
+    with pytest.raises(SegmentError) as err:
+        segmenter.segment(blob)
+    assert err.value.code == "segmentation_unsure"
+    assert segmenter.last_confidence["spine"] < segmenter.min_confidence["spine"]
+    ungated = Segmenter(segmenter.path, min_confidence={})
+    assert ungated.segment(blob)["ribs"].any()  # the masks themselves look like a carcass
+
+
+def test_the_gate_is_validated():
+    with pytest.raises(ValueError):
+        Segmenter(default_model_path(), min_confidence={"ribs": 1.5})
+    with pytest.raises(ValueError):
+        Segmenter(default_model_path(), min_confidence={"bones": 0.5})

@@ -101,6 +101,7 @@ def test_every_scene_is_plannable_and_in_the_stated_orientation(scenes):
 @pytest.mark.skipif(plan_masks is None, reason="planner not in the tree yet")
 def test_the_planner_plans_every_scene_and_the_rays_reach_the_spine(scenes):
     near_spine_px = 2.5
+    rays = reached = 0
     for b in scenes:
         t, m = b.truth, b.meta
         try:
@@ -109,14 +110,21 @@ def test_the_planner_plans_every_scene_and_the_rays_reach_the_spine(scenes):
             pytest.fail(f"seed {m['seed']}: {exc.code}: {exc.message}")
         o = plan.orientation
         assert (o.flip_vertical, o.flip_horizontal) == (m["flip_vertical"], m["flip_horizontal"]), m["seed"]
-        # Γ3 and Γ5 start where their rays from P1 / P2 stopped before the spine
+        # Γ3 and Γ5 start where their rays from P1 / P2 stopped: before the spine, or (when
+        # the ray passes the spine's end; a few % of scenes for Γ5) at the body outline
         dist = cv2.distanceTransform((~_largest(t["spine"])).astype(np.uint8), cv2.DIST_L2, 5)
+        outside = cv2.distanceTransform(t["body"].astype(np.uint8), cv2.DIST_L2, 5)
         for curve in ("G3", "G5"):
             u, v = np.round(plan.curves[curve][0]).astype(int)
-            assert dist[v, u] <= near_spine_px, (m["seed"], curve, dist[v, u])
+            rays += 1
+            if dist[v, u] <= near_spine_px:
+                reached += 1
+            else:
+                assert outside[v, u] <= 1.5, (m["seed"], curve, dist[v, u], outside[v, u])
         # P7 is the designed notch on the ventral edge, not some other narrowing
         notch_mm = np.array(m["anatomy"]["notch_mm"]) * m["scale"]
         assert notch_mm[0] / m["anatomy"]["length_mm"] < 0.45
+    assert reached >= 0.9 * rays, (reached, rays)  # the generator's design: the cuts run to the spine
 
 
 def test_damaged_spines_occur_at_the_stated_share():
