@@ -2,7 +2,9 @@
 #   make train          the recipe: render the cache, train SepUNet with a fixed seed, export,
 #                       record the SHA-256 (about 45 min on 2 cores; resumes an interrupted run)
 #   make train-compare  the short-budget comparison against DeepLab v3+ / ResNet-18 (models/README.md)
-#   make train-finetune, then make train-finetune-looks: the second and third rounds behind the shipped model
+#   make train-finetune, train-finetune-looks, train-finetune-looks2: the rounds behind the shipped model
+#                       (rounds 1-2 ran with generator 1.0, round 3 with 1.1, round 4 with 1.2: today's code
+#                       renders 1.2 for all of them, so only the last is reproduced exactly)
 PYTHON ?= python3
 VENV ?= .venv
 BIN ?= $(VENV)/bin
@@ -44,3 +46,13 @@ train-finetune-looks: train-venv
 	$(BIN)/python -m training.train --out $(LOOKS_OUT) --init $(FT_OUT)/final.pt --scenes 600 --scene-seed 1100000 \
 	  --steps $(LOOKS_STEPS) --lr 1.5e-3 --warmup 30 --low-res-frac 0 --seed 11 --resume --export $(SEGMENT_MODEL)
 	cp $(LOOKS_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
+
+# The fourth round (the shipped weights): the third round's weights fine-tuned on 1 000 scenes of generator
+# 1.2 (thinner spines, denser vertebra blocks), seeds 1 101 000 on. The shipped run used --time-budget-s 1800
+# and finished its 1 700 steps inside it.
+LOOKS2_OUT ?= data/run_ft4
+.PHONY: train-finetune-looks2
+train-finetune-looks2: train-venv
+	$(BIN)/python -m training.train --out $(LOOKS2_OUT) --init $(LOOKS_OUT)/final.pt --scenes 1000 --scene-seed 1101000 \
+	  --steps 1700 --lr 1.2e-3 --warmup 30 --low-res-frac 0 --seed 13 --resume --export $(SEGMENT_MODEL)
+	cp $(LOOKS2_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)

@@ -51,11 +51,12 @@ def _session(data: bytes, path: Path, intra_op_threads: int):
 
 
 # Below these mean probabilities (preprocess.region_confidence) the masks are
-# refused (segmentation_unsure). Set from the shipped model: on 40 held-out
-# scenes of the project's generator the lowest were ribs 0.972, spine 0.957;
-# on the other generator's three samples ribs >= 0.976, spine >= 0.911; a
-# red ellipse without bones (tests/segment/test_quality.py), which the
-# planner's area checks let through, gave ribs 0.922, spine 0.820.
+# refused (segmentation_unsure). Set from the shipped model: on 100 held-out
+# scenes of the project's generator the lowest were ribs 0.969, spine 0.950;
+# on the other generator's three samples ribs >= 0.977, spine >= 0.926; a
+# red ellipse without bones (tests/segment/test_quality.py), whose masks the
+# planner's area checks let through with an earlier model, gives ribs 0.946,
+# spine 0.688.
 MIN_CONFIDENCE = {"ribs": 0.95, "spine": 0.88}
 
 

@@ -135,11 +135,12 @@ def region_confidence(logits: np.ndarray) -> dict[str, float]:
     wins no pixel has confidence 0.
     """
     z = np.asarray(logits, np.float32)
-    z = np.exp(z - z.max(axis=0, keepdims=True))
-    p = z / z.sum(axis=0, keepdims=True)
-    win = np.argmax(p, axis=0)
+    top = z.max(axis=0)
+    # the winner's probability is 1 / sum(exp(z - z_winner)): no full soft-max needed
+    p_win = 1.0 / np.exp(z - top).sum(axis=0)
+    win = np.argmax(z, axis=0)
     out = {}
     for name, label in (("carcass", LABEL_CARCASS), ("ribs", LABEL_RIBS), ("spine", LABEL_SPINE)):
         sel = win == label
-        out[name] = float(p[label][sel].mean()) if sel.any() else 0.0
+        out[name] = float(p_win[sel].mean()) if sel.any() else 0.0
     return out

@@ -102,7 +102,8 @@ def test_non_carcass_images_are_refused(segmenter, sample_bundles):
 
 
 def test_the_confidence_gate_refuses_a_boneless_red_blob(segmenter, sample_bundles):
-    # the planner's area checks alone let the shipped model's masks of this blob through
+    # a model of the third round labelled ribs and 3 % spine on this blob, which the
+    # planner's area checks let through; the gate must refuse it whatever the areas
     blob = _non_carcass_images(cv2.imread(str(sample_bundles[0] / "color.png")))["red_blob"]
     with pytest.raises(SegmentError) as err:
         segmenter.segment(blob)
