@@ -78,10 +78,10 @@ def gate(row: dict, confidence: dict[str, float] | None) -> dict:
 
     A refused scene is not a success (nothing is cut) but is safe: the cell faults.
     """
-    from edge.segment.infer import MIN_CONFIDENCE
+    from edge.segment.infer import MIN_CONFIDENCE, unsure_classes
 
     row["confidence"] = None if confidence is None else {k: round(v, 4) for k, v in confidence.items()}
-    row["unsure"] = confidence is not None and any(confidence[k] < v for k, v in MIN_CONFIDENCE.items())
+    row["unsure"] = confidence is not None and bool(unsure_classes(confidence, MIN_CONFIDENCE))
     if row["unsure"] and row.get("success"):
         row["success"] = False
     return row

@@ -49,10 +49,17 @@ def plan_errors(pred, truth) -> dict[str, float]:
     return out
 
 
+def _worst(errors: dict[str, float], truth) -> tuple[float, float]:
+    return max(errors[k] for k in truth.keypoints_mm), max(errors[k] for k in truth.curves_mm)
+
+
 def compare_plans(pred, truth) -> tuple[float, float]:
     """(worst key-point error, worst curve Hausdorff), mm."""
-    e = plan_errors(pred, truth)
-    return max(e[k] for k in truth.keypoints_mm), max(e[k] for k in truth.curves_mm)
+    return _worst(plan_errors(pred, truth), truth)
+
+
+def _verdict(kp: float, cv: float) -> dict:
+    return {"success": kp <= TOLERANCE_MM and cv <= TOLERANCE_MM, "keypoint_mm": round(kp, 2), "curve_mm": round(cv, 2)}
 
 
 def iou(pred: np.ndarray, truth: np.ndarray) -> tuple[int, int]:
@@ -78,9 +85,7 @@ def score(seed: int, masks: dict[str, np.ndarray], truth: dict[str, np.ndarray],
         row.update(success=False, error=exc.code)
         return row
     errors = plan_errors(got, ref)
-    kp, cv = (max(errors[k] for k in keys) for keys in (ref.keypoints_mm, ref.curves_mm))
-    row.update(success=kp <= TOLERANCE_MM and cv <= TOLERANCE_MM, keypoint_mm=round(kp, 2), curve_mm=round(cv, 2),
-               errors_mm={k: round(v, 2) for k, v in errors.items()})
+    row.update(**_verdict(*_worst(errors, ref)), errors_mm={k: round(v, 2) for k, v in errors.items()})
     row["one_px"] = [_one_px(truth, op, ref, plan_fn) for op in (cv2.erode, cv2.dilate)]
     return row
 
@@ -92,10 +97,9 @@ def _one_px(truth: dict[str, np.ndarray], op, ref, plan_fn) -> dict:
     """The control: the truth masks moved by one pixel of boundary, compared like the model's."""
     masks = {k: op(v.astype(np.uint8), _CROSS).astype(bool) for k, v in truth.items()}
     try:
-        kp, cv = compare_plans(plan_fn(masks), ref)
+        return _verdict(*compare_plans(plan_fn(masks), ref))
     except PlanError as exc:
         return {"success": False, "error": exc.code}
-    return {"success": kp <= TOLERANCE_MM and cv <= TOLERANCE_MM, "keypoint_mm": round(kp, 2), "curve_mm": round(cv, 2)}
 
 
 def summarise(rows: list[dict]) -> dict:

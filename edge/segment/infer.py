@@ -60,6 +60,12 @@ def _session(data: bytes, path: Path, intra_op_threads: int):
 MIN_CONFIDENCE = {"ribs": 0.95, "spine": 0.88}
 
 
+def unsure_classes(confidence: dict[str, float], minimum: dict[str, float]) -> dict[str, float]:
+    """The classes below their threshold, with their confidence. A class that won no
+    pixel (0) is left out: the planner's region_missing says more about it."""
+    return {k: round(confidence[k], 3) for k, v in minimum.items() if 0.0 < confidence[k] < v}
+
+
 class Segmenter:
     """Colour image in, full-resolution bool masks 'body', 'ribs', 'spine' out.
 
@@ -119,7 +125,7 @@ class Segmenter:
         masks = pp.masks_from_labels(self.labels(color_bgr))
         conf = self.last_confidence
         if conf is not None:
-            low = {k: round(conf[k], 3) for k, v in self.min_confidence.items() if conf[k] < v}
+            low = unsure_classes(conf, self.min_confidence)
             if low:
                 raise SegmentError("segmentation_unsure", f"the model is unsure of {', '.join(low)}: mean "
                                    f"probability {low} below {self.min_confidence}; nothing is planned from these masks")

@@ -30,3 +30,13 @@ def test_region_confidence_is_the_winners_mean_probability():
     conf = region_confidence(logits)
     assert conf["ribs"] == pytest.approx(0.5) and conf["spine"] == pytest.approx(0.7)
     assert conf["carcass"] == 0.0  # wins nowhere (the last pixel is a four-way tie: background)
+
+
+def test_the_gate_names_the_unsure_classes_and_leaves_missing_ones_to_the_planner():
+    from edge.segment.infer import unsure_classes
+
+    minimum = {"ribs": 0.95, "spine": 0.88}
+    assert unsure_classes({"carcass": 0.99, "ribs": 0.96, "spine": 0.90}, minimum) == {}
+    assert unsure_classes({"carcass": 0.99, "ribs": 0.94, "spine": 0.90}, minimum) == {"ribs": 0.94}
+    # ribs won no pixel: region_missing (the planner) is the better message than "unsure"
+    assert unsure_classes({"carcass": 0.99, "ribs": 0.0, "spine": 0.5}, minimum) == {"spine": 0.5}
