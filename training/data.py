@@ -127,12 +127,12 @@ def build_cache(folder: str | Path, items: Iterable[tuple[str, object]], *, work
     folder = Path(folder)
     items = [[k, str(v) if k == "bundles" else int(v)] for k, v in items]  # lists: compare equal after a JSON round trip
     # synthetic scenes are only the same scenes under the same generator version
-    want = {"version": CACHE_VERSION, "items": items,
-            "generator": GENERATOR_VERSION if any(k == "synth" for k, _ in items) else None}
+    synth = any(k == "synth" for k, _ in items)
+    want = {"version": CACHE_VERSION, "items": items, "generator": GENERATOR_VERSION if synth else None}
     meta_path = folder / "meta.json"
     if meta_path.exists():
         meta = json.loads(meta_path.read_text())
-        rendered_by = meta.get("generator", LEGACY_GENERATOR if any(k == "synth" for k, _ in items) else None)
+        rendered_by = meta.get("generator", LEGACY_GENERATOR if synth else None)
         if (meta.get("version") == want["version"] and meta.get("items") == items and meta.get("complete")
                 and rendered_by == want["generator"]):
             log(f"cache {folder}: reusing {len(items)} scenes")

@@ -10,15 +10,16 @@ Why it is written this way: a plain ``np.nanmedian`` over a (10, 2160, 3840)
 stack takes seconds (``average_depth_reference`` below, the definition the
 fast version is tested against). Here the N samples of a tile of pixels are
 sorted by a sorting network of elementwise ``np.minimum``/``np.maximum`` in
-uint16 (invalid 0 sorts first; 29 comparators for N = 10, about half the time), the median of the k valid samples is picked
-by uint16 min/max (k >= c is just "sorted[N - c] > 0"), and the samples
+uint16 (invalid 0 sorts first; 29 comparators for N = 10, about half the
+time), the median of the k valid samples is picked by uint16 min/max
+(k >= c is just "sorted[N - c] > 0"), and the samples
 within the bounds are counted and summed as offsets in uint16. Every step is
 a whole-tile numpy call, with tiles sized to stay in the L2 cache; the cost
 does not depend on the data. One thread by default: on the 2-core machine
-this was measured on, numpy's per-call GIL hand-offs ate the gain of a second
-thread (numpy's small-array calls barely run in parallel in threads here),
-and the cell's interlock loop shares the process (``workers=2`` is measured
-in bench/capture.py).
+this was measured on, numpy's tile-sized calls did not run in parallel in two
+threads at all (the GIL hand-offs cost more than they gain), and the cell's
+interlock loop shares the process (``workers=2`` is measured in
+bench/capture.py).
 """
 
 from __future__ import annotations
