@@ -56,3 +56,13 @@ train-finetune-looks2: train-venv
 	$(BIN)/python -m training.train --out $(LOOKS2_OUT) --init $(LOOKS_OUT)/final.pt --scenes 1000 --scene-seed 1101000 \
 	  --steps 1700 --lr 1.2e-3 --warmup 30 --low-res-frac 0 --seed 13 --resume --export $(SEGMENT_MODEL)
 	cp $(LOOKS2_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
+
+# The fifth shipped round (round 6 of training; round 5 was not shipped): the fourth round's weights fine-tuned
+# on 1 000 scenes of generator 1.3 (a fourth spine look split by a wide canal line, pale shank and neck ends,
+# ribs closer to the spine), seeds 1 103 000 on.
+LOOKS3_OUT ?= data/run_ft6
+.PHONY: train-finetune-looks3
+train-finetune-looks3: train-venv
+	$(BIN)/python -m training.train --out $(LOOKS3_OUT) --init $(LOOKS2_OUT)/final.pt --scenes 1000 --scene-seed 1103000 \
+	  --steps 1700 --lr 1.2e-3 --warmup 30 --low-res-frac 0 --seed 17 --resume --export $(SEGMENT_MODEL)
+	cp $(LOOKS3_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)

@@ -122,6 +122,8 @@ def _paint_crop(rng: np.random.Generator, p: SceneParams, cls: np.ndarray, canon
         q = np.asarray(pts_mm, np.float64) @ canon_to_grid[:, :2].T + canon_to_grid[:, 2]
         return np.round(q * 16).astype(np.int32)
 
+    _paint_ends(rng, carcass, albedo, spec, canon_to_grid, anatomy.length_mm, mm)
+
     box = _bbox(ribs, 4)
     if box is not None:
         _paint_ribs(rng, p, anatomy, ribs[box], albedo[box], spec[box], relief[box], fat_col, meat, mm,
@@ -134,6 +136,32 @@ def _paint_crop(rng: np.random.Generator, p: SceneParams, cls: np.ndarray, canon
     spec += carcass * np.float32(p.wetness) * (0.6 + 0.4 * np.clip(fbm(rng, (h, w), 8 * mm, 2), -1, 1))
     albedo *= carcass[..., None]
     return np.clip(albedo, 0, 1), np.clip(spec, 0, 1.5) * carcass, relief * carcass
+
+
+# exposed ends: cut bone, skin or dried fat at the hock and the neck (pale, unlike the meat)
+END_COLOURS = ((0.62, 0.74, 0.86), (0.78, 0.86, 0.92), (0.36, 0.46, 0.60), (0.55, 0.60, 0.78), (0.70, 0.78, 0.82))
+
+
+def _paint_ends(rng, carcass, albedo, spec, canon_to_grid, length_mm, mm) -> None:
+    """Sometimes a pale shank tip and a pale neck end (in place): the body class does not mean red."""
+    want_shank, want_neck = rng.random() < 0.5, rng.random() < 0.3
+    if not (want_shank or want_neck):
+        return
+    h, w = carcass.shape
+    a, t = canon_to_grid[:, :2], canon_to_grid[:, 2]
+    gy, gx = np.mgrid[0:h, 0:w].astype(np.float32)
+    inv = np.linalg.inv(a)
+    u = inv[0, 0] * (gx - t[0]) + inv[0, 1] * (gy - t[1])  # canonical mm along the carcass, 0 at the shank tip
+    mottle = 0.8 + 0.2 * np.clip(fbm(rng, (h, w), 6 * mm, octaves=2), -2, 2)
+    for wanted, reach, inside in ((want_shank, rng.uniform(0.03, 0.10), lambda f: f * length_mm - u),
+                                  (want_neck, rng.uniform(0.02, 0.06), lambda f: u - (1 - f) * length_mm)):
+        if not wanted:
+            continue
+        soft_mm = rng.uniform(1.5, 12.0)
+        weight = np.clip(inside(reach) / soft_mm, 0, 1) * carcass * np.float32(rng.uniform(0.6, 1.0))
+        col = _jitter_colour(rng, END_COLOURS[int(rng.integers(len(END_COLOURS)))], 0.12)
+        albedo += (col * mottle[..., None] - albedo) * weight[..., None]
+        spec += weight * np.float32(rng.uniform(0.0, 0.3))
 
 
 def _paint_ribs(rng, p, anatomy, ribs, albedo, spec, relief, fat_col, meat, mm, to_grid) -> None:
@@ -158,7 +186,7 @@ def _paint_ribs(rng, p, anatomy, ribs, albedo, spec, relief, fat_col, meat, mm, 
     albedo += (fat_col - albedo) * membrane[..., None]
 
 
-SPINE_LOOKS = ("marrow", "blocks", "plain")
+SPINE_LOOKS = ("marrow", "blocks", "plain", "split")
 
 
 def _paint_spine(rng, p, anatomy, spine, damage, albedo, spec, relief, mm, to_grid) -> None:
@@ -167,20 +195,23 @@ def _paint_spine(rng, p, anatomy, spine, damage, albedo, spec, relief, mm, to_gr
     ``marrow``: pink spongy bone (a saw cut through the bodies); ``blocks``:
     pale bone split into small blocks by disc and mid-line grooves, with a
     dark canal line (a cleaner cut, closer to the bone); ``plain``: a pale
-    band with faint discs. A segmenter must not learn one of them.
+    band with faint discs; ``split``: speckled vertebral bodies on one side
+    of a wide dark-red canal line, paler or greyer processes on the other,
+    both cut into blocks. A segmenter must not learn one of them.
     """
     h, w = spine.shape
-    look = SPINE_LOOKS[int(rng.choice(3, p=(0.4, 0.35, 0.25)))]
+    look = SPINE_LOOKS[int(rng.choice(4, p=(0.3, 0.25, 0.2, 0.25)))]
     bone_col = _jitter_colour(rng, p.bone_bgr, 0.12)
     marrow = _jitter_colour(rng, (0.35, 0.35, 0.75), 0.2)
-    spongy_share = {"marrow": rng.uniform(0.2, 0.7), "blocks": rng.uniform(0.0, 0.25), "plain": rng.uniform(0.0, 0.15)}[look]
+    spongy_share = {"marrow": rng.uniform(0.2, 0.7), "blocks": rng.uniform(0.0, 0.25), "plain": rng.uniform(0.0, 0.15),
+                    "split": rng.uniform(0.0, 0.15)}[look]
     spongy = np.clip(0.5 + 0.35 * fbm(rng, (h, w), 4 * mm, octaves=2), 0, 1) * np.float32(spongy_share)
     spine_col = bone_col + (marrow - bone_col) * spongy[..., None]
     axis, tau = anatomy.spine_axis, anatomy.spine_thickness_mm
     lines = np.zeros((h, w), np.uint8)
     s_axis = np.linspace(0, 1, len(axis))
     cuts = np.asarray(anatomy.vertebra_cuts, float)
-    if look == "blocks" and len(cuts) > 1:  # two to five blocks per vertebra
+    if look in ("blocks", "split") and len(cuts) > 1:  # two to five blocks per vertebra
         k = int(rng.integers(2, 6))
         cuts = np.interp(np.arange((len(cuts) - 1) * k + 1) / k, np.arange(len(cuts)), cuts)
     groove = 255 if look != "plain" else int(rng.integers(60, 140))
@@ -201,6 +232,8 @@ def _paint_spine(rng, p, anatomy, spine, damage, albedo, spec, relief, mm, to_gr
         cv2.polylines(dark, [to_grid(mid)], False, 255, max(1, int(rng.uniform(1.5, 4.0) * mm)), cv2.LINE_AA, 4)
         canal_col = _jitter_colour(rng, (0.10, 0.10, 0.45), 0.25)
         spine_col += (canal_col - spine_col) * (dark.astype(np.float32) / 255.0 * rng.uniform(0.6, 1.0))[..., None]
+    if look == "split":
+        _split_spine(rng, spine_col, axis, tau, bone_col, mm, to_grid, h, w)
     sp = spine.astype(np.float32)
     albedo += (spine_col - albedo) * (sp * np.float32(rng.uniform(0.75, 1.0)))[..., None]
     relief += cv2.GaussianBlur(sp, (0, 0), 3 * mm) * np.float32(rng.uniform(1.0, 4.0) if look != "plain" else rng.uniform(0.3, 1.5))
@@ -209,6 +242,29 @@ def _paint_spine(rng, p, anatomy, spine, damage, albedo, spec, relief, mm, to_gr
     if damage.any():  # torn meat and blood where bone is missing
         albedo[damage] = blood
         relief[damage] -= dip
+
+
+def _split_spine(rng, spine_col, axis, tau, bone_col, mm, to_grid, h, w) -> None:
+    """The ``split`` look (in place): processes beyond a wide canal line, speckled bodies before it."""
+    at = rng.uniform(0.3, 0.7)
+    canal = axis + np.column_stack([np.zeros(len(axis)), tau * at])
+    # the far side: a polygon from the canal line to past the band's other edge
+    far = np.zeros((h, w), np.uint8)
+    if rng.random() < 0.5:  # processes on the ventral side
+        edge = axis + np.column_stack([np.zeros(len(axis)), tau + 8.0])
+    else:
+        edge = axis - np.column_stack([np.zeros(len(axis)), np.full(len(axis), 8.0)])
+    cv2.fillPoly(far, [to_grid(np.vstack([canal, edge[::-1]]))], 255, cv2.LINE_AA, 4)
+    grey = np.float32(rng.uniform(0.3, 0.8))
+    proc_col = _jitter_colour(rng, bone_col * (1 - grey) + grey * np.mean(bone_col) * rng.uniform(0.7, 1.0), 0.1)
+    f = (far.astype(np.float32) / 255.0)[..., None]
+    spine_col += (proc_col - spine_col) * f * np.float32(rng.uniform(0.5, 1.0))
+    speck = np.clip(fbm(rng, (h, w), 1.5 * mm, octaves=1), -2, 2) * np.float32(rng.uniform(0.03, 0.12))
+    spine_col *= (1.0 + speck * (1 - f[..., 0]))[..., None]
+    line = np.zeros((h, w), np.uint8)
+    cv2.polylines(line, [to_grid(canal)], False, 255, max(1, int(rng.uniform(2.0, 6.0) * mm)), cv2.LINE_AA, 4)
+    red = _jitter_colour(rng, (0.12, 0.10, 0.50), 0.25)
+    spine_col += (red - spine_col) * (line.astype(np.float32) / 255.0 * rng.uniform(0.75, 1.0))[..., None]
 
 
 def paint_props(rng: np.random.Generator, cls: np.ndarray, prop_id: np.ndarray, materials: list[str],

@@ -191,7 +191,7 @@ def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy
         return np.interp(u, su, stop + tau)
 
     # --- ribs below the spine.
-    gap = rng.uniform(0.006, 0.018)
+    gap = rng.uniform(0.002, 0.018)
     ur0 = rng.uniform(0.44, 0.52)
     ur1 = rng.uniform(0.74, us1 - 0.06)  # room for the Γ5 ray to meet the spine before its end
     slant = rng.uniform(0.07, 0.12)  # anterior edge runs back from P2 down to P3 (20-30° off vertical)

@@ -1,0 +1,46 @@
+"""The generator's looks: what each painter may touch."""
+
+import numpy as np
+
+from edge.synth import appearance as look
+
+
+def _canvas(h=60, w=200):
+    carcass = np.zeros((h, w), bool)
+    carcass[10:50, 10:190] = True
+    albedo = np.full((h, w, 3), 0.3, np.float32) * carcass[..., None]
+    spec = np.zeros((h, w), np.float32)
+    # canonical mm -> grid cells: 1 cell per mm, the carcass's u from 0 (cell 10) to 180 (cell 190)
+    canon_to_grid = np.array([[1.0, 0.0, 10.0], [0.0, 1.0, 10.0]])
+    return carcass, albedo, spec, canon_to_grid
+
+
+def test_pale_ends_stay_on_the_carcass_near_the_shank_and_the_neck():
+    painted = 0
+    for seed in range(40):
+        carcass, albedo, spec, c2g = _canvas()
+        before = albedo.copy()
+        look._paint_ends(np.random.default_rng(seed), carcass, albedo, spec, c2g, 180.0, 1.0)
+        changed = np.abs(albedo - before).max(axis=2) > 1e-6
+        assert not (changed & ~carcass).any()
+        cols = np.nonzero(changed.any(axis=0))[0]
+        if len(cols):
+            painted += 1
+            u = cols - 10  # canonical mm
+            # at most 10 % of the length from the shank tip, 6 % from the neck end
+            assert np.all((u < 0.10 * 180) | (u > (1 - 0.06) * 180 - 1))
+            assert albedo[changed].mean() > 0.3  # paler than the meat it covers
+    assert 10 < painted < 40  # sometimes, not always
+
+
+def test_split_spine_draws_a_dark_red_canal_line_inside_the_band():
+    h, w = 40, 200
+    axis = np.column_stack([np.linspace(0, 199, 50), np.full(50, 10.0)])
+    tau = np.full(50, 20.0)
+    bone = np.array([0.7, 0.8, 0.85], np.float32)
+    col = np.broadcast_to(bone, (h, w, 3)).copy()
+    to_grid = lambda q: np.round(np.asarray(q) * 16).astype(np.int32)  # noqa: E731 - 1 cell per mm
+    look._split_spine(np.random.default_rng(3), col, axis, tau, bone, 1.0, to_grid, h, w)
+    redness = col[..., 2] - col[..., :2].mean(axis=2)
+    rows = np.nonzero(redness.mean(axis=1) > 0.15)[0]
+    assert len(rows) and rows.min() >= 10 + 0.3 * 20 - 4 and rows.max() <= 10 + 0.7 * 20 + 4
