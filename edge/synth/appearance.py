@@ -114,6 +114,7 @@ def _paint_crop(rng: np.random.Generator, p: SceneParams, cls: np.ndarray, canon
         cv2.polylines(sheet, [np.round(np.array(pts) * 16).astype(np.int32)], False, rng.uniform(0.3, 0.8),
                       max(1, int(rng.uniform(0.8, 2.5) * mm)), cv2.LINE_AA, 4)
     fat = np.maximum(fat, sheet * body)
+    fat = np.maximum(fat, _fat_beside(rng, spine, body, mm))
     fat[spine] = 0
     fat_col = np.asarray(p.fat_bgr, np.float32)
     albedo += (fat_col - albedo) * fat[..., None]
@@ -136,6 +137,20 @@ def _paint_crop(rng: np.random.Generator, p: SceneParams, cls: np.ndarray, canon
     spec += carcass * np.float32(p.wetness) * (0.6 + 0.4 * np.clip(fbm(rng, (h, w), 8 * mm, 2), -1, 1))
     albedo *= carcass[..., None]
     return np.clip(albedo, 0, 1), np.clip(spec, 0, 1.5) * carcass, relief * carcass
+
+
+def _fat_beside(rng, spine, body, mm) -> np.ndarray:
+    """Sometimes pale fat patches against the spine band, on the body: pale next to the spine is not spine."""
+    out = np.zeros(spine.shape, np.float32)
+    if rng.random() >= 0.4 or not spine.any():
+        return out
+    ring = cv2.dilate(spine.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=max(1, int(2 * mm))) > 0
+    ys, xs = np.nonzero(ring & ~spine & body)
+    for _ in range(int(rng.integers(1, 4)) if len(xs) else 0):
+        k = int(rng.integers(len(xs)))
+        axes = (max(1, int(rng.uniform(6, 25) * mm)), max(1, int(rng.uniform(4, 12) * mm)))
+        cv2.ellipse(out, (int(xs[k]), int(ys[k])), axes, float(rng.uniform(0, 180)), 0, 360, float(rng.uniform(0.7, 1.0)), -1)
+    return cv2.GaussianBlur(out, (0, 0), max(0.8, 1.5 * mm)) * body
 
 
 # exposed ends: cut bone, skin or dried fat at the hock and the neck (pale, unlike the meat)
@@ -202,6 +217,10 @@ def _paint_spine(rng, p, anatomy, spine, damage, albedo, spec, relief, mm, to_gr
     h, w = spine.shape
     look = SPINE_LOOKS[int(rng.choice(4, p=(0.3, 0.25, 0.2, 0.25)))]
     bone_col = _jitter_colour(rng, p.bone_bgr, 0.12)
+    if rng.random() < 0.35:  # dull bone: greyer, browner, darker than the ribs' (a dried or scorched cut)
+        dull = np.float32(rng.uniform(0.3, 0.8))
+        brown = np.array([0.42, 0.50, 0.58], np.float32) * np.float32(rng.uniform(0.8, 1.2))
+        bone_col = np.clip(bone_col * (1 - dull) + brown * dull, 0, 1).astype(np.float32)
     marrow = _jitter_colour(rng, (0.35, 0.35, 0.75), 0.2)
     spongy_share = {"marrow": rng.uniform(0.2, 0.7), "blocks": rng.uniform(0.0, 0.25), "plain": rng.uniform(0.0, 0.15),
                     "split": rng.uniform(0.0, 0.15)}[look]
@@ -234,6 +253,10 @@ def _paint_spine(rng, p, anatomy, spine, damage, albedo, spec, relief, mm, to_gr
         spine_col += (canal_col - spine_col) * (dark.astype(np.float32) / 255.0 * rng.uniform(0.6, 1.0))[..., None]
     if look == "split":
         _split_spine(rng, spine_col, axis, tau, bone_col, mm, to_grid, h, w)
+    if rng.random() < 0.3:  # glossy pale bulges of bone inside the band
+        blobs = np.clip((fbm(rng, (h, w), 6 * mm, octaves=2) - rng.uniform(0.6, 1.4)) * 2.0, 0, 1)
+        white = _jitter_colour(rng, (0.85, 0.90, 0.94), 0.06)
+        spine_col += (white - spine_col) * blobs[..., None]
     sp = spine.astype(np.float32)
     albedo += (spine_col - albedo) * (sp * np.float32(rng.uniform(0.75, 1.0)))[..., None]
     relief += cv2.GaussianBlur(sp, (0, 0), 3 * mm) * np.float32(rng.uniform(1.0, 4.0) if look != "plain" else rng.uniform(0.3, 1.5))
