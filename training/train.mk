@@ -67,8 +67,9 @@ train-finetune-looks3: train-venv
 	  --steps 1700 --lr 1.2e-3 --warmup 30 --low-res-frac 0 --seed 17 --resume --export $(SEGMENT_MODEL)
 	cp $(LOOKS3_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
 
-# Round 7: round 6's weights fine-tuned on 1 000 scenes of generator 1.4 (dull grey-brown spine bone, pale
-# bulges inside the band, fat patches against it), seeds 1 104 000 on.
+# Round 7: round 6's weights fine-tuned on 1 000 scenes of generator 1.5 (1.4: dull grey-brown spine bone, pale
+# bulges inside the band, fat patches against it; 1.5: the rib region's first and last bones on its edges),
+# seeds 1 104 000 on.
 LOOKS4_OUT ?= data/run_ft7
 .PHONY: train-finetune-looks4
 train-finetune-looks4: train-venv

@@ -180,16 +180,27 @@ def _paint_ends(rng, carcass, albedo, spec, canon_to_grid, length_mm, mm) -> Non
 
 
 def _paint_ribs(rng, p, anatomy, ribs, albedo, spec, relief, fat_col, meat, mm, to_grid) -> None:
-    """Pale rib bones between darker intercostal meat, sometimes under a membrane (in place)."""
+    """Pale rib bones between darker intercostal meat, sometimes under a membrane (in place).
+
+    Often the region's posterior and anterior edges are bones themselves (the
+    region ends where the first and last ribs are); then the intercostal meat
+    may look like any other meat, so the bones, not a tint, mark the region.
+    """
     h, w = ribs.shape
+    edge_bones = rng.random() < 0.6
     inter = meat * np.float32(rng.uniform(0.55, 0.95))
-    albedo[ribs] = albedo[ribs] * 0.4 + inter * 0.6
+    tint = np.float32(rng.uniform(0.0, 0.6) if edge_bones else rng.uniform(0.3, 0.6))
+    albedo[ribs] = albedo[ribs] * (1 - tint) + inter * tint
     bone = np.zeros((h, w), np.uint8)
     n = len(anatomy.rib_lines)
     spacing = (anatomy.facts["ribs_mm"][1] - anatomy.facts["ribs_mm"][0]) / max(n, 1)
     # from thin bright lines (a trimmed rack) to wide bones under meat
-    width = max(1, int(round(spacing * rng.uniform(0.10, 0.55) * mm)))
-    for line in anatomy.rib_lines:
+    width_mm = spacing * rng.uniform(0.10, 0.55)
+    width = max(1, int(round(width_mm * mm)))
+    lines = list(anatomy.rib_lines)
+    if edge_bones:
+        lines += _edge_ribs(anatomy.ribs, width_mm)
+    for line in lines:
         cv2.polylines(bone, [to_grid(line)], False, 255, width, cv2.LINE_AA, 4)
     bone_f = (bone.astype(np.float32) / 255.0) * ribs
     prof = cv2.GaussianBlur(bone_f, (0, 0), max(width / 4, 0.6))
@@ -199,6 +210,21 @@ def _paint_ribs(rng, p, anatomy, ribs, albedo, spec, relief, fat_col, meat, mm, 
     spec += bone_f * 0.3
     membrane = ribs * np.clip(0.25 * fbm(rng, (h, w), 40 * mm), 0, 0.3)
     albedo += (fat_col - albedo) * membrane[..., None]
+
+
+def _edge_ribs(polygon_mm: np.ndarray, width_mm: float) -> list[np.ndarray]:
+    """The region's anterior (P2 -> P3) and posterior (ventral corner -> bulge -> top) edges, inset by half a bone.
+
+    Relies on how shapes.draw_anatomy builds the rib polygon: 40 points of
+    the top edge, 11 of the anterior edge, 11 of the ventral edge, 19 of the
+    posterior bulge.
+    """
+    if len(polygon_mm) != 81:  # built some other way: no edge bones rather than bones in the wrong place
+        return []
+    inset = 0.5 * width_mm + 0.5
+    anterior = polygon_mm[39:51] - (inset, 0.0)
+    posterior = np.vstack([polygon_mm[61:], polygon_mm[:1]]) + (inset, 0.0)
+    return [anterior, posterior]
 
 
 SPINE_LOOKS = ("marrow", "blocks", "plain", "split")

@@ -62,3 +62,22 @@ def test_fat_beside_the_spine_lies_on_the_body_against_the_band():
             near[0:58, :] = True  # within the largest patch's reach (25 mm + 2 mm ring) of the band
             assert (fat > 0.3)[~near].sum() == 0
     assert 0 < seen < 30
+
+
+def test_edge_ribs_run_just_inside_the_rib_regions_front_and_back():
+    import cv2
+
+    from edge.synth.shapes import BREEDS, draw_anatomy
+
+    for seed, breed in enumerate(sorted(BREEDS)):
+        a = draw_anatomy(np.random.default_rng(seed), breed, False)
+        poly = a.ribs.astype(np.float32)
+        width_mm = 6.0
+        anterior, posterior = look._edge_ribs(a.ribs, width_mm)
+        for line in (anterior, posterior):
+            d = np.array([cv2.pointPolygonTest(poly, (float(x), float(y)), True) for x, y in line])
+            inside = d[1:-1]  # the ends touch the top and ventral edges
+            assert np.all(inside > 0) and np.all(inside <= width_mm / 2 + 0.5 + 1e-6), (breed, inside.min(), inside.max())
+        # the front bone is near the region's largest u, the back bone near its smallest
+        assert anterior[:, 0].max() > a.ribs[:, 0].max() - width_mm
+        assert posterior[:, 0].min() < a.ribs[:, 0].min() + width_mm
