@@ -1,4 +1,4 @@
 """The shipped segmentation model: written by `python -m training.export --record`."""
 
 MODEL_FILE = "segment_sepunet.onnx"
-MODEL_SHA256 = "e10b55f00ddb0862d0d95779de3cfd52c4897cc53357bdb1e303e7d03b57e14c"
+MODEL_SHA256 = "4de57b272e434971dc67654b445fdeb2708e5f721aa4e7d04453bd8ec7e209b0"

@@ -18,7 +18,7 @@ from edge.segment.seeds import overlaps_reserved
 FLOOR = {"body": 0.95, "ribs": 0.78, "spine": 0.85}  # the project's generator, held-out seeds
 # The spec samples come from another, independent generator: the model has
 # never seen that look, and does worse there (models/README.md).
-FLOOR_SAMPLES = {"body": 0.90, "ribs": 0.75, "spine": 0.50}
+FLOOR_SAMPLES = {"body": 0.90, "ribs": 0.80, "spine": 0.60}
 SCENE_SEEDS = (900_001, 900_002, 900_003, 900_004)
 # Far looser than the 10 mm target (which this model does not reach): catches a
 # mask that is misplaced or mis-scaled, not a few millimetres. The median over
