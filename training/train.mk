@@ -2,9 +2,10 @@
 #   make train          the recipe: render the cache, train SepUNet with a fixed seed, export,
 #                       record the SHA-256 (about 45 min on 2 cores; resumes an interrupted run)
 #   make train-compare  the short-budget comparison against DeepLab v3+ / ResNet-18 (models/README.md)
-#   make train-finetune, train-finetune-looks, train-finetune-looks2: the rounds behind the shipped model
-#                       (rounds 1-2 ran with generator 1.0, round 3 with 1.1, round 4 with 1.2: today's code
-#                       renders 1.2 for all of them, so only the last is reproduced exactly)
+#   make train-finetune, train-finetune-looks, -looks2, -looks3, -looks4: the rounds behind the shipped model
+#                       (rounds 1-2 ran with generator 1.0, round 3 with 1.1, round 4 with 1.2, round 6 with 1.3,
+#                       round 7 with 1.5; round 5 was not shipped: today's code renders 1.5 for all of them, so only
+#                       the last is reproduced exactly)
 PYTHON ?= python3
 VENV ?= .venv
 BIN ?= $(VENV)/bin
@@ -57,7 +58,7 @@ train-finetune-looks2: train-venv
 	  --steps 1700 --lr 1.2e-3 --warmup 30 --low-res-frac 0 --seed 13 --resume --export $(SEGMENT_MODEL)
 	cp $(LOOKS2_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
 
-# The fifth shipped round (round 6 of training; round 5 was not shipped): the fourth round's weights fine-tuned
+# Round 6 (round 5, on more scenes of 1.2, was not shipped): the fourth round's weights fine-tuned
 # on 1 000 scenes of generator 1.3 (a fourth spine look split by a wide canal line, pale shank and neck ends,
 # ribs closer to the spine), seeds 1 103 000 on.
 LOOKS3_OUT ?= data/run_ft6
@@ -67,7 +68,7 @@ train-finetune-looks3: train-venv
 	  --steps 1700 --lr 1.2e-3 --warmup 30 --low-res-frac 0 --seed 17 --resume --export $(SEGMENT_MODEL)
 	cp $(LOOKS3_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
 
-# Round 7: round 6's weights fine-tuned on 1 000 scenes of generator 1.5 (1.4: dull grey-brown spine bone, pale
+# Round 7, the shipped weights: round 6's weights fine-tuned on 1 000 scenes of generator 1.5 (1.4: dull grey-brown spine bone, pale
 # bulges inside the band, fat patches against it; 1.5: the rib region's first and last bones on its edges),
 # seeds 1 104 000 on.
 LOOKS4_OUT ?= data/run_ft7
