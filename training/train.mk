@@ -27,53 +27,42 @@ train: train-venv
 train-compare: train-venv
 	$(BIN)/python -m training.compare --out data/compare
 
-# The second round that produced the shipped model: fine-tune the recipe's weights at a lower peak lr on the
-# same cache (the shipped run used --time-budget-s 2000 on a loaded machine and stopped at step 1739;
-# this target fixes the step count so it is repeatable).
-FT_OUT ?= data/run_ft
-.PHONY: train-finetune
-train-finetune: train-venv
-	$(BIN)/python -m training.train --out $(FT_OUT) --init $(TRAIN_OUT)/final.pt --scenes 1000 --steps 1740 \
-	  --lr 1.5e-3 --warmup 30 --low-res-frac 0 --seed 7 --resume --export $(SEGMENT_MODEL)
-	cp $(FT_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
+# The fine-tuning rounds behind the shipped model, each from the previous round's weights at a lower peak lr,
+# full resolution, warm-up 30, cosine, on a cache of its own:
+#   $(call finetune,OUT,INIT,SCENES,FIRST_SEED,STEPS,PEAK_LR,SEED)
+define finetune
+	$(BIN)/python -m training.train --out $(1) --init $(2) --scenes $(3) --scene-seed $(4) --steps $(5) \
+	  --lr $(6) --warmup 30 --low-res-frac 0 --seed $(7) --resume --export $(SEGMENT_MODEL)
+	cp $(1)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
+endef
+.PHONY: train-finetune train-finetune-looks train-finetune-looks2 train-finetune-looks3 train-finetune-looks4
 
-# The third round: the second round's weights fine-tuned on 600 scenes of generator 1.1 (the spine and rib
-# looks added after the first two rounds; seeds 1 100 000 on, so a cache of its own). The shipped run used
-# --time-budget-s 1800 on the 2-core machine; the step count below is where it stopped.
+# Round 2: the recipe's scenes again (the run used --time-budget-s 2000 on a loaded machine and stopped at step
+# 1739; the step count is fixed here so that it is repeatable).
+FT_OUT ?= data/run_ft
+train-finetune: train-venv
+	$(call finetune,$(FT_OUT),$(TRAIN_OUT)/final.pt,1000,1000000,1740,1.5e-3,7)
+
+# Round 3: 600 scenes of generator 1.1 (the spine and rib looks added after the first two rounds); the run used
+# --time-budget-s 1800 and the step count is where it stopped.
 LOOKS_OUT ?= data/run_ft3
 LOOKS_STEPS ?= 1600
-.PHONY: train-finetune-looks
 train-finetune-looks: train-venv
-	$(BIN)/python -m training.train --out $(LOOKS_OUT) --init $(FT_OUT)/final.pt --scenes 600 --scene-seed 1100000 \
-	  --steps $(LOOKS_STEPS) --lr 1.5e-3 --warmup 30 --low-res-frac 0 --seed 11 --resume --export $(SEGMENT_MODEL)
-	cp $(LOOKS_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
+	$(call finetune,$(LOOKS_OUT),$(FT_OUT)/final.pt,600,1100000,$(LOOKS_STEPS),1.5e-3,11)
 
-# The fourth round (the shipped weights): the third round's weights fine-tuned on 1 000 scenes of generator
-# 1.2 (thinner spines, denser vertebra blocks), seeds 1 101 000 on. The shipped run used --time-budget-s 1800
-# and finished its 1 700 steps inside it.
+# Round 4: 1 000 scenes of generator 1.2 (thinner spines, denser vertebra blocks).
 LOOKS2_OUT ?= data/run_ft4
-.PHONY: train-finetune-looks2
 train-finetune-looks2: train-venv
-	$(BIN)/python -m training.train --out $(LOOKS2_OUT) --init $(LOOKS_OUT)/final.pt --scenes 1000 --scene-seed 1101000 \
-	  --steps 1700 --lr 1.2e-3 --warmup 30 --low-res-frac 0 --seed 13 --resume --export $(SEGMENT_MODEL)
-	cp $(LOOKS2_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
+	$(call finetune,$(LOOKS2_OUT),$(LOOKS_OUT)/final.pt,1000,1101000,1700,1.2e-3,13)
 
-# Round 6 (round 5, on more scenes of 1.2, was not shipped): the fourth round's weights fine-tuned
-# on 1 000 scenes of generator 1.3 (a fourth spine look split by a wide canal line, pale shank and neck ends,
-# ribs closer to the spine), seeds 1 103 000 on.
+# Round 6 (round 5, on more scenes of 1.2, was not shipped): 1 000 scenes of generator 1.3 (a fourth spine look
+# split by a wide canal line, pale shank and neck ends, ribs closer to the spine).
 LOOKS3_OUT ?= data/run_ft6
-.PHONY: train-finetune-looks3
 train-finetune-looks3: train-venv
-	$(BIN)/python -m training.train --out $(LOOKS3_OUT) --init $(LOOKS2_OUT)/final.pt --scenes 1000 --scene-seed 1103000 \
-	  --steps 1700 --lr 1.2e-3 --warmup 30 --low-res-frac 0 --seed 17 --resume --export $(SEGMENT_MODEL)
-	cp $(LOOKS3_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
+	$(call finetune,$(LOOKS3_OUT),$(LOOKS2_OUT)/final.pt,1000,1103000,1700,1.2e-3,17)
 
-# Round 7, the shipped weights: round 6's weights fine-tuned on 1 000 scenes of generator 1.5 (1.4: dull grey-brown spine bone, pale
-# bulges inside the band, fat patches against it; 1.5: the rib region's first and last bones on its edges),
-# seeds 1 104 000 on.
+# Round 7, the shipped weights: 1 000 scenes of generator 1.5 (1.4: dull grey-brown spine bone, pale bulges
+# inside the band, fat patches against it; 1.5: the rib region's first and last bones on its edges).
 LOOKS4_OUT ?= data/run_ft7
-.PHONY: train-finetune-looks4
 train-finetune-looks4: train-venv
-	$(BIN)/python -m training.train --out $(LOOKS4_OUT) --init $(LOOKS3_OUT)/final.pt --scenes 1000 --scene-seed 1104000 \
-	  --steps 1700 --lr 1.2e-3 --warmup 30 --low-res-frac 0 --seed 19 --resume --export $(SEGMENT_MODEL)
-	cp $(LOOKS4_OUT)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
+	$(call finetune,$(LOOKS4_OUT),$(LOOKS3_OUT)/final.pt,1000,1104000,1700,1.2e-3,19)
