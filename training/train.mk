@@ -2,10 +2,10 @@
 #   make train          the recipe: render the cache, train SepUNet with a fixed seed, export,
 #                       record the SHA-256 (about 45 min on 2 cores; resumes an interrupted run)
 #   make train-compare  the short-budget comparison against DeepLab v3+ / ResNet-18 (models/README.md)
-#   make train-finetune, train-finetune-looks, -looks2, -looks3, -looks4: the rounds behind the shipped model
+#   make train-finetune, train-finetune-looks, -looks2 … -looks5: the rounds behind the shipped model
 #                       (rounds 1-2 ran with generator 1.0, round 3 with 1.1, round 4 with 1.2, round 6 with 1.3,
-#                       round 7 with 1.5; round 5 was not shipped: today's code renders 1.5 for all of them, so only
-#                       the last is reproduced exactly)
+#                       rounds 7 and 8 with 1.5; round 5 was not shipped): today's code renders 1.5 for all of them,
+#                       so a rerun gives a model of the same recipe, not these exact weights
 PYTHON ?= python3
 VENV ?= .venv
 BIN ?= $(VENV)/bin
@@ -35,7 +35,8 @@ define finetune
 	  --lr $(6) --warmup 30 --low-res-frac 0 --seed $(7) --resume --export $(SEGMENT_MODEL)
 	cp $(1)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
 endef
-.PHONY: train-finetune train-finetune-looks train-finetune-looks2 train-finetune-looks3 train-finetune-looks4
+.PHONY: train-finetune train-finetune-looks train-finetune-looks2 train-finetune-looks3 train-finetune-looks4 \
+  train-finetune-looks5
 
 # Round 2: the recipe's scenes again (the run used --time-budget-s 2000 on a loaded machine and stopped at step
 # 1739; the step count is fixed here so that it is repeatable).
@@ -61,8 +62,13 @@ LOOKS3_OUT ?= data/run_ft6
 train-finetune-looks3: train-venv
 	$(call finetune,$(LOOKS3_OUT),$(LOOKS2_OUT)/final.pt,1000,1103000,1700,1.2e-3,17)
 
-# Round 7, the shipped weights: 1 000 scenes of generator 1.5 (1.4: dull grey-brown spine bone, pale bulges
+# Round 7: 1 000 scenes of generator 1.5 (1.4: dull grey-brown spine bone, pale bulges
 # inside the band, fat patches against it; 1.5: the rib region's first and last bones on its edges).
 LOOKS4_OUT ?= data/run_ft7
 train-finetune-looks4: train-venv
 	$(call finetune,$(LOOKS4_OUT),$(LOOKS3_OUT)/final.pt,1000,1104000,1700,1.2e-3,19)
+
+# Round 8, the shipped weights: 1 000 more scenes of generator 1.5.
+LOOKS5_OUT ?= data/run_ft8
+train-finetune-looks5: train-venv
+	$(call finetune,$(LOOKS5_OUT),$(LOOKS4_OUT)/final.pt,1000,1105000,1700,1.0e-3,23)

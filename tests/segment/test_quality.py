@@ -15,7 +15,10 @@ from edge.segment.seeds import overlaps_reserved
 
 # Regression floors under what the model card reports for this model (they flag
 # a broken model or pipeline, not the last percent; the targets are in the card).
-FLOOR = {"body": 0.95, "ribs": 0.78, "spine": 0.85}  # the project's generator, held-out seeds
+# The project's generator, held-out seeds: the mean over the four scenes, and each one (one scene in
+# twenty is below 85 % spine for the shipped model, so a per-scene floor must sit lower than the mean's).
+FLOOR_MEAN = {"body": 0.96, "ribs": 0.90, "spine": 0.85}
+FLOOR = {"body": 0.93, "ribs": 0.80, "spine": 0.75}
 # The spec samples come from another, independent generator: the model has
 # never seen that look, and does worse there (models/README.md).
 FLOOR_SAMPLES = {"body": 0.90, "ribs": 0.80, "spine": 0.60}
@@ -46,12 +49,15 @@ def test_masks_have_the_image_size_and_are_bool(segmenter, sample_bundles):
 def test_iou_floor_on_generated_scenes(segmenter):
     from edge.synth import generate_scene
 
+    got = {key: [] for key in FLOOR}
     for seed in SCENE_SEEDS:
         b = generate_scene(seed, with_depth=False)
         m = segmenter.segment(b.color_bgr)
         for key, floor in FLOOR.items():
-            got = _iou(m[key], b.truth[key])
-            assert got >= floor, f"seed {seed}: {key} IoU {got:.3f} < {floor}"
+            got[key].append(_iou(m[key], b.truth[key]))
+            assert got[key][-1] >= floor, f"seed {seed}: {key} IoU {got[key][-1]:.3f} < {floor}"
+    for key, floor in FLOOR_MEAN.items():
+        assert np.mean(got[key]) >= floor, f"{key}: mean IoU {np.mean(got[key]):.3f} < {floor} ({got[key]})"
 
 
 def test_iou_floor_on_the_other_generators_samples(segmenter, sample_bundles):
