@@ -25,6 +25,7 @@ import numpy as np
 from edge.bundle import FrameBundle
 from edge.camera.averaging import average_depth
 from edge.synth import appearance as look
+from edge.synth import carcass_look
 from edge.synth.appearance import BODY, CLUTTER, FIXTURE, RIBS, SPINE
 from edge.synth.camera import camera_pose, camera_unit, rays
 from edge.synth.depth import NFOV_HALF_TAN, noisy_frames
@@ -182,7 +183,7 @@ def build_grid(rng_look, p: SceneParams, layout: Layout, anatomy: Anatomy, props
     cls[ribs] = RIBS
     cls[spine] = SPINE
 
-    albedo, spec, relief = look.paint_carcass(rng_look, p, cls, canon_to_grid, anatomy, cell, damage)
+    albedo, spec, relief = carcass_look.paint_carcass(rng_look, p, cls, canon_to_grid, anatomy, cell, damage)
 
     # carcass heights: smooth thickness, rounded edges, small relief of bones
     height = np.zeros(shape, np.float32)

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from edge.synth import appearance as look
+from edge.synth import carcass_look as look
 
 
 def _canvas(h=60, w=200):
