@@ -52,14 +52,14 @@ def test_fat_beside_the_spine_lies_on_the_body_against_the_band():
     body = np.zeros_like(spine)
     body[5:75, 5:195] = True
     body[spine] = False  # the painter's body class excludes the spine
+    near = np.zeros_like(spine)
+    near[0:58, :] = True  # within the largest patch's reach (25 mm + 2 mm ring) of the band
     seen = 0
     for seed in range(30):
         fat = look._fat_beside(np.random.default_rng(seed), spine, body, 1.0)
         assert not (fat[spine] > 0).any() and not (fat[~body] > 0).any()
         if fat.max() > 0.3:
             seen += 1
-            near = np.zeros_like(spine)
-            near[0:58, :] = True  # within the largest patch's reach (25 mm + 2 mm ring) of the band
             assert (fat > 0.3)[~near].sum() == 0
     assert 0 < seen < 30
 
