@@ -13,6 +13,14 @@ def test_the_config_sets_the_gate():
     assert src._segmenter.min_confidence == {"ribs": 0.5, "spine": 0.25}
 
 
+def test_the_configs_defaults_are_the_segmenters():
+    # the cell gates with the config's thresholds, edge eval-model records the segmenter's: one pair of numbers
+    from edge.segment.infer import MIN_CONFIDENCE
+
+    section = SegmenterSection()
+    assert {"ribs": section.min_rib_confidence, "spine": section.min_spine_confidence} == MIN_CONFIDENCE
+
+
 def test_a_bad_threshold_is_refused_with_its_key():
     with pytest.raises(ConfigError) as err:
         config_from_dict({"segmenter": {"min_spine_confidence": 1.5}})
