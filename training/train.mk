@@ -36,7 +36,7 @@ define finetune
 	cp $(1)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
 endef
 .PHONY: train-finetune train-finetune-looks train-finetune-looks2 train-finetune-looks3 train-finetune-looks4 \
-  train-finetune-looks5
+  train-finetune-looks5 train-finetune-looks6
 
 # Round 2: the recipe's scenes again (the run used --time-budget-s 2000 on a loaded machine and stopped at step
 # 1739; the step count is fixed here so that it is repeatable).
@@ -72,3 +72,8 @@ train-finetune-looks4: train-venv
 LOOKS5_OUT ?= data/run_ft8
 train-finetune-looks5: train-venv
 	$(call finetune,$(LOOKS5_OUT),$(LOOKS4_OUT)/final.pt,1000,1105000,1700,1.0e-3,23)
+
+# Round 9: 1 000 scenes of generator 1.6 (the spine band flush with the dorsal edge in 40 % of carcasses).
+LOOKS6_OUT ?= data/run_ft9
+train-finetune-looks6: train-venv
+	$(call finetune,$(LOOKS6_OUT),$(LOOKS5_OUT)/final.pt,1000,1106000,1700,1.0e-3,29)

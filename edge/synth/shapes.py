@@ -11,7 +11,9 @@ a few pixels, not by centimetres.
   with a clear notch on the ventral edge between 0.30 and 0.42 of the length
   (inside the spec's [L/4, L/2] window); the neck tapers at the right.
 - spine: a band just inside the dorsal edge from the rump to the neck, with
-  rounded ends (P4, P5) and one ventral bulge of a vertebral body (P6).
+  rounded ends (P4, P5) and one ventral bulge of a vertebral body (P6); in a
+  share of carcasses (FLUSH_SPINE_SHARE) the back fat is trimmed and the split
+  chine lies on the dorsal edge itself.
 - ribs: below the spine with a small gap, posterior edge bulging (P1), an
   acute antero-dorsal corner (P2) and a ventral tip (P3), so the Γ3 and Γ5
   rays from P1 and P2 run up into the spine.
@@ -35,6 +37,9 @@ BREEDS: dict[str, tuple[tuple[float, float], tuple[float, float], tuple[float, f
     "Suffolk": ((740.0, 940.0), (1.00, 1.12), (1.00, 1.20)),
     "Poll Dorset": ((720.0, 900.0), (1.00, 1.14), (1.00, 1.20)),
 }
+# Share of carcasses whose spine band is flush with the dorsal edge (no back
+# fat or meat over the split chine): the other generator's samples all look so.
+FLUSH_SPINE_SHARE = 0.4
 
 
 @dataclass(frozen=True)
@@ -110,7 +115,9 @@ def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy
     vt1 = rng.uniform(0.065, 0.095) * depth
     bow = rng.uniform(-0.008, 0.006)  # <0 arched up
     tau0 = rng.uniform(0.026, 0.052)  # from a trimmed, thin chine to a thick one
-    cover = rng.uniform(0.010, 0.022)  # fat and back meat above the spine
+    flush = bool(rng.random() < FLUSH_SPINE_SHARE)
+    # fat and back meat above the spine; none (or a trace) on a trimmed back
+    cover = rng.uniform(0.0, 0.004) if flush else rng.uniform(0.010, 0.022)
 
     def spine_top(u):
         s = (np.asarray(u) - us0) / (us1 - us0)
@@ -252,6 +259,7 @@ def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy
         "spine_mm": [round(us0 * L, 1), round(us1 * L, 1)], "spine_bulge_at": round(float(sb), 3),
         "ribs_mm": [round(ur0 * L, 1), round(ur1 * L, 1)], "n_ribs": n_ribs, "n_vertebrae": n_vert,
         "notch_mm": [round(notch_u * L, 1), round(notch_v * L, 1)],
+        "spine_flush": flush,
         "damage": [d.kind for d in damage],
     }
     return Anatomy(

@@ -81,3 +81,25 @@ def test_edge_ribs_run_just_inside_the_rib_regions_front_and_back():
         # the front bone is near the region's largest u, the back bone near its smallest
         assert anterior[:, 0].max() > a.ribs[:, 0].max() - width_mm
         assert posterior[:, 0].min() < a.ribs[:, 0].min() + width_mm
+
+
+def test_a_trimmed_back_puts_the_spine_on_the_dorsal_edge_and_a_covered_one_inside_it():
+    import cv2
+
+    from edge.synth.shapes import BREEDS, FLUSH_SPINE_SHARE, draw_anatomy
+
+    breeds = sorted(BREEDS)
+    gaps = {True: [], False: []}
+    for seed in range(200):
+        a = draw_anatomy(np.random.default_rng(seed), breeds[seed % len(breeds)], False)
+        body = a.body.astype(np.float32)
+        # the band's dorsal line, away from its rounded ends: depth inside the body (mm, > 0 inside)
+        top = a.spine_axis[10:-10]
+        d = np.array([cv2.pointPolygonTest(body, (float(x), float(y)), True) for x, y in top])
+        gaps[a.facts["spine_flush"]].append(np.median(d) / a.length_mm)
+    flush, covered = np.array(gaps[True]), np.array(gaps[False])
+    assert abs(len(flush) / 200 - FLUSH_SPINE_SHARE) < 0.12
+    # the trimmed back: the dorsal outline within a trace of the band (its fat edge wobbles)
+    assert np.all(flush < 0.006), flush.max()
+    # a covered back: 1..2.2 % of the length of fat and meat over the band, never on it
+    assert np.all(covered > 0.007), covered.min()
