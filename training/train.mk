@@ -2,10 +2,11 @@
 #   make train          the recipe: render the cache, train SepUNet with a fixed seed, export,
 #                       record the SHA-256 (about 45 min on 2 cores; resumes an interrupted run)
 #   make train-compare  the short-budget comparison against DeepLab v3+ / ResNet-18 (models/README.md)
-#   make train-finetune, train-finetune-looks, -looks2 … -looks5: the rounds behind the shipped model
+#   make train-finetune, train-finetune-looks, -looks2 … -looks6: the rounds behind the shipped model
 #                       (rounds 1-2 ran with generator 1.0, round 3 with 1.1, round 4 with 1.2, round 6 with 1.3,
-#                       rounds 7 and 8 with 1.5; round 5 was not shipped): today's code renders 1.5 for all of them,
-#                       so a rerun gives a model of the same recipe, not these exact weights
+#                       rounds 7 and 8 with 1.5, round 9 with 1.6; rounds 5 and 10 were not shipped): today's code
+#                       renders 1.6 for all of them, so a rerun gives a model of the same recipe, not these
+#                       exact weights
 PYTHON ?= python3
 VENV ?= .venv
 BIN ?= $(VENV)/bin
@@ -68,12 +69,12 @@ LOOKS4_OUT ?= data/run_ft7
 train-finetune-looks4: train-venv
 	$(call finetune,$(LOOKS4_OUT),$(LOOKS3_OUT)/final.pt,1000,1104000,1700,1.2e-3,19)
 
-# Round 8, the shipped weights: 1 000 more scenes of generator 1.5.
+# Round 8: 1 000 more scenes of generator 1.5.
 LOOKS5_OUT ?= data/run_ft8
 train-finetune-looks5: train-venv
 	$(call finetune,$(LOOKS5_OUT),$(LOOKS4_OUT)/final.pt,1000,1105000,1700,1.0e-3,23)
 
-# Round 9: 1 000 scenes of generator 1.6 (the spine band flush with the dorsal edge in 40 % of carcasses).
+# Round 9, the shipped weights: 1 000 scenes of generator 1.6 (the spine band flush with the dorsal edge in 40 % of carcasses).
 LOOKS6_OUT ?= data/run_ft9
 train-finetune-looks6: train-venv
 	$(call finetune,$(LOOKS6_OUT),$(LOOKS5_OUT)/final.pt,1000,1106000,1700,1.0e-3,29)

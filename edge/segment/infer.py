@@ -51,12 +51,12 @@ def _session(data: bytes, path: Path, intra_op_threads: int):
 
 
 # Below these mean probabilities (preprocess.region_confidence) the masks are
-# refused (segmentation_unsure). Re-measured for the shipped model (round 8):
-# on 500 held-out scenes of the project's generator the lowest were ribs
-# 0.959, spine 0.936; on the other generator's three samples ribs >= 0.982,
-# spine >= 0.935; a red ellipse without bones (tests/segment/test_quality.py),
+# refused (segmentation_unsure). Re-measured for the shipped model (round 9):
+# on 500 held-out scenes of the project's generator (1.6) the lowest were ribs
+# 0.971, spine 0.934; on the other generator's three samples ribs >= 0.986,
+# spine >= 0.933; a red ellipse without bones (tests/segment/test_quality.py),
 # whose masks the planner's area checks let through with an earlier model,
-# gives ribs 0.965, spine 0.642 (refused on the spine). The cell's defaults
+# gives ribs 0.962, spine 0.750 (refused on the spine). The cell's defaults
 # ([segmenter] in edge/config.py) are these numbers (tests/segment/test_gate.py).
 MIN_CONFIDENCE = {"ribs": 0.95, "spine": 0.88}
 
