@@ -64,6 +64,8 @@ class SegmenterSection:
     min_rib_confidence: float = _opt(0.95, "refuse masks whose ribs the model is less sure of (mean probability; "
                                      "0 = no gate; the default is set for the shipped model)", lo=0.0, hi=1.0)
     min_spine_confidence: float = _opt(0.88, "the same for the spine", lo=0.0, hi=1.0)
+    refine_edges: bool = _opt(True, "move the masks' boundaries onto the colour image's edges (guided filter, "
+                              "edge.segment.refine); false = the network's own boundaries, resized")
 
 
 @dataclass(frozen=True)

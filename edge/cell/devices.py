@@ -69,9 +69,11 @@ class MaskSource:
                 gate = {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}
                 if cfg.model_path:
                     self._segmenter = seg.Segmenter(cfg.model_path, expected_sha256=cfg.expected_sha256 or None,
-                                                    intra_op_threads=cfg.intra_op_threads, min_confidence=gate)
+                                                    intra_op_threads=cfg.intra_op_threads, min_confidence=gate,
+                                                    refine_edges=cfg.refine_edges)
                 else:
-                    self._segmenter = seg.load_default(intra_op_threads=cfg.intra_op_threads, min_confidence=gate)
+                    self._segmenter = seg.load_default(intra_op_threads=cfg.intra_op_threads, min_confidence=gate,
+                                                       refine_edges=cfg.refine_edges)
             except EdgeError:
                 raise
             except Exception as exc:  # noqa: BLE001

@@ -1,6 +1,6 @@
 """`edge eval-model`: the model's IoU and full-pipeline success on fresh synthetic scenes.
 
-    edge eval-model --count 500 --seed 5000000 [--json FILE] [--model ONNX] [--size 1280x720]
+    edge eval-model --count 500 --seed 5000000 [--json FILE] [--model ONNX] [--size 1280x720] [--no-refine]
 
 Seeds are ``seed .. seed + count - 1``; ranges the model trained or validated
 on (edge.segment.seeds) are refused. Exit 0 after a completed evaluation
@@ -26,6 +26,8 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--size", default="1280x720", help="colour resolution WxH of the generated scenes")
     p.add_argument("--workers", type=int, default=1, help="processes (each with its own session of --threads threads)")
     p.add_argument("--quiet", action="store_true", help="no per-scene progress lines")
+    p.add_argument("--no-refine", dest="refine_edges", action="store_false",
+                   help="score the network's own boundaries, without the edge refinement the cell uses by default")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -87,12 +89,12 @@ def gate(row: dict, confidence: dict[str, float] | None) -> dict:
     return row
 
 
-def _init_worker(model: str | None, threads: int, size: tuple[int, int]) -> None:
+def _init_worker(model: str | None, threads: int, size: tuple[int, int], refine_edges: bool = True) -> None:
     from edge.segment import Segmenter, load_default
 
     # no gate inside: the masks are scored either way, the gate's verdict is recorded beside them
-    _worker["seg"] = (Segmenter(model, intra_op_threads=threads, min_confidence={}) if model
-                      else load_default(intra_op_threads=threads, min_confidence={}))
+    opts = {"intra_op_threads": threads, "min_confidence": {}, "refine_edges": refine_edges}
+    _worker["seg"] = Segmenter(model, **opts) if model else load_default(**opts)
     _worker["size"] = size
 
 
@@ -125,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         size = _size(args.size)
-        _init_worker(args.model, args.threads, size)  # also checks the model before any worker starts
+        _init_worker(args.model, args.threads, size, args.refine_edges)  # also checks the model before any worker starts
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
         return 2
@@ -139,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         from multiprocessing import get_context
 
-        pool = get_context("spawn").Pool(args.workers, _init_worker, (args.model, args.threads, size))
+        pool = get_context("spawn").Pool(args.workers, _init_worker, (args.model, args.threads, size, args.refine_edges))
         results = pool.imap(_eval_seed, seeds)
     try:
         for row in results:
@@ -155,10 +157,10 @@ def run(args: argparse.Namespace) -> int:
             pool.join()
     summary = summarise(rows)
     seg_ms = sorted(r["segment_ms"] for r in rows)
-    summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, seeds=[args.seed, args.seed + args.count - 1],
+    summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges, seeds=[args.seed, args.seed + args.count - 1],
                    size=list(size), segment_ms_median=seg_ms[len(seg_ms) // 2], wall_s=round(time.monotonic() - t0, 1))
     print(f"\n{args.count} scenes, seeds {args.seed}..{args.seed + args.count - 1}, {size[0]}x{size[1]}, "
-          f"model {seg.path.name} ({seg.sha256[:12]})")
+          f"model {seg.path.name} ({seg.sha256[:12]}), edge refinement {'on' if seg.refine_edges else 'off'}")
     print(table(summary))
     if args.json:
         write_json_atomic(args.json, {**summary, "per_scene": rows})

@@ -27,10 +27,11 @@ def default_model_path() -> Path:
     return Path(__file__).resolve().parents[2] / "models" / _shipped()[0]
 
 
-def load_default(*, intra_op_threads: int = 2, min_confidence: dict[str, float] | None = None) -> "Segmenter":
+def load_default(*, intra_op_threads: int = 2, min_confidence: dict[str, float] | None = None,
+                 refine_edges: bool = True) -> "Segmenter":
     """The shipped model, refused unless its SHA-256 is the recorded one."""
     return Segmenter(default_model_path(), expected_sha256=_shipped()[1], intra_op_threads=intra_op_threads,
-                     min_confidence=min_confidence)
+                     min_confidence=min_confidence, refine_edges=refine_edges)
 
 
 def _session(data: bytes, path: Path, intra_op_threads: int):
@@ -73,10 +74,12 @@ class Segmenter:
     ``min_confidence``: per class ('ribs', 'spine'), the least mean probability
     that ``segment`` accepts; below it SegmentError('segmentation_unsure') and
     nothing is planned. None: MIN_CONFIDENCE; {}: no gate (evaluation).
+    ``refine_edges``: the boundaries follow the colour image's edges
+    (edge.segment.refine); False gives the network's own, resized.
     """
 
     def __init__(self, model_path: str | Path, *, expected_sha256: str | None = None, intra_op_threads: int = 2,
-                 min_confidence: dict[str, float] | None = None):
+                 min_confidence: dict[str, float] | None = None, refine_edges: bool = True):
         if not isinstance(intra_op_threads, int) or intra_op_threads < 1:
             raise ValueError(f"intra_op_threads must be a positive int, got {intra_op_threads!r}")
         self.min_confidence = dict(MIN_CONFIDENCE if min_confidence is None else min_confidence)
@@ -84,6 +87,7 @@ class Segmenter:
         if unknown or not all(0.0 <= v <= 1.0 for v in self.min_confidence.values()):
             raise ValueError(f"min_confidence must map carcass/ribs/spine to 0..1, got {min_confidence!r}")
         self.last_confidence: dict[str, float] | None = None
+        self.refine_edges = bool(refine_edges)
         self.path = Path(model_path)
         data, self.sha256 = read_verified(self.path, expected_sha256)
         self._sess = _session(data, self.path, intra_op_threads)
@@ -119,7 +123,7 @@ class Segmenter:
         box = pp.crop_box(*found)
         logits = self._run(pp.to_input(pp.extract(img, box)))[0]
         self.last_confidence = pp.region_confidence(logits)
-        return pp.labels_from_logits(logits, box, (W, H))
+        return pp.labels_from_logits(logits, box, (W, H), img if self.refine_edges else None)
 
     def segment(self, color_bgr: np.ndarray) -> dict[str, np.ndarray]:
         """The masks, or SegmentError('segmentation_unsure') when the model is unsure of them."""

@@ -11,7 +11,9 @@ Two passes of one fully convolutional model:
 
 Logits come back at half the input size and are resized with OpenCV's
 pixel-centre convention straight to the crop box's size in original pixels
-(the trainer computes its loss after the same bilinear resize), then arg-maxed.
+(the trainer computes its loss after the same bilinear resize), then arg-maxed;
+at run time the probabilities are first refined along the colour image's
+edges (edge.segment.refine), which the trainer does not do.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from edge.segment import refine
 
 LOCATE_LONG_SIDE_PX = 512
 SEGMENT_SIZE = (512, 288)  # (width, height) of the second pass
@@ -101,18 +105,26 @@ def extract(img: np.ndarray, box: Box, size: tuple[int, int] = SEGMENT_SIZE, bor
     return resize(roi, size)
 
 
-def labels_from_logits(logits: np.ndarray, box: Box, image_size: tuple[int, int]) -> np.ndarray:
-    """(4, h, w) logits of the box -> uint8 class labels for the whole (W, H) image (0 outside the box)."""
+def labels_from_logits(logits: np.ndarray, box: Box, image_size: tuple[int, int],
+                       guide_bgr: np.ndarray | None = None) -> np.ndarray:
+    """(4, h, w) logits of the box -> uint8 class labels for the whole (W, H) image (0 outside the box).
+
+    ``guide_bgr``: the full-resolution colour image; when given, the boundaries
+    follow its edges (edge.segment.refine), else they are the logits' resize.
+    """
     W, H = image_size
-    chw = np.ascontiguousarray(logits.transpose(1, 2, 0), dtype=np.float32)
     ix0, iy0 = max(0, box.x0), max(0, box.y0)
     ix1, iy1 = min(W, box.x0 + box.w), min(H, box.y0 + box.h)
-    # Resize to the whole box, then keep the part inside the image; the
-    # resize is cheap next to the arg-max, and keeps the pixel-centre mapping exact.
-    up = cv2.resize(chw, (box.w, box.h), interpolation=cv2.INTER_LINEAR)
-    part = up[iy0 - box.y0 : iy1 - box.y0, ix0 - box.x0 : ix1 - box.x0]
+    planes = np.asarray(logits, np.float32)
+    # Resize to the whole box, then keep the part inside the image: this keeps
+    # the pixel-centre mapping exact.
+    if guide_bgr is None:
+        box_labels = refine.argmax_labels(refine.resize_planes(planes, (box.w, box.h)))
+    else:
+        on_grid = refine.resize_planes(planes, refine.grid_size(box.w, box.h))
+        box_labels = refine.guided_labels(on_grid, extract(guide_bgr, box, (box.w, box.h)))
     labels = np.zeros((H, W), np.uint8)
-    labels[iy0:iy1, ix0:ix1] = np.argmax(part, axis=2).astype(np.uint8)
+    labels[iy0:iy1, ix0:ix1] = box_labels[iy0 - box.y0 : iy1 - box.y0, ix0 - box.x0 : ix1 - box.x0]
     return labels
 
 

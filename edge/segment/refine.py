@@ -1,0 +1,95 @@
+"""Edge-aware refinement of the class logits (the guided filter, numpy + OpenCV only).
+
+The network's logits come back at half its input size: a cell is about 2 px
+of a 1280x720 frame and 7 px of a 3840x2160 one, so a boundary taken from
+their bilinear resize is smooth where the photo's edge is sharp. Most of the
+masks' error lies within a pixel of the truth's boundary (82 % of the spine's),
+and the spine is a band only a few pixels wide, so that pixel is what costs IoU.
+
+He, Sun and Tang's guided filter (ECCV 2010) makes each class's logit, in
+every window of (2r+1)^2 pixels, the affine function of the crop's grey level
+that fits it best (ridge ``EPS``): where the grey level has an edge the logit
+steps with it, where it is flat the logit is only smoothed.
+
+When the crop is larger than ``GRID_MAX_SIDE_PX`` the coefficients are fitted
+on the crop shrunk to that size and resized back (He and Sun's "fast guided
+filter", 2015): the guide's edges still come from the full-resolution image.
+
+Why grey and r = 1, measured with the round-9 model on 20 held-out scenes of
+generator 1.6 (pooled IoU, carcass / ribs / spine; resized logits 99.09 /
+96.71 / 92.85 %): grey r 1 99.24 / 96.91 / 93.36 %, grey r 2 99.24 / 96.93 /
+93.21 %, colour (3x3 covariance) r 2 99.27 / 96.96 / 93.44 % at three times
+the cost. Filtering probabilities instead of logits loses: their resize alone
+is a point of spine below the logits'. models/README.md has the 500-scene
+figures and the spec samples'.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+RADIUS_PX = 1  # window radius on the fitting grid (half a logit cell at 1280x720)
+EPS = 1e-3  # ridge on the grey level's variance (grey in 0..1): lower follows weaker edges
+GRID_MAX_SIDE_PX = 640  # fit on at most this longer side (a 1280x720 frame's crop fits whole)
+_BORDER = cv2.BORDER_REFLECT
+
+
+def grid_size(width: int, height: int) -> tuple[int, int]:
+    """The fitting grid (w, h) for a crop of that size: the crop itself, or shrunk to GRID_MAX_SIDE_PX."""
+    s = min(1.0, GRID_MAX_SIDE_PX / max(width, height))
+    return max(1, int(round(width * s))), max(1, int(round(height * s)))
+
+
+def _mean(x: np.ndarray, r: int) -> np.ndarray:
+    return cv2.boxFilter(x, -1, (2 * r + 1, 2 * r + 1), borderType=_BORDER)
+
+
+def resize_planes(planes, size: tuple[int, int]) -> list[np.ndarray]:
+    """Bilinear resize of each (h, w) float32 plane to size (w, h), OpenCV's pixel-centre convention."""
+    return [cv2.resize(np.ascontiguousarray(p, np.float32), size, interpolation=cv2.INTER_LINEAR) for p in planes]
+
+
+def argmax_labels(planes) -> np.ndarray:
+    """uint8 index of the largest of K same-shape planes (the first on a tie), one plane at a time."""
+    best = np.array(planes[0], np.float32, copy=True)
+    labels = np.zeros(best.shape, np.uint8)
+    for k, plane in enumerate(planes[1:], start=1):
+        labels[plane > best] = k
+        np.maximum(best, plane, out=best)
+    return labels
+
+
+def guided_labels(logit_planes, guide_bgr: np.ndarray, *, radius_px: int = RADIUS_PX,
+                  eps: float = EPS) -> np.ndarray:
+    """Class labels (uint8, the guide's size) from logits on the fitting grid and a colour guide.
+
+    ``logit_planes``: one (h, w) plane per class, sampled on ``guide_bgr``
+    shrunk to (w, h) (the same size when the guide is small enough: see grid_size).
+    """
+    gh, gw = logit_planes[0].shape
+    grey_full = cv2.cvtColor(guide_bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    grey_full *= np.float32(1.0 / 255.0)
+    fit_on_full = grey_full.shape == (gh, gw)
+    grey = grey_full if fit_on_full else cv2.resize(grey_full, (gw, gh), interpolation=cv2.INTER_AREA)
+    full_size = (grey_full.shape[1], grey_full.shape[0])
+    r = radius_px
+    mean_i = _mean(grey, r)
+    var_i = _mean(grey * grey, r)
+    var_i -= mean_i * mean_i
+    var_i += np.float32(eps)
+    scores = []
+    for p in logit_planes:
+        p = np.ascontiguousarray(p, np.float32)
+        mean_p = _mean(p, r)
+        a = _mean(p * grey, r)
+        a -= mean_p * mean_i
+        a /= var_i  # the slope of the logit against the grey level in each window
+        mean_p -= a * mean_i  # now the intercept b
+        mean_a, mean_b = _mean(a, r), _mean(mean_p, r)
+        if not fit_on_full:
+            mean_a, mean_b = resize_planes((mean_a, mean_b), full_size)
+        mean_a *= grey_full
+        mean_a += mean_b
+        scores.append(mean_a)
+    return argmax_labels(scores)
