@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from training import augment, data, nets
+from training import augment, data, losses, nets
 from training.export import normalise
 
 REPO = Path(__file__).resolve().parents[1]
@@ -70,18 +70,7 @@ class Subset(torch.utils.data.Sampler):
         return self.stop - self.start
 
 
-def loss_fn(logits: torch.Tensor, lab: torch.Tensor) -> torch.Tensor:
-    """Cross-entropy + soft Dice on carcass/ribs/spine, after the runtime's bilinear resize."""
-    up = F.interpolate(logits, size=lab.shape[-2:], mode="bilinear", align_corners=False)
-    ce = F.cross_entropy(up, lab, ignore_index=augment.IGNORE)
-    valid = (lab != augment.IGNORE).unsqueeze(1)
-    prob = up.softmax(1)
-    onehot = F.one_hot(lab.clamp(max=nets.NUM_CLASSES - 1), nets.NUM_CLASSES).permute(0, 3, 1, 2).float()
-    prob, onehot = prob * valid, onehot * valid
-    inter = (prob * onehot).sum((0, 2, 3))[1:]
-    denom = (prob + onehot).sum((0, 2, 3))[1:]
-    dice = 1.0 - (2 * inter + 1.0) / (denom + 1.0)
-    return ce + dice.mean()
+loss_fn = losses.ce_dice  # the default; --loss picks another (training/losses.py)
 
 
 @torch.no_grad()
@@ -148,6 +137,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--lr", type=float, default=4e-3)
     p.add_argument("--weight-decay", type=float, default=1e-4)
+    p.add_argument("--loss", default="ce_dice", choices=losses.LOSSES,
+                   help="ce_dice (every round up to 11) or ce_lovasz (the Lovasz IoU surrogate on body/ribs/spine)")
     p.add_argument("--warmup", type=int, default=100)
     p.add_argument("--ema", type=float, default=0.995)
     p.add_argument("--low-res-frac", type=float, default=0.5, help="share of steps (the first ones) at 384x216")
@@ -219,7 +210,8 @@ def main(argv: list[str] | None = None) -> int:
         ema.state = ck["ema"]
         step = ck["step"]
         log(f"resumed at step {step}")
-    log(f"network {args.network}: {nets.count_parameters(model)} parameters")
+    log(f"network {args.network}: {nets.count_parameters(model)} parameters, loss {args.loss}")
+    criterion = losses.by_name(args.loss)
 
     def checkpoint(final: bool = False) -> None:
         obj = {"network": args.network, "model": model.state_dict(), "ema": ema.state, "opt": opt.state_dict(),
@@ -244,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
                 frac = (step - args.warmup) / max(1, args.steps - args.warmup)
             g["lr"] = lr_at(step, frac, args.lr, args.warmup)
         x = normalise(img.float()).contiguous(memory_format=torch.channels_last)
-        loss = loss_fn(model(x), lab)
+        loss = criterion(model(x), lab)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

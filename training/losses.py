@@ -1,0 +1,101 @@
+"""Training losses (plain torch): cross-entropy + soft Dice, and the Lovász term on the scored masks.
+
+``ce_dice`` is what every round up to 11 trained with. ``ce_lovasz`` swaps
+the Dice for the Lovász-softmax surrogate (Berman, Rannen Triki and
+Blaschko, CVPR 2018), which is the tight convex extension of 1 − IoU on
+each image's sorted pixel errors: it optimises per-image IoU itself, and
+its weight sits on the pixels that decide it, the boundary ones. It is taken
+on the three masks that are scored and cut from, not on the four classes:
+the body (1 − p(background)), the ribs and the spine.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch.nn import functional as F
+
+from training import augment, nets
+
+LOSSES = ("ce_dice", "ce_lovasz")
+_LABEL_RIBS, _LABEL_SPINE = 2, 3
+
+
+def _upsampled(logits: torch.Tensor, lab: torch.Tensor) -> torch.Tensor:
+    # the runtime's bilinear resize comes before the loss, as before the arg-max
+    return F.interpolate(logits, size=lab.shape[-2:], mode="bilinear", align_corners=False)
+
+
+def ce_dice(logits: torch.Tensor, lab: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy + soft Dice on carcass/ribs/spine, after the runtime's bilinear resize."""
+    up = _upsampled(logits, lab)
+    ce = F.cross_entropy(up, lab, ignore_index=augment.IGNORE)
+    valid = (lab != augment.IGNORE).unsqueeze(1)
+    prob = up.softmax(1)
+    onehot = F.one_hot(lab.clamp(max=nets.NUM_CLASSES - 1), nets.NUM_CLASSES).permute(0, 3, 1, 2).float()
+    prob, onehot = prob * valid, onehot * valid
+    inter = (prob * onehot).sum((0, 2, 3))[1:]
+    denom = (prob + onehot).sum((0, 2, 3))[1:]
+    dice = 1.0 - (2 * inter + 1.0) / (denom + 1.0)
+    return ce + dice.mean()
+
+
+LOVASZ_MIN_ERROR = 0.01  # pixels this sure add under 0.01 each to the sum: left out of the sort (speed)
+
+
+def lovasz_jaccard_grad(truth_sorted: torch.Tensor, total: torch.Tensor | None = None) -> torch.Tensor:
+    """Gradient of the Lovász extension of 1 − IoU at pixels sorted by decreasing error.
+
+    Entry i is the IoU loss of predicting the first i + 1 pixels wrong minus
+    that of the first i. ``total``: the truth pixels of the whole mask, when
+    ``truth_sorted`` is only its head (the rest have the smallest errors).
+    """
+    total = truth_sorted.sum() if total is None else total
+    inter = total - truth_sorted.cumsum(0)
+    union = total + (1.0 - truth_sorted).cumsum(0)
+    jaccard = 1.0 - inter / union
+    return torch.cat([jaccard[:1], jaccard[1:] - jaccard[:-1]])
+
+
+def lovasz_mask(prob: torch.Tensor, truth: torch.Tensor, min_error: float = 0.0) -> torch.Tensor:
+    """Lovász surrogate of 1 − IoU for one mask: prob and truth (0/1) are flat, over the valid pixels.
+
+    Pixels with an error below ``min_error`` are left out of the sum; they
+    still count in the IoU's totals, so the rest of the sum is unchanged.
+    """
+    errors = (truth - prob).abs()
+    keep = errors >= min_error
+    if not bool(keep.any()):
+        return prob.sum() * 0.0
+    errors_sorted, order = torch.sort(errors[keep], descending=True)
+    return torch.dot(errors_sorted, lovasz_jaccard_grad(truth[keep][order], truth.sum()))
+
+
+def scored_masks(prob: torch.Tensor, lab: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """(probability, truth) for body, ribs, spine of one image; prob (4, H, W), lab (H, W)."""
+    return [(1.0 - prob[0], (lab != 0).float()), (prob[_LABEL_RIBS], (lab == _LABEL_RIBS).float()),
+            (prob[_LABEL_SPINE], (lab == _LABEL_SPINE).float())]
+
+
+def ce_lovasz(logits: torch.Tensor, lab: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy + the mean Lovász term over the images and their body, ribs and spine masks.
+
+    A mask absent from an image (no truth pixel there) is left out: its IoU is
+    undefined, and cross-entropy already punishes any pixel given to it.
+    """
+    up = _upsampled(logits, lab)
+    ce = F.cross_entropy(up, lab, ignore_index=augment.IGNORE)
+    prob = up.softmax(1)
+    terms = []
+    for i in range(lab.shape[0]):
+        valid = lab[i] != augment.IGNORE
+        for p, t in scored_masks(prob[i], lab[i]):
+            t = t[valid]
+            if t.sum() > 0:
+                terms.append(lovasz_mask(p[valid], t, LOVASZ_MIN_ERROR))
+    return ce + (torch.stack(terms).mean() if terms else 0.0 * prob.sum())
+
+
+def by_name(name: str):
+    if name not in LOSSES:
+        raise ValueError(f"loss must be one of {LOSSES}, got {name!r}")
+    return {"ce_dice": ce_dice, "ce_lovasz": ce_lovasz}[name]
