@@ -78,9 +78,12 @@ def guided_labels(logit_planes, guide_bgr: np.ndarray, *, radius_px: int = RADIU
     var_i = _mean(grey * grey, r)
     var_i -= mean_i * mean_i
     var_i += np.float32(eps)
-    scores = []
-    for p in logit_planes:
-        p = np.ascontiguousarray(p, np.float32)
+    # The filter is linear in the logits, so filtering each class's lead over
+    # class 0 gives the same arg-max as filtering all of them, with one plane less.
+    ref = np.ascontiguousarray(logit_planes[0], np.float32)
+    scores = [np.zeros(grey_full.shape, np.float32)]
+    for p in logit_planes[1:]:
+        p = np.subtract(p, ref, dtype=np.float32)
         mean_p = _mean(p, r)
         a = _mean(p * grey, r)
         a -= mean_p * mean_i
