@@ -42,7 +42,9 @@ LEGACY_GENERATOR = "edge.synth 1.0"  # caches written before the generator was r
 
 CONTEXT = 1.40625  # the cached crop is this many times the runtime crop box (720 / 512)
 CROP_SIZE = (720, 405)  # (w, h) = CONTEXT x SEGMENT_SIZE
-FULL_SIZE = pp.SEGMENT_SIZE  # 16:9 frames: the locate pass is 512x288 too
+# 16:9 whole frames at the segment pass's size; the locate pass runs smaller
+# (384 px wide), inside the whole-frame views' zoom range (augment: 0.6-1.6)
+FULL_SIZE = pp.SEGMENT_SIZE
 CACHE_VERSION = 1
 
 Scene = tuple[np.ndarray, np.ndarray]  # colour BGR uint8 HxWx3, labels uint8 HxW
@@ -86,8 +88,8 @@ def views(color: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:
         "crop_img": pp.extract(color, ctx, CROP_SIZE),
         "crop_lab": soft_resize_labels(labels, lambda m: pp.extract(m, ctx, CROP_SIZE)),
     }
-    fw, fh = pp.locate_size(W, H)
-    if (fw, fh) != FULL_SIZE:  # a 4:3 scene: letterbox into 512x288 is not worth it, take the centre band
+    if abs(W * FULL_SIZE[1] - H * FULL_SIZE[0]) > 0.01 * W * FULL_SIZE[1]:
+        # not 16:9 (a 4:3 scene): letterbox into 512x288 is not worth it, take the centre band
         s = FULL_SIZE[0] / W
         band_h = int(round(FULL_SIZE[1] / s))
         y0 = (H - band_h) // 2

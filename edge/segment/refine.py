@@ -41,8 +41,8 @@ def grid_size(width: int, height: int) -> tuple[int, int]:
     return max(1, int(round(width * s))), max(1, int(round(height * s)))
 
 
-def _mean(x: np.ndarray, r: int) -> np.ndarray:
-    return cv2.boxFilter(x, -1, (2 * r + 1, 2 * r + 1), borderType=_BORDER)
+def _mean(x: np.ndarray, r: int, out: np.ndarray | None = None) -> np.ndarray:
+    return cv2.boxFilter(x, -1, (2 * r + 1, 2 * r + 1), dst=out, borderType=_BORDER)
 
 
 def resize_planes(planes, size: tuple[int, int]) -> list[np.ndarray]:
@@ -78,21 +78,30 @@ def guided_labels(logit_planes, guide_bgr: np.ndarray, *, radius_px: int = RADIU
     var_i = _mean(grey * grey, r)
     var_i -= mean_i * mean_i
     var_i += np.float32(eps)
+    # A few whole-crop buffers, reused: fresh temporaries of this size each
+    # cost page faults that made the filter's time vary two- to three-fold.
+    mean_p, a, tmp = (np.empty_like(grey) for _ in range(3))
+    best = np.zeros(grey_full.shape, np.float32)  # class 0's score: the others are filtered leads over it
+    labels = np.zeros(grey_full.shape, np.uint8)
     # The filter is linear in the logits, so filtering each class's lead over
     # class 0 gives the same arg-max as filtering all of them, with one plane less.
     ref = np.ascontiguousarray(logit_planes[0], np.float32)
-    scores = [np.zeros(grey_full.shape, np.float32)]
-    for p in logit_planes[1:]:
-        p = np.subtract(p, ref, dtype=np.float32)
-        mean_p = _mean(p, r)
-        a = _mean(p * grey, r)
-        a -= mean_p * mean_i
-        a /= var_i  # the slope of the logit against the grey level in each window
-        mean_p -= a * mean_i  # now the intercept b
-        mean_a, mean_b = _mean(a, r), _mean(mean_p, r)
+    lead = np.empty_like(ref)
+    for k, p in enumerate(logit_planes[1:], start=1):
+        np.subtract(p, ref, out=lead)
+        _mean(lead, r, mean_p)
+        np.multiply(lead, grey, out=tmp)
+        _mean(tmp, r, a)
+        np.multiply(mean_p, mean_i, out=tmp)
+        a -= tmp
+        a /= var_i  # the slope of the lead against the grey level in each window
+        np.multiply(a, mean_i, out=tmp)
+        mean_p -= tmp  # now the intercept
+        mean_a, mean_b = _mean(a, r, tmp), _mean(mean_p, r, a)
         if not fit_on_full:
             mean_a, mean_b = resize_planes((mean_a, mean_b), full_size)
         mean_a *= grey_full
-        mean_a += mean_b
-        scores.append(mean_a)
-    return argmax_labels(scores)
+        mean_a += mean_b  # the class's filtered score
+        labels[mean_a > best] = k
+        np.maximum(best, mean_a, out=best)
+    return labels
