@@ -52,13 +52,14 @@ def _session(data: bytes, path: Path, intra_op_threads: int):
 
 
 # Below these mean probabilities (preprocess.region_confidence) the masks are
-# refused (segmentation_unsure). Re-measured for the shipped model (round 9):
-# on 500 held-out scenes of the project's generator (1.6) the lowest were ribs
-# 0.971, spine 0.934; on the other generator's three samples ribs >= 0.986,
-# spine >= 0.933; a red ellipse without bones (tests/segment/test_quality.py),
-# whose masks the planner's area checks let through with an earlier model,
-# gives ribs 0.962, spine 0.750 (refused on the spine). The cell's defaults
-# ([segmenter] in edge/config.py) are these numbers (tests/segment/test_gate.py).
+# refused (segmentation_unsure). Re-measured for the shipped model (round 9,
+# locate pass at 384 px): on 500 held-out scenes of the project's generator
+# (1.6) the lowest were ribs 0.970, spine 0.937; on the other generator's
+# three samples ribs >= 0.984, spine >= 0.939; a red ellipse without bones
+# (tests/segment/test_quality.py), whose masks the planner's area checks let
+# through with an earlier model, gives ribs 0.965, spine 0.665 (refused on
+# the spine). The cell's defaults ([segmenter] in edge/config.py) are these
+# numbers (tests/segment/test_gate.py).
 MIN_CONFIDENCE = {"ribs": 0.95, "spine": 0.88}
 
 
