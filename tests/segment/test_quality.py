@@ -39,8 +39,11 @@ def test_seeds_are_held_out():
 
 def test_masks_have_the_image_size_and_are_bool(segmenter, sample_bundles):
     img = cv2.imread(str(sample_bundles[0] / "color.png"))
-    for size in ((1280, 720), (2048, 1536)):
-        m = segmenter.segment(cv2.resize(img, size))
+    # 16:9, 4:3 (its crop box runs past the image's top and bottom), a small
+    # odd size, and a large one (the refinement's fitting grid is shrunk there)
+    ungated = Segmenter(segmenter.path, min_confidence={})  # a small frame may be refused as unsure
+    for size in ((1280, 720), (2048, 1536), (333, 201), (3840, 2160)):
+        m = ungated.segment(cv2.resize(img, size))
         assert set(m) == {"body", "ribs", "spine"}
         for v in m.values():
             assert v.dtype == bool and v.shape == (size[1], size[0])
