@@ -12,7 +12,7 @@ Two passes of one fully convolutional model:
 Logits come back at half the input size and are resized with OpenCV's
 pixel-centre convention straight to the crop box's size in original pixels
 (the trainer computes its loss after the same bilinear resize), then arg-maxed;
-at run time the probabilities are first refined along the colour image's
+at run time the logits are first refined along the colour image's
 edges (edge.segment.refine), which the trainer does not do.
 """
 

@@ -78,8 +78,8 @@ def guided_labels(logit_planes, guide_bgr: np.ndarray, *, radius_px: int = RADIU
     var_i = _mean(grey * grey, r)
     var_i -= mean_i * mean_i
     var_i += np.float32(eps)
-    # A few whole-crop buffers, reused: fresh temporaries of this size each
-    # cost page faults that made the filter's time vary two- to three-fold.
+    # A few whole-crop buffers, reused: with a fresh temporary for every step
+    # the filter took twice as long on a 3840x2160 frame's crop.
     mean_p, a, tmp = (np.empty_like(grey) for _ in range(3))
     best = np.zeros(grey_full.shape, np.float32)  # class 0's score: the others are filtered leads over it
     labels = np.zeros(grey_full.shape, np.uint8)
