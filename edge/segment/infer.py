@@ -45,6 +45,11 @@ def _session(data: bytes, path: Path, intra_op_threads: int):
     so.inter_op_num_threads = 1
     so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     so.log_severity_level = 3
+    # No busy-waiting of the pool's threads after a run: with it, 30 calls at
+    # 1280x720 cost 2.5 s of CPU instead of 1.5 s, on the 2 cores that the
+    # interlock loop and the MCU link share; without it a call is ~1 ms slower
+    # alone and no slower in bench/segment.py (the post-processing runs uncontended).
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
     try:
         return ort.InferenceSession(data, sess_options=so, providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises several private exception types
