@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from training import nets, train
+from training import losses, nets, train
 from training.export import export
 
 
@@ -53,7 +53,7 @@ def train_rate(name: str, batch: int = 8, steps: int = 4) -> float:
     ts = []
     for _ in range(steps):
         t = time.perf_counter()
-        loss = train.loss_fn(m(x), lab)
+        loss = losses.ce_dice(m(x), lab)
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -70,9 +70,6 @@ class Subset(torch.utils.data.Sampler):
         return self.stop - self.start
 
 
-loss_fn = losses.ce_dice  # the default; --loss picks another (training/losses.py)
-
-
 @torch.no_grad()
 def evaluate(model: torch.nn.Module, cache: data.Cache, seed: int = 7, count: int | None = None) -> dict[str, float]:
     """IoU of carcass/ribs/spine on the cache's crop views (geometry jitter only, no photometry)."""
