@@ -66,14 +66,12 @@ class MaskSource:
         if cfg.source == "model":
             try:
                 seg = importlib.import_module("edge.segment")
-                gate = {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}
+                opts = {"intra_op_threads": cfg.intra_op_threads, "refine_edges": cfg.refine_edges,
+                        "min_confidence": {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}}
                 if cfg.model_path:
-                    self._segmenter = seg.Segmenter(cfg.model_path, expected_sha256=cfg.expected_sha256 or None,
-                                                    intra_op_threads=cfg.intra_op_threads, min_confidence=gate,
-                                                    refine_edges=cfg.refine_edges)
+                    self._segmenter = seg.Segmenter(cfg.model_path, expected_sha256=cfg.expected_sha256 or None, **opts)
                 else:
-                    self._segmenter = seg.load_default(intra_op_threads=cfg.intra_op_threads, min_confidence=gate,
-                                                       refine_edges=cfg.refine_edges)
+                    self._segmenter = seg.load_default(**opts)
             except EdgeError:
                 raise
             except Exception as exc:  # noqa: BLE001
