@@ -14,10 +14,8 @@ from __future__ import annotations
 import torch
 from torch.nn import functional as F
 
+from edge.segment.preprocess import LABEL_RIBS, LABEL_SPINE
 from training import augment, nets
-
-LOSSES = ("ce_dice", "ce_lovasz")
-_LABEL_RIBS, _LABEL_SPINE = 2, 3
 
 
 def _upsampled(logits: torch.Tensor, lab: torch.Tensor) -> torch.Tensor:
@@ -72,8 +70,8 @@ def lovasz_mask(prob: torch.Tensor, truth: torch.Tensor, min_error: float = 0.0)
 
 def scored_masks(prob: torch.Tensor, lab: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """(probability, truth) for body, ribs, spine of one image; prob (4, H, W), lab (H, W)."""
-    return [(1.0 - prob[0], (lab != 0).float()), (prob[_LABEL_RIBS], (lab == _LABEL_RIBS).float()),
-            (prob[_LABEL_SPINE], (lab == _LABEL_SPINE).float())]
+    return [(1.0 - prob[0], (lab != 0).float()), (prob[LABEL_RIBS], (lab == LABEL_RIBS).float()),
+            (prob[LABEL_SPINE], (lab == LABEL_SPINE).float())]
 
 
 def ce_lovasz(logits: torch.Tensor, lab: torch.Tensor) -> torch.Tensor:
@@ -95,7 +93,10 @@ def ce_lovasz(logits: torch.Tensor, lab: torch.Tensor) -> torch.Tensor:
     return ce + (torch.stack(terms).mean() if terms else 0.0 * prob.sum())
 
 
+LOSSES = {"ce_dice": ce_dice, "ce_lovasz": ce_lovasz}  # --loss NAME
+
+
 def by_name(name: str):
     if name not in LOSSES:
-        raise ValueError(f"loss must be one of {LOSSES}, got {name!r}")
-    return {"ce_dice": ce_dice, "ce_lovasz": ce_lovasz}[name]
+        raise ValueError(f"loss must be one of {tuple(LOSSES)}, got {name!r}")
+    return LOSSES[name]

@@ -134,7 +134,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--lr", type=float, default=4e-3)
     p.add_argument("--weight-decay", type=float, default=1e-4)
-    p.add_argument("--loss", default="ce_dice", choices=losses.LOSSES,
+    p.add_argument("--loss", default="ce_dice", choices=tuple(losses.LOSSES),
                    help="ce_dice (every round up to 11) or ce_lovasz (the Lovasz IoU surrogate on body/ribs/spine)")
     p.add_argument("--warmup", type=int, default=100)
     p.add_argument("--ema", type=float, default=0.995)

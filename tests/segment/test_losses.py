@@ -30,7 +30,7 @@ def test_leaving_out_the_surest_pixels_changes_the_term_by_no_more_than_their_er
     assert abs(exact.item() - fast.item()) <= 0.01
 
 
-@pytest.mark.parametrize("name", losses.LOSSES)
+@pytest.mark.parametrize("name", tuple(losses.LOSSES))
 def test_each_loss_is_lower_for_the_right_answer_and_has_a_gradient(name):
     fn = losses.by_name(name)
     g = torch.Generator().manual_seed(6)
