@@ -83,11 +83,16 @@ def test_a_large_crop_is_fitted_on_a_grid_and_still_follows_the_full_resolution_
         assert _first_class1_column(got) == edge_u
 
 
-def test_the_segmenter_refines_by_default_and_the_config_can_turn_it_off(segmenter, sample_bundles):
+@pytest.fixture(scope="module")
+def plain():
+    """The shipped model as the cell builds it with refine_edges = false."""
+    return MaskSource(SegmenterSection(refine_edges=False))._segmenter
+
+
+def test_the_segmenter_refines_by_default_and_the_config_can_turn_it_off(segmenter, plain, sample_bundles):
     from edge.bundle import read_bundle
 
     assert segmenter.refine_edges
-    plain = MaskSource(SegmenterSection(refine_edges=False))._segmenter
     assert not plain.refine_edges
     img = read_bundle(sample_bundles[0]).color_bgr
     refined, unrefined = segmenter.labels(img), plain.labels(img)
@@ -96,10 +101,9 @@ def test_the_segmenter_refines_by_default_and_the_config_can_turn_it_off(segment
 
 
 @pytest.mark.parametrize("seed", (900_001, 900_002, 900_003, 900_004))
-def test_refinement_gains_iou_on_held_out_scenes(segmenter, seed):
+def test_refinement_gains_iou_on_held_out_scenes(segmenter, plain, seed):
     from edge.synth import generate_scene
 
-    plain = MaskSource(SegmenterSection(refine_edges=False))._segmenter
     b = generate_scene(seed, with_depth=False)
     truth = pp.labels_from_masks(b.truth["body"], b.truth["ribs"], b.truth["spine"])
 
