@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from edge.bundle import CameraIntrinsics, FrameBundle
+from edge.segment import height
 from edge.segment import preprocess as pp
 from edge.segment.errors import SegmentError
 from edge.segment.model_file import read_verified
@@ -93,6 +95,7 @@ class Segmenter:
         if unknown or not all(0.0 <= v <= 1.0 for v in self.min_confidence.values()):
             raise ValueError(f"min_confidence must map carcass/ribs/spine to 0..1, got {min_confidence!r}")
         self.last_confidence: dict[str, float] | None = None
+        self.last_table: height.TablePlane | None = None  # the table the last depth fusion used, None without
         self.refine_edges = bool(refine_edges)
         self.path = Path(model_path)
         data, self.sha256 = read_verified(self.path, expected_sha256)
@@ -115,9 +118,17 @@ class Segmenter:
         except Exception as exc:
             raise SegmentError("inference_failed", f"onnxruntime failed: {exc}") from None
 
-    def labels(self, color_bgr: np.ndarray) -> np.ndarray:
-        """Per-pixel class labels (0 background, 1 carcass, 2 ribs, 3 spine) at full resolution."""
+    def labels(self, color_bgr: np.ndarray, depth_mm: np.ndarray | None = None,
+               camera: CameraIntrinsics | None = None) -> np.ndarray:
+        """Per-pixel class labels (0 background, 1 carcass, 2 ribs, 3 spine) at full resolution.
+
+        With ``depth_mm`` (registered to the colour image, 0 = no measurement)
+        and the colour ``camera``, the body is the carcass's height above the
+        table (edge.segment.height); without them, the network's alone.
+        """
         img = _check_image(color_bgr)
+        _check_depth(depth_mm, camera, img.shape[:2])
+        self.last_table = None
         H, W = img.shape[:2]
         lw, lh = pp.locate_size(W, H)
         coarse = self._run(pp.to_input(pp.resize(img, (lw, lh))))[0]
@@ -129,11 +140,20 @@ class Segmenter:
         box = pp.crop_box(*found)
         logits = self._run(pp.to_input(pp.extract(img, box)))[0]
         self.last_confidence = pp.region_confidence(logits)
-        return pp.labels_from_logits(logits, box, (W, H), img if self.refine_edges else None)
+        labels = pp.labels_from_logits(logits, box, (W, H), img if self.refine_edges else None)
+        if depth_mm is None:
+            return labels
+        self.last_table = plane = height.fit_table(depth_mm, camera)
+        if plane is None:  # no table in view: the network alone
+            return labels
+        window = (max(0, box.x0), max(0, box.y0), min(W, box.x0 + box.w), min(H, box.y0 + box.h))
+        return height.fuse(labels, depth_mm, camera, window, plane)
 
-    def segment(self, color_bgr: np.ndarray) -> dict[str, np.ndarray]:
-        """The masks, or SegmentError('segmentation_unsure') when the model is unsure of them."""
-        masks = pp.masks_from_labels(self.labels(color_bgr))
+    def segment(self, color_bgr: np.ndarray, depth_mm: np.ndarray | None = None,
+                camera: CameraIntrinsics | None = None) -> dict[str, np.ndarray]:
+        """The masks, or SegmentError('segmentation_unsure') when the model is unsure of them.
+        Depth and camera as in ``labels``."""
+        masks = pp.masks_from_labels(self.labels(color_bgr, depth_mm, camera))
         conf = self.last_confidence
         if conf is not None:
             low = unsure_classes(conf, self.min_confidence)
@@ -141,6 +161,12 @@ class Segmenter:
                 raise SegmentError("segmentation_unsure", f"the model is unsure of {', '.join(low)}: mean "
                                    f"probability {low} below {self.min_confidence}; nothing is planned from these masks")
         return masks
+
+    def segment_bundle(self, bundle: FrameBundle, use_depth: bool = True) -> dict[str, np.ndarray]:
+        """``segment`` on a bundle's colour image, with its depth and camera unless ``use_depth`` is False."""
+        if not use_depth:
+            return self.segment(bundle.color_bgr)
+        return self.segment(bundle.color_bgr, bundle.depth_mm, bundle.camera)
 
 
 def _check_image(img: object) -> np.ndarray:
@@ -151,3 +177,13 @@ def _check_image(img: object) -> np.ndarray:
     if not (MIN_IMAGE_SIDE_PX <= min(h, w) and max(h, w) <= MAX_IMAGE_SIDE_PX):
         raise SegmentError("image_invalid", f"colour image {w}x{h} outside {MIN_IMAGE_SIDE_PX}..{MAX_IMAGE_SIDE_PX} px")
     return img
+
+
+def _check_depth(depth: object, camera: object, shape: tuple[int, int]) -> None:
+    if depth is None:
+        return
+    if not isinstance(depth, np.ndarray) or depth.dtype != np.uint16 or depth.shape != shape:
+        desc = f"{depth.dtype} {depth.shape}" if isinstance(depth, np.ndarray) else type(depth).__name__
+        raise SegmentError("image_invalid", f"depth must be a uint16 array of the colour image's size {shape}, got {desc}")
+    if not isinstance(camera, CameraIntrinsics) or (camera.height, camera.width) != shape:
+        raise SegmentError("image_invalid", f"depth needs the colour camera's intrinsics of size {shape[::-1]}, got {camera!r}")
