@@ -1,11 +1,13 @@
 """Segmentation latency: preprocess + inference + postprocess, median of >= 20 runs.
 
-At 1280x720 and 3840x2160 colour input (a sample bundle's image, resized), on
-the shipped model with 2 intra-op threads. Baselines in the same table: the
-source paper's 7.8 s per image (DeepLab v3+ on ResNet-18, 256x256), and the
-stages apart (locate pass, segment pass) so the split is visible, and the
-same model without the edge refinement (edge.segment.refine), which the cell
-runs by default. Target: <= 40 ms at 1280x720.
+At 1280x720 and 3840x2160 colour input (a sample bundle's image and depth,
+resized, its camera scaled), on the shipped model with 2 intra-op threads,
+the cell's default path: edges refined and the body from the depth
+(edge.segment.height). Baselines in the same table: the source paper's 7.8 s
+per image (DeepLab v3+ on ResNet-18, 256x256), the same model without the
+depth, and without the depth nor the edge refinement (edge.segment.refine),
+and the stages apart (locate pass, segment pass) so the split is visible.
+Targets: <= 40 ms at 1280x720, <= 120 ms at 3840x2160.
 
     python bench/segment.py [--runs 20] [--threads 2] [--model ONNX] [--bundle ../shared/samples/sample_1]
 """
@@ -13,18 +15,20 @@ runs by default. Target: <= 40 ms at 1280x720.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from edge.bundle import read_bundle
 from edge.segment import Segmenter, load_default
 from edge.segment import preprocess as pp
 
 from timing import median_ms  # bench/timing.py (bench/ is on sys.path when run as a script)
 
 PAPER_MS = 7800.0
-TARGET_MS = {(1280, 720): 40.0}
+TARGET_MS = {(1280, 720): 40.0, (3840, 2160): 120.0}
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -39,16 +43,18 @@ def main() -> int:
     make = ((lambda **kw: Segmenter(args.model, intra_op_threads=args.threads, **kw)) if args.model
             else (lambda **kw: load_default(intra_op_threads=args.threads, **kw)))
     seg, plain = make(), make(refine_edges=False)
-    base = cv2.imread(str(args.bundle / "color.png"), cv2.IMREAD_COLOR)
-    if base is None:
-        raise SystemExit(f"cannot read {args.bundle / 'color.png'}")
+    bundle = read_bundle(args.bundle, with_truth=False)
+    base, cam0 = bundle.color_bgr, bundle.camera
     print(f"model {seg.path.name} sha256 {seg.sha256[:12]}, {args.threads} intra-op threads, median of {runs} runs")
-    print(f"{'input':<11}{'segment ms':>12}{'unrefined':>11}{'locate ms':>11}{'crop ms':>9}{'paper ms':>10}"
-          f"{'speed-up':>10}{'target':>9}")
+    print(f"{'input':<11}{'segment ms':>12}{'no depth':>10}{'unrefined':>11}{'locate ms':>11}{'crop ms':>9}"
+          f"{'paper ms':>10}{'speed-up':>10}{'target':>10}")
     ok = True
     for size in ((1280, 720), (3840, 2160)):
         img = cv2.resize(base, size, interpolation=cv2.INTER_CUBIC)
-        total = median_ms(lambda: seg.segment(img), runs, warmups=2)
+        depth = cv2.resize(bundle.depth_mm, size, interpolation=cv2.INTER_NEAREST)
+        cam = _scaled(cam0, size)
+        total = median_ms(lambda: seg.segment(img, depth, cam), runs, warmups=2)
+        no_depth = median_ms(lambda: seg.segment(img), runs, warmups=2)
         unrefined = median_ms(lambda: plain.segment(img), runs, warmups=2)
         lw, lh = pp.locate_size(*size)
         x_loc = pp.to_input(pp.resize(img, (lw, lh)))
@@ -58,10 +64,19 @@ def main() -> int:
         target = TARGET_MS.get(size)
         verdict = "" if target is None else (f"<= {target:.0f} " + ("ok" if total <= target else "MISSED"))
         ok &= target is None or total <= target
-        print(f"{size[0]}x{size[1]:<6}{total:>12.1f}{unrefined:>11.1f}{locate:>11.1f}{crop:>9.1f}{PAPER_MS:>10.0f}{PAPER_MS / total:>9.0f}x{verdict:>9}")
-    print("segment = both passes and the pre/post-processing, edges refined (the cell's default); unrefined = "
-          "the same without the refinement; locate/crop = onnxruntime alone for each pass")
+        print(f"{size[0]}x{size[1]:<6}{total:>12.1f}{no_depth:>10.1f}{unrefined:>11.1f}{locate:>11.1f}{crop:>9.1f}"
+              f"{PAPER_MS:>10.0f}{PAPER_MS / total:>9.0f}x{verdict:>10}")
+    print("segment = both passes and the pre/post-processing, edges refined and the body from the depth (the cell's "
+          "default); no depth = the same from the colour image alone; unrefined = neither depth nor refinement; "
+          "locate/crop = onnxruntime alone for each pass")
     return 0 if ok else 1
+
+
+def _scaled(cam, size: tuple[int, int]):
+    """The camera's intrinsics for the image resized to size (pixel-centre convention)."""
+    sx, sy = size[0] / cam.width, size[1] / cam.height
+    return dataclasses.replace(cam, width=size[0], height=size[1], fx=cam.fx * sx, fy=cam.fy * sy,
+                               cx=(cam.cx + 0.5) * sx - 0.5, cy=(cam.cy + 0.5) * sy - 0.5)
 
 
 if __name__ == "__main__":

@@ -59,7 +59,7 @@ def plan_once(bundle_arg: str, masks_dir: str | None, model_path: str | None) ->
             seg = _segmenter(model_path)
             model_info.update(file=str(seg.path), sha256=seg.sha256)
             t1 = time.perf_counter()
-            masks = seg.segment(bundle.color_bgr)
+            masks = seg.segment_bundle(bundle)
         t2 = time.perf_counter()
         timing["segment"] = (t2 - t1) * 1e3
         pixel = plan_masks(masks["body"], masks["ribs"], masks["spine"])

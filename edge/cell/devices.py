@@ -86,7 +86,7 @@ class MaskSource:
                 raise EdgeError("truth_missing", f"bundle {bundle.path} has no truth/ masks")
             return {k: truth[k] for k in ("body", "ribs", "spine")}
         try:
-            return self._segmenter.segment(bundle.color_bgr)
+            return self._segmenter.segment_bundle(bundle, self.cfg.use_depth)
         except EdgeError:
             raise
         except Exception as exc:  # noqa: BLE001

@@ -1,9 +1,11 @@
 """`edge eval-model`: the model's IoU and full-pipeline success on fresh synthetic scenes.
 
-    edge eval-model --count 500 --seed 5000000 [--json FILE] [--model ONNX] [--size 1280x720] [--no-refine]
+    edge eval-model --count 500 --seed 5000000 [--json FILE] [--model ONNX] [--size 1280x720] [--no-refine] [--no-depth]
+    edge eval-model --bundles DIR [DIR ...] [--json FILE] [--model ONNX] [--no-refine] [--no-depth]
 
 Seeds are ``seed .. seed + count - 1``; ranges the model trained or validated
-on (edge.segment.seeds) are refused. Exit 0 after a completed evaluation
+on (edge.segment.seeds) are refused. ``--bundles`` scores labelled bundle
+folders (``truth/``) instead of generated scenes (edge.segment.evaluate.score_bundles). Exit 0 after a completed evaluation
 (whatever the numbers), 2 for a bad command line or model.
 """
 
@@ -18,8 +20,9 @@ from edge.errors import EdgeError
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--count", type=int, required=True, help="number of scenes")
-    p.add_argument("--seed", type=int, required=True, help="first scene seed (outside the training ranges)")
+    p.add_argument("--count", type=int, help="number of scenes")
+    p.add_argument("--seed", type=int, help="first scene seed (outside the training ranges)")
+    p.add_argument("--bundles", nargs="+", metavar="DIR", help="labelled bundle folders instead of generated scenes")
     p.add_argument("--json", metavar="FILE", help="write the summary (and per-scene rows) here")
     p.add_argument("--model", metavar="ONNX", help="model file (default: the shipped one, hash-checked)")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads")
@@ -28,6 +31,8 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no per-scene progress lines")
     p.add_argument("--no-refine", dest="refine_edges", action="store_false",
                    help="score the network's own boundaries, without the edge refinement the cell uses by default")
+    p.add_argument("--no-depth", dest="use_depth", action="store_false",
+                   help="the network's body alone, without the height above the table the cell uses by default")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -89,13 +94,15 @@ def gate(row: dict, confidence: dict[str, float] | None) -> dict:
     return row
 
 
-def _init_worker(model: str | None, threads: int, size: tuple[int, int], refine_edges: bool = True) -> None:
+def _init_worker(model: str | None, threads: int, size: tuple[int, int], refine_edges: bool = True,
+                 use_depth: bool = True) -> None:
     from edge.segment import Segmenter, load_default
 
     # no gate inside: the masks are scored either way, the gate's verdict is recorded beside them
     opts = {"intra_op_threads": threads, "min_confidence": {}, "refine_edges": refine_edges}
     _worker["seg"] = Segmenter(model, **opts) if model else load_default(**opts)
     _worker["size"] = size
+    _worker["use_depth"] = use_depth
 
 
 def _eval_seed(seed: int) -> dict:
@@ -105,7 +112,7 @@ def _eval_seed(seed: int) -> dict:
 
     bundle = generate_scene(seed, size=_worker["size"], with_depth=True)
     t = time.perf_counter()
-    masks = _worker["seg"].segment(bundle.color_bgr)
+    masks = _worker["seg"].segment_bundle(bundle, _worker["use_depth"])
     seg_ms = (time.perf_counter() - t) * 1e3
     truth = {k: bundle.truth[k] for k in ("body", "ribs", "spine")}
     row = score(seed, masks, truth, lambda m: plan_bundle(bundle, m))
@@ -117,6 +124,14 @@ def run(args: argparse.Namespace) -> int:
     from edge.segment.evaluate import summarise
     from edge.segment.seeds import overlaps_reserved
 
+    if args.bundles:
+        if args.count is not None or args.seed is not None:
+            print("edge eval-model: give either --bundles or --count and --seed", file=sys.stderr)
+            return 2
+        return _run_bundles(args)
+    if args.count is None or args.seed is None:
+        print("edge eval-model: --count and --seed are required (or --bundles)", file=sys.stderr)
+        return 2
     if args.count < 1 or args.workers < 1:
         print("edge eval-model: --count and --workers must be at least 1", file=sys.stderr)
         return 2
@@ -127,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         size = _size(args.size)
-        _init_worker(args.model, args.threads, size, args.refine_edges)  # also checks the model before any worker starts
+        _init_worker(args.model, args.threads, size, args.refine_edges, args.use_depth)  # also checks the model before any worker starts
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
         return 2
@@ -141,26 +156,65 @@ def run(args: argparse.Namespace) -> int:
     else:
         from multiprocessing import get_context
 
-        pool = get_context("spawn").Pool(args.workers, _init_worker, (args.model, args.threads, size, args.refine_edges))
+        pool = get_context("spawn").Pool(args.workers, _init_worker, (args.model, args.threads, size, args.refine_edges,
+                                                                      args.use_depth))
         results = pool.imap(_eval_seed, seeds)
     try:
         for row in results:
             rows.append(row)
             if not args.quiet:
-                status = "ok" if row.get("success") else row.get("error") or row.get("truth_error") or "off"
-                print(f"seed {row['seed']}: IoU carcass {row['iou']['carcass']:.4f} ribs {row['iou']['ribs']:.4f} "
-                      f"spine {row['iou']['spine']:.4f}  plan {status} {row.get('keypoint_mm', '')} {row.get('curve_mm', '')}",
-                      flush=True)
+                _print_row(row)
     finally:
         if pool is not None:
             pool.close()
             pool.join()
     summary = summarise(rows)
     seg_ms = sorted(r["segment_ms"] for r in rows)
-    summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges, seeds=[args.seed, args.seed + args.count - 1],
+    summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges,
+                   use_depth=args.use_depth, seeds=[args.seed, args.seed + args.count - 1],
                    size=list(size), segment_ms_median=seg_ms[len(seg_ms) // 2], wall_s=round(time.monotonic() - t0, 1))
     print(f"\n{args.count} scenes, seeds {args.seed}..{args.seed + args.count - 1}, {size[0]}x{size[1]}, "
-          f"model {seg.path.name} ({seg.sha256[:12]}), edge refinement {'on' if seg.refine_edges else 'off'}")
+          f"model {seg.path.name} ({seg.sha256[:12]}), {_options(args, seg)}")
+    print(table(summary))
+    if args.json:
+        write_json_atomic(args.json, {**summary, "per_scene": rows})
+    return 0
+
+
+def _options(args: argparse.Namespace, seg) -> str:
+    return f"edge refinement {'on' if seg.refine_edges else 'off'}, depth {'on' if args.use_depth else 'off'}"
+
+
+def _print_row(row: dict) -> None:
+    status = "ok" if row.get("success") else row.get("error") or row.get("truth_error") or "off"
+    print(f"{'seed ' if isinstance(row['seed'], int) else ''}{row['seed']}: IoU carcass {row['iou']['carcass']:.4f} "
+          f"ribs {row['iou']['ribs']:.4f} spine {row['iou']['spine']:.4f}  plan {status} "
+          f"{row.get('keypoint_mm', '')} {row.get('curve_mm', '')}", flush=True)
+
+
+def _run_bundles(args: argparse.Namespace) -> int:
+    from edge.bundle import BundleError
+    from edge.segment.evaluate import score_bundles, summarise
+
+    try:
+        _init_worker(args.model, args.threads, (0, 0), args.refine_edges, args.use_depth)
+        seg = _worker["seg"]
+        confidence = []
+
+        def segment_fn(bundle):
+            masks = seg.segment_bundle(bundle, args.use_depth)
+            confidence.append(seg.last_confidence)
+            return masks
+
+        rows = score_bundles(args.bundles, segment_fn, progress=None if args.quiet else _print_row)
+    except (ValueError, EdgeError, BundleError) as exc:
+        print(f"edge eval-model: {exc}", file=sys.stderr)
+        return 2
+    rows = [gate(r, c) for r, c in zip(rows, confidence)]
+    summary = summarise(rows)
+    summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges,
+                   use_depth=args.use_depth, bundles=list(args.bundles))
+    print(f"\n{len(rows)} bundles, model {seg.path.name} ({seg.sha256[:12]}), {_options(args, seg)}")
     print(table(summary))
     if args.json:
         write_json_atomic(args.json, {**summary, "per_scene": rows})

@@ -17,10 +17,12 @@ the carcass looks:
    fixtures apart from the carcass are separate blobs that the network does
    not call carcass (only blobs the network mostly calls carcass are kept).
    A clamp pressed against or over a carcass end joins the carcass's blob:
-   a clamp is a rigid block with a flat top parallel to the table, so a
-   part that only the height finds (the network says table there) is dropped
-   when its heights form such a plateau; a missed shank or neck tip slopes
-   down to the table and is kept.
+   a clamp is a rigid block: vertical walls (seen obliquely, at every height
+   below its top) and a flat top parallel to the table. A part that only the
+   height finds (the network says table there) is dropped when it is mostly
+   walls (surface steeper than ``STEEP_SLOPE`` in 3-D) and tops (heights in a
+   narrow band well above the table); a missed shank or neck tip rolls down
+   to the table with its heights spread over their whole range, and is kept.
 
 The caller (``infer.Segmenter``) fuses this with the network's classes: the
 body is the height's, ribs and spine stay the network's inside it.
@@ -41,13 +43,17 @@ NOISE_SIGMAS = 3.0  # height threshold in table-noise sigmas
 RAY_STEP_PX = 8  # normalised rays are computed on this grid and interpolated (distortion is smooth)
 FIT_POINTS = 12_000  # about this many depth samples for the plane fit
 RANSAC_ITERATIONS = 96
+RANSAC_SCORE_POINTS = 1500  # hypotheses are scored on this many of them
 RANSAC_INLIER_MM = 4.0
 MIN_TABLE_SHARE = 0.3  # a plane that explains less of the frame is not the table: no depth fusion
 MIN_BLOB_NET_SHARE = 0.5  # a height blob is the carcass when the network calls at least this share of it carcass
-PLATEAU_MIN_MM = 20.0  # a flat part at least this high is a fixture's top ...
-PLATEAU_SPREAD_MM = 5.0  # ... when this share of its pixels lie within this of its median height:
-PLATEAU_SHARE = 0.8
+PLATEAU_MIN_MM = 20.0  # a block's top is at least this high,
+PLATEAU_BAND_MM = 6.0  # its heights within a band this wide,
+MIN_TOP_SHARE = 0.1  # and at least this share of its part;
+BLOCK_SHARE = 0.7  # a part that is at least this share walls and tops is a fixture
+STEEP_SLOPE = 2.0  # tan of the surface's slope in 3-D (63 deg): a steeper pixel is a wall, not a top
 MIN_PART_PX = 30  # smaller height-only parts are not judged (kept with the carcass)
+LOGIT_MARGIN = 4.0  # how far the height's verdict puts the background logit from the best other class
 
 
 @dataclass(frozen=True)
@@ -82,12 +88,12 @@ def coarse_rays(cam: CameraIntrinsics) -> np.ndarray:
     return rays
 
 
-def rays_on_grid(cam: CameraIntrinsics, x0: float, y0: float, step: float, size: tuple[int, int]) -> np.ndarray:
-    """Normalised rays (h, w, 2) at pixels (x0 + step * i, y0 + step * j), interpolated from coarse_rays."""
-    s = step / RAY_STEP_PX
-    M = np.float32([[s, 0, x0 / RAY_STEP_PX], [0, s, y0 / RAY_STEP_PX]])
-    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    return cv2.warpAffine(coarse_rays(cam), M, size, flags=flags, borderMode=cv2.BORDER_REPLICATE)
+def _plane_fit(P: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane (unit normal, d) through points (N, 3): the covariance's smallest eigenvector."""
+    c = P.mean(axis=0)
+    q = P - c
+    n = np.linalg.eigh(q.T @ q)[1][:, 0]
+    return n, float(n @ c)
 
 
 def fit_table(depth_mm: np.ndarray, cam: CameraIntrinsics, rng_seed: int = 0) -> TablePlane | None:
@@ -103,6 +109,8 @@ def fit_table(depth_mm: np.ndarray, cam: CameraIntrinsics, rng_seed: int = 0) ->
     zz = z[ok]
     P = np.column_stack([rays[..., 0][ok] * zz, rays[..., 1][ok] * zz, zz]).astype(np.float64)
     rng = np.random.default_rng(rng_seed)
+    # hypotheses from random triples, scored on a random subset (the table is most of the frame)
+    S = P[rng.integers(0, len(P), min(len(P), RANSAC_SCORE_POINTS))]
     tri = P[rng.integers(0, len(P), (RANSAC_ITERATIONS, 3))]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     norm = np.linalg.norm(n, axis=1)
@@ -111,18 +119,14 @@ def fit_table(depth_mm: np.ndarray, cam: CameraIntrinsics, rng_seed: int = 0) ->
         return None
     n = n[good] / norm[good, None]
     d = np.einsum("ij,ij->i", n, tri[good, 0])
-    counts = (np.abs(P @ n.T - d) < RANSAC_INLIER_MM).sum(axis=0)
+    counts = (np.abs(S @ n.T - d) < RANSAC_INLIER_MM).sum(axis=0)
     best = int(np.argmax(counts))
-    nb, db = n[best], d[best]
-    for thr in (RANSAC_INLIER_MM, None):
-        r = P @ nb - db
-        if thr is None:  # second pass: a band of a few measured sigmas
-            mad = 1.4826 * np.median(np.abs(r[inl] - np.median(r[inl])))
-            thr = max(1.0, 3.0 * mad)
-        inl = np.abs(r) < thr
-        c = P[inl].mean(axis=0)
-        nb = np.linalg.svd(P[inl] - c, full_matrices=False)[2][2]
-        db = float(nb @ c)
+    nb, db = _plane_fit(P[np.abs(P @ n[best] - d[best]) < RANSAC_INLIER_MM])
+    # refit on a band of a few measured sigmas around the first fit
+    r = P @ nb - db
+    inl = np.abs(r) < RANSAC_INLIER_MM
+    thr = max(1.0, 3.0 * 1.4826 * float(np.median(np.abs(r[inl] - np.median(r[inl])))))
+    nb, db = _plane_fit(P[np.abs(r) < thr])
     if db > 0:  # orient the normal towards the camera (at the origin, above the table)
         nb, db = -nb, -db
     r = P @ nb - db
@@ -134,30 +138,36 @@ def fit_table(depth_mm: np.ndarray, cam: CameraIntrinsics, rng_seed: int = 0) ->
     return TablePlane(tuple(float(v) for v in nb), db, noise, share)
 
 
-def height_map(depth_mm: np.ndarray, cam: CameraIntrinsics, plane: TablePlane, x0: int, y0: int,
-               size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """(height mm float32, valid bool) of the pixels [x0, x0 + w) x [y0, y0 + h) (may run past the frame)."""
+def height_on_grid(depth_mm: np.ndarray, cam: CameraIntrinsics, plane: TablePlane, x0: float, y0: float,
+                   step: tuple[float, float], size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(height mm float32, valid bool), shape (h, w) = size[::-1], at the frame pixels
+    (x0 + step_x * i, y0 + step_y * j); depth is taken at the nearest pixel (0 past the frame)."""
     H, W = depth_mm.shape
     w, h = size
-    z = np.zeros((h, w), np.float32)
-    ix0, iy0, ix1, iy1 = max(0, x0), max(0, y0), min(W, x0 + w), min(H, y0 + h)
-    if ix1 > ix0 and iy1 > iy0:
-        z[iy0 - y0 : iy1 - y0, ix0 - x0 : ix1 - x0] = depth_mm[iy0:iy1, ix0:ix1]
-    rays = rays_on_grid(cam, x0, y0, 1.0, size)
+    xs = np.rint(x0 + step[0] * np.arange(w)).astype(np.intp)
+    ys = np.rint(y0 + step[1] * np.arange(h)).astype(np.intp)
+    inx, iny = (xs >= 0) & (xs < W), (ys >= 0) & (ys < H)
+    z = depth_mm[np.clip(ys, 0, H - 1)[:, None], np.clip(xs, 0, W - 1)[None, :]].astype(np.float32)
+    z *= (iny[:, None] & inx[None, :])
+    # n . (z * ray) - d, with n . ray (smooth over the frame) interpolated from the coarse grid
+    rays = coarse_rays(cam)
     n = np.float32(plane.normal)
-    # signed distance to the plane, positive towards the camera: n . (z * (x, y, 1)) - d
-    g = rays[..., 0] * n[0]
-    g += rays[..., 1] * n[1]
-    g += n[2]
+    g = rays[..., 0] * n[0] + rays[..., 1] * n[1] + n[2]
+    M = np.float32([[step[0] / RAY_STEP_PX, 0, x0 / RAY_STEP_PX], [0, step[1] / RAY_STEP_PX, y0 / RAY_STEP_PX]])
+    g = cv2.warpAffine(g, M, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
     g *= z
     g -= np.float32(plane.d_mm)
     return g, z > 0
 
 
-def body_from_height(height_mm: np.ndarray, valid: np.ndarray, net_body: np.ndarray,
-                     threshold_mm: float) -> np.ndarray:
+def body_from_height(height_mm: np.ndarray, valid: np.ndarray, net_body: np.ndarray, threshold_mm: float,
+                     points=None, normal=(0.0, 0.0, -1.0)) -> np.ndarray:
     """The carcass's body mask: pixels above the threshold in blobs the network calls carcass,
-    fixture tops the network does not see as carcass removed, holes in the depth left to the network."""
+    fixture tops the network does not see as carcass removed, holes in the depth left to the network.
+
+    ``points(x, y, w, h)``: the camera points (h, w, 3) of that window of the
+    grid, and ``normal`` the table's, for the fixture test (none without them).
+    """
     raw = np.where(valid, height_mm > threshold_mm, net_body)
     n, lab, stats, _ = cv2.connectedComponentsWithStats(raw.astype(np.uint8), connectivity=8)
     if n <= 1:
@@ -166,33 +176,80 @@ def body_from_height(height_mm: np.ndarray, valid: np.ndarray, net_body: np.ndar
     keep = on_net >= MIN_BLOB_NET_SHARE * stats[:, cv2.CC_STAT_AREA]
     keep[0] = False
     body = keep[lab]
+    if points is None:
+        return body
     extra = body & ~net_body
     m, plab, pstats, _ = cv2.connectedComponentsWithStats(extra.astype(np.uint8), connectivity=8)
     for i in range(1, m):
         if pstats[i, cv2.CC_STAT_AREA] < MIN_PART_PX:
             continue
-        x, y, w, h = pstats[i, :4]
-        sel = plab[y : y + h, x : x + w] == i
-        hs = height_mm[y : y + h, x : x + w][sel & valid[y : y + h, x : x + w]]
-        if hs.size and _is_plateau(hs):
-            body[y : y + h, x : x + w][sel] = False
+        x, y, w, h = (int(v) for v in pstats[i, :4])
+        x0, y0 = max(0, x - 1), max(0, y - 1)
+        x1, y1 = min(raw.shape[1], x + w + 1), min(raw.shape[0], y + h + 1)
+        sel = (plab[y0:y1, x0:x1] == i) & valid[y0:y1, x0:x1]
+        steep = _slope(points(x0, y0, x1 - x0, y1 - y0), np.float32(normal)) >= STEEP_SLOPE
+        if _is_block(height_mm[y0:y1, x0:x1][sel & ~steep], int(np.count_nonzero(sel & steep))):
+            body[y : y + h, x : x + w][plab[y : y + h, x : x + w] == i] = False
     return body
 
 
-def _is_plateau(heights: np.ndarray) -> bool:
-    med = float(np.median(heights))
-    return med >= PLATEAU_MIN_MM and float(np.mean(np.abs(heights - med) <= PLATEAU_SPREAD_MM)) >= PLATEAU_SHARE
+def _is_block(flat_heights: np.ndarray, n_steep: int) -> bool:
+    """Whether a part is rigid blocks: its pixels are walls (steep) or flat tops (a good share of the
+    heights in a narrow band at least PLATEAU_MIN_MM high; two blocks side by side give two bands)."""
+    n = flat_heights.size + n_steep
+    if n < MIN_PART_PX:
+        return False
+    hs = np.sort(flat_heights)
+    on_tops = 0
+    for _ in range(3):
+        if hs.size == 0:
+            break
+        ends = np.searchsorted(hs, hs + PLATEAU_BAND_MM, side="right")
+        i = int(np.argmax(ends - np.arange(hs.size)))
+        count = int(ends[i] - i)
+        if count < MIN_TOP_SHARE * n or float(hs[(i + ends[i] - 1) // 2]) < PLATEAU_MIN_MM:
+            break
+        on_tops += count
+        hs = np.concatenate([hs[:i], hs[ends[i]:]])
+    return on_tops + n_steep >= BLOCK_SHARE * n
 
 
-def fuse(labels: np.ndarray, depth_mm: np.ndarray, cam: CameraIntrinsics, window: tuple[int, int, int, int],
-         plane: TablePlane) -> np.ndarray:
-    """The network's labels (uint8, whole frame) with the body from the height inside ``window``
-    (x0, y0, x1, y1): added body pixels are carcass, ribs and spine stay only inside the body."""
-    x0, y0, x1, y1 = window
-    sub = labels[y0:y1, x0:x1]
-    height, valid = height_map(depth_mm, cam, plane, x0, y0, (x1 - x0, y1 - y0))
-    body = body_from_height(height, valid, sub != 0, plane.threshold_mm)
-    out = labels.copy()
-    fused = np.where(body, np.maximum(sub, 1), 0).astype(np.uint8)
-    out[y0:y1, x0:x1] = fused
-    return out
+def _slope(P: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """tan of the surface's slope against the table, per pixel, from camera points (h, w, 3): the surface
+    normal (cross product of the two image directions' tangents) against the table's normal."""
+    du, dv = (np.dstack([cv2.Sobel(np.ascontiguousarray(P[..., c]), cv2.CV_32F, dx, 1 - dx, ksize=3)
+                         for c in range(3)]) for dx in (1, 0))
+    N = np.cross(du, dv)
+    up = np.abs(N @ n)
+    across = np.linalg.norm(N - (N @ n)[..., None] * n, axis=2)
+    return across / np.maximum(up, 1e-6 * (across + 1.0))
+
+
+def push_logits(planes: list[np.ndarray], body: np.ndarray, margin: float = LOGIT_MARGIN) -> None:
+    """In place: the background logit (planes[0]) set ``margin`` below the best other class inside
+    ``body`` and above it outside; which of carcass, ribs, spine wins stays the network's."""
+    best = np.maximum(np.maximum(planes[1], planes[2]), planes[3])
+    planes[0][...] = np.where(body, np.minimum(planes[0], best - margin), np.maximum(planes[0], best + margin))
+
+
+def fuse_on_grid(planes: list[np.ndarray], depth_mm: np.ndarray, cam: CameraIntrinsics, plane: TablePlane,
+                 x0: float, y0: float, step: tuple[float, float]) -> None:
+    """In place: the network's logits sampled at frame pixels (x0 + step_x * i, y0 + step_y * j) made to
+    agree with the body from the height (body_from_height); later steps (edge refinement, arg-max) unchanged."""
+    gh, gw = planes[0].shape
+    height, valid = height_on_grid(depth_mm, cam, plane, x0, y0, step, (gw, gh))
+    best = np.maximum(np.maximum(planes[1], planes[2]), planes[3])
+    net_body = best > planes[0]
+
+    def points(x: int, y: int, w: int, h: int) -> np.ndarray:
+        """Camera points of grid window (x, y, w, h), from the height (z on the table's side of each ray)."""
+        bx, by = x0 + step[0] * x, y0 + step[1] * y
+        M = np.float32([[step[0] / RAY_STEP_PX, 0, bx / RAY_STEP_PX], [0, step[1] / RAY_STEP_PX, by / RAY_STEP_PX]])
+        r = cv2.warpAffine(coarse_rays(cam), M, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                           borderMode=cv2.BORDER_REPLICATE)
+        n = np.float32(plane.normal)
+        g = r[..., 0] * n[0] + r[..., 1] * n[1] + n[2]
+        z = (height[y : y + h, x : x + w] + np.float32(plane.d_mm)) / g
+        return np.dstack([r[..., 0] * z, r[..., 1] * z, z])
+
+    push_logits(planes, body_from_height(height, valid, net_body, plane.threshold_mm, points, plane.normal))

@@ -140,14 +140,13 @@ class Segmenter:
         box = pp.crop_box(*found)
         logits = self._run(pp.to_input(pp.extract(img, box)))[0]
         self.last_confidence = pp.region_confidence(logits)
-        labels = pp.labels_from_logits(logits, box, (W, H), img if self.refine_edges else None)
-        if depth_mm is None:
-            return labels
-        self.last_table = plane = height.fit_table(depth_mm, camera)
-        if plane is None:  # no table in view: the network alone
-            return labels
-        window = (max(0, box.x0), max(0, box.y0), min(W, box.x0 + box.w), min(H, box.y0 + box.h))
-        return height.fuse(labels, depth_mm, camera, window, plane)
+        adjust = None
+        if depth_mm is not None:
+            self.last_table = plane = height.fit_table(depth_mm, camera)
+            if plane is not None:  # else no table in view: the network alone
+                def adjust(planes, x0, y0, step):
+                    height.fuse_on_grid(planes, depth_mm, camera, plane, x0, y0, step)
+        return pp.labels_from_logits(logits, box, (W, H), img if self.refine_edges else None, adjust)
 
     def segment(self, color_bgr: np.ndarray, depth_mm: np.ndarray | None = None,
                 camera: CameraIntrinsics | None = None) -> dict[str, np.ndarray]:

@@ -108,11 +108,14 @@ def extract(img: np.ndarray, box: Box, size: tuple[int, int] = SEGMENT_SIZE, bor
 
 
 def labels_from_logits(logits: np.ndarray, box: Box, image_size: tuple[int, int],
-                       guide_bgr: np.ndarray | None = None) -> np.ndarray:
+                       guide_bgr: np.ndarray | None = None, adjust=None) -> np.ndarray:
     """(4, h, w) logits of the box -> uint8 class labels for the whole (W, H) image (0 outside the box).
 
     ``guide_bgr``: the full-resolution colour image; when given, the boundaries
     follow its edges (edge.segment.refine), else they are the logits' resize.
+    ``adjust(planes, x0, y0, (step_x, step_y))``: changes the resized logit
+    planes in place before the arg-max; plane pixel (i, j) is the frame's pixel
+    (x0 + step_x * i, y0 + step_y * j).
     """
     W, H = image_size
     ix0, iy0 = max(0, box.x0), max(0, box.y0)
@@ -120,10 +123,14 @@ def labels_from_logits(logits: np.ndarray, box: Box, image_size: tuple[int, int]
     planes = np.asarray(logits, np.float32)
     # Resize to the whole box, then keep the part inside the image: this keeps
     # the pixel-centre mapping exact.
+    size = (box.w, box.h) if guide_bgr is None else refine.grid_size(box.w, box.h)
+    on_grid = refine.resize_planes(planes, size)
+    if adjust is not None:
+        sx, sy = box.w / size[0], box.h / size[1]  # OpenCV's resize: pixel centres map affinely
+        adjust(on_grid, box.x0 + 0.5 * sx - 0.5, box.y0 + 0.5 * sy - 0.5, (sx, sy))
     if guide_bgr is None:
-        box_labels = refine.argmax_labels(refine.resize_planes(planes, (box.w, box.h)))
+        box_labels = refine.argmax_labels(on_grid)
     else:
-        on_grid = refine.resize_planes(planes, refine.grid_size(box.w, box.h))
         box_labels = refine.guided_labels(on_grid, extract(guide_bgr, box, (box.w, box.h)))
     labels = np.zeros((H, W), np.uint8)
     labels[iy0:iy1, ix0:ix1] = box_labels[iy0 - box.y0 : iy1 - box.y0, ix0 - box.x0 : ix1 - box.x0]
