@@ -41,7 +41,7 @@ from edge.geometry import undistort_pixels
 MIN_HEIGHT_MM = 2.0  # least height threshold, whatever the noise
 NOISE_SIGMAS = 3.0  # height threshold in table-noise sigmas
 RAY_STEP_PX = 8  # normalised rays are computed on this grid and interpolated (distortion is smooth)
-FIT_POINTS = 12_000  # about this many depth samples for the plane fit
+FIT_POINTS = 3_000  # about this many depth samples for the plane fit
 RANSAC_ITERATIONS = 96
 RANSAC_SCORE_POINTS = 1500  # hypotheses are scored on this many of them
 RANSAC_INLIER_MM = 4.0
@@ -52,8 +52,8 @@ PLATEAU_BAND_MM = 6.0  # its heights within a band this wide,
 MIN_TOP_SHARE = 0.1  # and at least this share of its part;
 BLOCK_SHARE = 0.7  # a part that is at least this share walls and tops is a fixture
 STEEP_SLOPE = 2.0  # tan of the surface's slope in 3-D (63 deg): a steeper pixel is a wall, not a top
-MIN_PART_PX = 30  # smaller height-only parts are not judged (kept with the carcass)
-LOGIT_MARGIN = 4.0  # how far the height's verdict puts the background logit from the best other class
+MIN_PART_PX = 150  # smaller height-only parts are not judged (kept with the carcass): a clamp is larger
+LOGIT_MARGIN = 16.0  # how far the height's verdict puts the background logit from the best other class
 
 
 @dataclass(frozen=True)
@@ -144,11 +144,18 @@ def height_on_grid(depth_mm: np.ndarray, cam: CameraIntrinsics, plane: TablePlan
     (x0 + step_x * i, y0 + step_y * j); depth is taken at the nearest pixel (0 past the frame)."""
     H, W = depth_mm.shape
     w, h = size
-    xs = np.rint(x0 + step[0] * np.arange(w)).astype(np.intp)
-    ys = np.rint(y0 + step[1] * np.arange(h)).astype(np.intp)
-    inx, iny = (xs >= 0) & (xs < W), (ys >= 0) & (ys < H)
-    z = depth_mm[np.clip(ys, 0, H - 1)[:, None], np.clip(xs, 0, W - 1)[None, :]].astype(np.float32)
-    z *= (iny[:, None] & inx[None, :])
+    if step == (1.0, 1.0) and float(x0).is_integer() and float(y0).is_integer():  # the crop itself: a slice
+        x0, y0 = int(x0), int(y0)
+        z = np.zeros((h, w), np.float32)
+        ix0, iy0, ix1, iy1 = max(0, x0), max(0, y0), min(W, x0 + w), min(H, y0 + h)
+        if ix1 > ix0 and iy1 > iy0:
+            z[iy0 - y0 : iy1 - y0, ix0 - x0 : ix1 - x0] = depth_mm[iy0:iy1, ix0:ix1]
+    else:
+        xs = np.rint(x0 + step[0] * np.arange(w)).astype(np.intp)
+        ys = np.rint(y0 + step[1] * np.arange(h)).astype(np.intp)
+        inx, iny = (xs >= 0) & (xs < W), (ys >= 0) & (ys < H)
+        z = depth_mm[np.clip(ys, 0, H - 1)[:, None], np.clip(xs, 0, W - 1)[None, :]].astype(np.float32)
+        z *= iny[:, None] & inx[None, :]
     # n . (z * ray) - d, with n . ray (smooth over the frame) interpolated from the coarse grid
     rays = coarse_rays(cam)
     n = np.float32(plane.normal)
@@ -169,27 +176,33 @@ def body_from_height(height_mm: np.ndarray, valid: np.ndarray, net_body: np.ndar
     grid, and ``normal`` the table's, for the fixture test (none without them).
     """
     raw = np.where(valid, height_mm > threshold_mm, net_body)
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(raw.astype(np.uint8), connectivity=8)
+    # connected components without OpenCV's statistics: those cost five times the labelling here
+    n, lab = cv2.connectedComponents(raw.view(np.uint8), connectivity=8)
     if n <= 1:
         return np.zeros_like(raw)
-    on_net = np.bincount(lab[net_body], minlength=n)
-    keep = on_net >= MIN_BLOB_NET_SHARE * stats[:, cv2.CC_STAT_AREA]
+    area = np.bincount(lab.ravel(), minlength=n)
+    on_net = np.bincount((lab * net_body).ravel(), minlength=n)
+    keep = on_net >= MIN_BLOB_NET_SHARE * area
     keep[0] = False
     body = keep[lab]
     if points is None:
         return body
     extra = body & ~net_body
-    m, plab, pstats, _ = cv2.connectedComponentsWithStats(extra.astype(np.uint8), connectivity=8)
-    for i in range(1, m):
-        if pstats[i, cv2.CC_STAT_AREA] < MIN_PART_PX:
+    m, plab = cv2.connectedComponents(extra.view(np.uint8), connectivity=8)
+    for i in np.flatnonzero(np.bincount(plab.ravel(), minlength=m) >= MIN_PART_PX):
+        if i == 0:
             continue
-        x, y, w, h = (int(v) for v in pstats[i, :4])
-        x0, y0 = max(0, x - 1), max(0, y - 1)
-        x1, y1 = min(raw.shape[1], x + w + 1), min(raw.shape[0], y + h + 1)
-        sel = (plab[y0:y1, x0:x1] == i) & valid[y0:y1, x0:x1]
-        steep = _slope(points(x0, y0, x1 - x0, y1 - y0), np.float32(normal)) >= STEEP_SLOPE
-        if _is_block(height_mm[y0:y1, x0:x1][sel & ~steep], int(np.count_nonzero(sel & steep))):
-            body[y : y + h, x : x + w][plab[y : y + h, x : x + w] == i] = False
+        part = plab == i
+        rows, cols = np.flatnonzero(part.any(axis=1)), np.flatnonzero(part.any(axis=0))
+        y0, y1 = max(0, rows[0] - 1), min(raw.shape[0], rows[-1] + 2)
+        x0, x1 = max(0, cols[0] - 1), min(raw.shape[1], cols[-1] + 2)
+        win = np.s_[y0:y1, x0:x1]
+        if height_mm[win][part[win]].max() < PLATEAU_MIN_MM:  # lower than any block's top
+            continue
+        sel = part[win] & valid[win]
+        steep = _slope(points(int(x0), int(y0), int(x1 - x0), int(y1 - y0)), np.float32(normal)) >= STEEP_SLOPE
+        if _is_block(height_mm[win][sel & ~steep], int(np.count_nonzero(sel & steep))):
+            body[part] = False
     return body
 
 
@@ -225,11 +238,13 @@ def _slope(P: np.ndarray, n: np.ndarray) -> np.ndarray:
     return across / np.maximum(up, 1e-6 * (across + 1.0))
 
 
-def push_logits(planes: list[np.ndarray], body: np.ndarray, margin: float = LOGIT_MARGIN) -> None:
-    """In place: the background logit (planes[0]) set ``margin`` below the best other class inside
-    ``body`` and above it outside; which of carcass, ribs, spine wins stays the network's."""
-    best = np.maximum(np.maximum(planes[1], planes[2]), planes[3])
-    planes[0][...] = np.where(body, np.minimum(planes[0], best - margin), np.maximum(planes[0], best + margin))
+def push_logits(planes: list[np.ndarray], body: np.ndarray, best: np.ndarray, margin: float = LOGIT_MARGIN) -> None:
+    """In place: the background logit (planes[0]) set ``margin`` below the best other class (``best``,
+    the maximum of planes[1:]) inside ``body`` and above it outside; which of carcass, ribs, spine
+    wins stays the network's."""
+    bg = planes[0]
+    np.copyto(bg, np.minimum(bg, best - np.float32(margin)), where=body)
+    np.copyto(bg, np.maximum(bg, best + np.float32(margin)), where=~body)
 
 
 def fuse_on_grid(planes: list[np.ndarray], depth_mm: np.ndarray, cam: CameraIntrinsics, plane: TablePlane,
@@ -252,4 +267,4 @@ def fuse_on_grid(planes: list[np.ndarray], depth_mm: np.ndarray, cam: CameraIntr
         z = (height[y : y + h, x : x + w] + np.float32(plane.d_mm)) / g
         return np.dstack([r[..., 0] * z, r[..., 1] * z, z])
 
-    push_logits(planes, body_from_height(height, valid, net_body, plane.threshold_mm, points, plane.normal))
+    push_logits(planes, body_from_height(height, valid, net_body, plane.threshold_mm, points, plane.normal), best)
