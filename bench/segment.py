@@ -6,7 +6,7 @@ the cell's default path: edges refined and the body from the depth
 (edge.segment.height). Baselines in the same table: the source paper's 7.8 s
 per image (DeepLab v3+ on ResNet-18, 256x256), the same model without the
 depth, and without the depth nor the edge refinement (edge.segment.refine),
-and the stages apart (locate pass, segment pass) so the split is visible.
+the default with flip averaging (2 and 4 passes), and the stages apart (locate pass, segment pass) so the split is visible.
 Targets: <= 40 ms at 1280x720, <= 120 ms at 3840x2160.
 
     python bench/segment.py [--runs 20] [--threads 2] [--model ONNX] [--bundle ../shared/samples/sample_1]
@@ -43,10 +43,11 @@ def main() -> int:
     make = ((lambda **kw: Segmenter(args.model, intra_op_threads=args.threads, **kw)) if args.model
             else (lambda **kw: load_default(intra_op_threads=args.threads, **kw)))
     seg, plain = make(), make(refine_edges=False)
+    flipped = {k: make(flips=k) for k in (2, 4)}
     bundle = read_bundle(args.bundle, with_truth=False)
     base, cam0 = bundle.color_bgr, bundle.camera
     print(f"model {seg.path.name} sha256 {seg.sha256[:12]}, {args.threads} intra-op threads, median of {runs} runs")
-    print(f"{'input':<11}{'segment ms':>12}{'no depth':>10}{'unrefined':>11}{'locate ms':>11}{'crop ms':>9}"
+    print(f"{'input':<11}{'segment ms':>12}{'no depth':>10}{'unrefined':>11}{'2 flips':>9}{'4 flips':>9}{'locate ms':>11}{'crop ms':>9}"
           f"{'paper ms':>10}{'speed-up':>10}{'target':>10}")
     ok = True
     for size in ((1280, 720), (3840, 2160)):
@@ -56,6 +57,7 @@ def main() -> int:
         total = median_ms(lambda: seg.segment(img, depth, cam), runs, warmups=2)
         no_depth = median_ms(lambda: seg.segment(img), runs, warmups=2)
         unrefined = median_ms(lambda: plain.segment(img), runs, warmups=2)
+        flip_ms = [median_ms(lambda f=f: f.segment(img, depth, cam), runs, warmups=2) for f in flipped.values()]
         lw, lh = pp.locate_size(*size)
         x_loc = pp.to_input(pp.resize(img, (lw, lh)))
         locate = median_ms(lambda: seg._run(x_loc), runs, warmups=2)
@@ -64,10 +66,11 @@ def main() -> int:
         target = TARGET_MS.get(size)
         verdict = "" if target is None else (f"<= {target:.0f} " + ("ok" if total <= target else "MISSED"))
         ok &= target is None or total <= target
-        print(f"{size[0]}x{size[1]:<6}{total:>12.1f}{no_depth:>10.1f}{unrefined:>11.1f}{locate:>11.1f}{crop:>9.1f}"
+        print(f"{size[0]}x{size[1]:<6}{total:>12.1f}{no_depth:>10.1f}{unrefined:>11.1f}{flip_ms[0]:>9.1f}{flip_ms[1]:>9.1f}{locate:>11.1f}{crop:>9.1f}"
               f"{PAPER_MS:>10.0f}{PAPER_MS / total:>9.0f}x{verdict:>10}")
     print("segment = both passes and the pre/post-processing, edges refined and the body from the depth (the cell's "
           "default); no depth = the same from the colour image alone; unrefined = neither depth nor refinement; "
+          "2 / 4 flips = the default with the segment pass averaged over the crop's mirror images ([segmenter] flips); "
           "locate/crop = onnxruntime alone for each pass")
     return 0 if ok else 1
 

@@ -66,7 +66,7 @@ class MaskSource:
         if cfg.source == "model":
             try:
                 seg = importlib.import_module("edge.segment")
-                opts = {"intra_op_threads": cfg.intra_op_threads, "refine_edges": cfg.refine_edges,
+                opts = {"intra_op_threads": cfg.intra_op_threads, "refine_edges": cfg.refine_edges, "flips": cfg.flips,
                         "min_confidence": {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}}
                 if cfg.model_path:
                     self._segmenter = seg.Segmenter(cfg.model_path, expected_sha256=cfg.expected_sha256 or None, **opts)

@@ -1,7 +1,7 @@
 """`edge eval-model`: the model's IoU and full-pipeline success on fresh synthetic scenes.
 
-    edge eval-model --count 500 --seed 5000000 [--json FILE] [--model ONNX] [--size 1280x720] [--no-refine] [--no-depth]
-    edge eval-model --bundles DIR [DIR ...] [--json FILE] [--model ONNX] [--no-refine] [--no-depth]
+    edge eval-model --count 500 --seed 5000000 [--json FILE] [--model ONNX] [--size 1280x720] [--no-refine] [--no-depth] [--flips 1|2|4]
+    edge eval-model --bundles DIR [DIR ...] [--json FILE] [--model ONNX] [--no-refine] [--no-depth] [--flips 1|2|4]
 
 Seeds are ``seed .. seed + count - 1``; ranges the model trained or validated
 on (edge.segment.seeds) are refused. ``--bundles`` scores labelled bundle
@@ -31,6 +31,8 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no per-scene progress lines")
     p.add_argument("--no-refine", dest="refine_edges", action="store_false",
                    help="score the network's own boundaries, without the edge refinement the cell uses by default")
+    p.add_argument("--flips", type=int, default=1, choices=(1, 2, 4),
+                   help="average the segment pass over the crop's mirror images (the cell's [segmenter] flips)")
     p.add_argument("--no-depth", dest="use_depth", action="store_false",
                    help="the network's body alone, without the height above the table the cell uses by default")
 
@@ -95,11 +97,11 @@ def gate(row: dict, confidence: dict[str, float] | None) -> dict:
 
 
 def _init_worker(model: str | None, threads: int, size: tuple[int, int], refine_edges: bool = True,
-                 use_depth: bool = True) -> None:
+                 use_depth: bool = True, flips: int = 1) -> None:
     from edge.segment import Segmenter, load_default
 
     # no gate inside: the masks are scored either way, the gate's verdict is recorded beside them
-    opts = {"intra_op_threads": threads, "min_confidence": {}, "refine_edges": refine_edges}
+    opts = {"intra_op_threads": threads, "min_confidence": {}, "refine_edges": refine_edges, "flips": flips}
     _worker["seg"] = Segmenter(model, **opts) if model else load_default(**opts)
     _worker["size"] = size
     _worker["use_depth"] = use_depth
@@ -142,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         size = _size(args.size)
-        _init_worker(args.model, args.threads, size, args.refine_edges, args.use_depth)  # also checks the model before any worker starts
+        _init_worker(args.model, args.threads, size, args.refine_edges, args.use_depth, args.flips)  # also checks the model before any worker starts
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
         return 2
@@ -157,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         from multiprocessing import get_context
 
         pool = get_context("spawn").Pool(args.workers, _init_worker, (args.model, args.threads, size, args.refine_edges,
-                                                                      args.use_depth))
+                                                                      args.use_depth, args.flips))
         results = pool.imap(_eval_seed, seeds)
     try:
         for row in results:
@@ -171,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
     summary = summarise(rows)
     seg_ms = sorted(r["segment_ms"] for r in rows)
     summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges,
-                   use_depth=args.use_depth, seeds=[args.seed, args.seed + args.count - 1],
+                   use_depth=args.use_depth, flips=seg.flips, seeds=[args.seed, args.seed + args.count - 1],
                    size=list(size), segment_ms_median=seg_ms[len(seg_ms) // 2], wall_s=round(time.monotonic() - t0, 1))
     print(f"\n{args.count} scenes, seeds {args.seed}..{args.seed + args.count - 1}, {size[0]}x{size[1]}, "
           f"model {seg.path.name} ({seg.sha256[:12]}), {_options(args, seg)}")
@@ -182,7 +184,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _options(args: argparse.Namespace, seg) -> str:
-    return f"edge refinement {'on' if seg.refine_edges else 'off'}, depth {'on' if args.use_depth else 'off'}"
+    return (f"edge refinement {'on' if seg.refine_edges else 'off'}, depth {'on' if args.use_depth else 'off'}, "
+            f"flips {seg.flips}")
 
 
 def _print_row(row: dict) -> None:
@@ -197,7 +200,7 @@ def _run_bundles(args: argparse.Namespace) -> int:
     from edge.segment.evaluate import score_bundles, summarise
 
     try:
-        _init_worker(args.model, args.threads, (0, 0), args.refine_edges, args.use_depth)
+        _init_worker(args.model, args.threads, (0, 0), args.refine_edges, args.use_depth, args.flips)
         seg = _worker["seg"]
         confidence = []
 
@@ -213,7 +216,7 @@ def _run_bundles(args: argparse.Namespace) -> int:
     rows = [gate(r, c) for r, c in zip(rows, confidence)]
     summary = summarise(rows)
     summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges,
-                   use_depth=args.use_depth, bundles=list(args.bundles))
+                   use_depth=args.use_depth, flips=seg.flips, bundles=list(args.bundles))
     print(f"\n{len(rows)} bundles, model {seg.path.name} ({seg.sha256[:12]}), {_options(args, seg)}")
     print(table(summary))
     if args.json:

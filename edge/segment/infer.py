@@ -29,11 +29,9 @@ def default_model_path() -> Path:
     return Path(__file__).resolve().parents[2] / "models" / _shipped()[0]
 
 
-def load_default(*, intra_op_threads: int = 2, min_confidence: dict[str, float] | None = None,
-                 refine_edges: bool = True) -> "Segmenter":
-    """The shipped model, refused unless its SHA-256 is the recorded one."""
-    return Segmenter(default_model_path(), expected_sha256=_shipped()[1], intra_op_threads=intra_op_threads,
-                     min_confidence=min_confidence, refine_edges=refine_edges)
+def load_default(**options) -> "Segmenter":
+    """The shipped model, refused unless its SHA-256 is the recorded one; ``options`` as Segmenter's."""
+    return Segmenter(default_model_path(), expected_sha256=_shipped()[1], **options)
 
 
 def _session(data: bytes, path: Path, intra_op_threads: int):
@@ -68,6 +66,9 @@ def _session(data: bytes, path: Path, intra_op_threads: int):
 # the spine). The cell's defaults ([segmenter] in edge/config.py) are these
 # numbers (tests/segment/test_gate.py).
 MIN_CONFIDENCE = {"ribs": 0.95, "spine": 0.88}
+# The extra passes of flip averaging: axes of the (1, 3, H, W) input mirrored in
+# each. The logits come at half the input's size, so mirroring them back is exact.
+FLIP_AXES = {1: (), 2: ((3,),), 4: ((3,), (2,), (2, 3))}
 
 
 def unsure_classes(confidence: dict[str, float], minimum: dict[str, float]) -> dict[str, float]:
@@ -84,10 +85,13 @@ class Segmenter:
     nothing is planned. None: MIN_CONFIDENCE; {}: no gate (evaluation).
     ``refine_edges``: the boundaries follow the colour image's edges
     (edge.segment.refine); False gives the network's own, resized.
+    ``flips``: 1, or 2 / 4 to average the segment pass's logits over the crop
+    mirrored in u / in u, v and both (the planner does not care which way the
+    carcass lies; each flip costs one more pass of the network).
     """
 
     def __init__(self, model_path: str | Path, *, expected_sha256: str | None = None, intra_op_threads: int = 2,
-                 min_confidence: dict[str, float] | None = None, refine_edges: bool = True):
+                 min_confidence: dict[str, float] | None = None, refine_edges: bool = True, flips: int = 1):
         if not isinstance(intra_op_threads, int) or intra_op_threads < 1:
             raise ValueError(f"intra_op_threads must be a positive int, got {intra_op_threads!r}")
         self.min_confidence = dict(MIN_CONFIDENCE if min_confidence is None else min_confidence)
@@ -97,6 +101,9 @@ class Segmenter:
         self.last_confidence: dict[str, float] | None = None
         self.last_table: height.TablePlane | None = None  # the table the last depth fusion used, None without
         self.refine_edges = bool(refine_edges)
+        if flips not in FLIP_AXES:
+            raise ValueError(f"flips must be one of {sorted(FLIP_AXES)}, got {flips!r}")
+        self.flips = flips
         self.path = Path(model_path)
         data, self.sha256 = read_verified(self.path, expected_sha256)
         self._sess = _session(data, self.path, intra_op_threads)
@@ -118,6 +125,15 @@ class Segmenter:
         except Exception as exc:
             raise SegmentError("inference_failed", f"onnxruntime failed: {exc}") from None
 
+    def _segment_pass(self, x: np.ndarray) -> np.ndarray:
+        """(4, h, w) logits of the crop, averaged over the flips (mirrored back first)."""
+        logits = self._run(x)[0]
+        for axes in FLIP_AXES[self.flips]:
+            logits += np.flip(self._run(np.ascontiguousarray(np.flip(x, axes)))[0], tuple(a - 1 for a in axes))
+        if self.flips > 1:
+            logits *= np.float32(1.0 / self.flips)
+        return logits
+
     def labels(self, color_bgr: np.ndarray, depth_mm: np.ndarray | None = None,
                camera: CameraIntrinsics | None = None) -> np.ndarray:
         """Per-pixel class labels (0 background, 1 carcass, 2 ribs, 3 spine) at full resolution.
@@ -138,7 +154,7 @@ class Segmenter:
             self.last_confidence = None
             return np.zeros((H, W), np.uint8)  # no carcass: the planner reports region_missing
         box = pp.crop_box(*found)
-        logits = self._run(pp.to_input(pp.extract(img, box)))[0]
+        logits = self._segment_pass(pp.to_input(pp.extract(img, box)))
         self.last_confidence = pp.region_confidence(logits)
         adjust = None
         if depth_mm is not None:
