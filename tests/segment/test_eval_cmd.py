@@ -22,3 +22,26 @@ def test_eval_model_writes_the_summary(tmp_path, capsys):
 def test_training_seeds_are_refused(capsys):
     assert main(["eval-model", "--count", "10", "--seed", "1000005"]) == 2
     assert "overlap" in capsys.readouterr().err
+
+
+def test_eval_model_scores_labelled_bundles(tmp_path, capsys, sample_bundles):
+    """--bundles: the samples scored with and without the depth, through evaluate.score_bundles."""
+    docs = {}
+    for flag in ([], ["--no-depth"]):
+        out = tmp_path / f"b{len(flag)}.json"
+        assert main(["eval-model", "--bundles", *map(str, sample_bundles[:2]), "--json", str(out), "--quiet", *flag]) == 0
+        docs[bool(flag)] = json.loads(out.read_text())
+    for doc in docs.values():
+        assert doc["scenes"] == 2 and [r["seed"] for r in doc["per_scene"]] == [p.name for p in sample_bundles[:2]]
+        assert all(r["bundle"] for r in doc["per_scene"])
+    assert docs[False]["use_depth"] and not docs[True]["use_depth"]
+    assert docs[False]["iou"]["carcass"] > docs[True]["iou"]["carcass"]  # the height's outline is the better one
+    assert "2 bundles" in capsys.readouterr().out
+
+
+def test_eval_model_needs_scenes_or_bundles(capsys, sample_bundles):
+    assert main(["eval-model", "--seed", "910000"]) == 2
+    assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--count", "2", "--seed", "910000"]) == 2
+    assert main(["eval-model", "--bundles", str(sample_bundles[0].parent / "no_such_bundle")]) == 2
+    err = capsys.readouterr().err
+    assert "--count and --seed are required" in err and "either --bundles" in err
