@@ -7,7 +7,8 @@ Fault codes (SegmentError.code):
   model_missing        the model file does not exist or cannot be read
   model_hash_mismatch  the file's SHA-256 is not the expected one (changed or truncated): refused, never run
   model_invalid        the file is not a loadable ONNX model with the expected input and output
-  image_invalid        the colour image is not an HxWx3 uint8 array of a supported size
+  image_invalid        the colour image is not an HxWx3 uint8 array of a supported size, or a depth image
+                       given with it is not uint16 of its size with the colour camera's intrinsics
   inference_failed     onnxruntime raised while running the model
   segmentation_unsure  the model's mean probability over the ribs or spine it found is below the gate
                        (infer.MIN_CONFIDENCE, or the config's): such masks are never planned

@@ -15,7 +15,8 @@ the carcass looks:
    the network's verdict.
 3. **Things that are not the carcass but stand on the table**: clutter and
    fixtures apart from the carcass are separate blobs that the network does
-   not call carcass (only blobs the network mostly calls carcass are kept).
+   not call carcass (only blobs that are mostly the network's carcass, or
+   hold most of it, are kept).
    A clamp pressed against or over a carcass end joins the carcass's blob:
    a clamp is a rigid block: vertical walls (seen obliquely, at every height
    below its top) and a flat top parallel to the table. A part that only the
@@ -182,7 +183,9 @@ def body_from_height(height_mm: np.ndarray, valid: np.ndarray, net_body: np.ndar
         return np.zeros_like(raw)
     area = np.bincount(lab.ravel(), minlength=n)
     on_net = np.bincount((lab * net_body).ravel(), minlength=n)
-    keep = on_net >= MIN_BLOB_NET_SHARE * area
+    # the network's carcass is mostly in it, or it is mostly the network's carcass (a blob that holds
+    # most of the carcass stays even when a large fixture pressed against it outweighs it)
+    keep = (on_net >= MIN_BLOB_NET_SHARE * area) | (on_net >= MIN_BLOB_NET_SHARE * on_net[1:].sum())
     keep[0] = False
     body = keep[lab]
     if points is None:

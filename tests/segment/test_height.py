@@ -167,3 +167,17 @@ def test_bad_depth_or_camera_is_refused(segmenter, sample):
     small = dataclasses.replace(sample.camera, width=640, height=360)
     with pytest.raises(SegmentError):
         segmenter.segment(sample.color_bgr, sample.depth_mm, small)
+
+
+def test_a_large_fixture_against_the_carcass_does_not_take_the_carcass_away():
+    """The blob holding most of the network's carcass stays even when a bar pressed against it is larger."""
+    shape = (CAM.height, CAM.width)
+    dome = _dome(shape, (250, 180), (120, 60), 70.0)
+    bar = np.zeros(shape)
+    bar[40:330, 365:600] = 60.0  # bigger than the carcass, touching its right end (u ~ 370)
+    depth, _, _ = _table_depth(CAM, heights=np.maximum(dome, bar), noise_mm=0.7, seed=5)
+    net = dome > 0
+    plane = height.fit_table(depth, CAM)
+    h, valid = height.height_on_grid(depth, CAM, plane, 0.0, 0.0, (1.0, 1.0), (CAM.width, CAM.height))
+    body = height.body_from_height(h, valid, net, plane.threshold_mm)
+    assert body[net].mean() > 0.97
