@@ -192,20 +192,27 @@ def body_from_height(height_mm: np.ndarray, valid: np.ndarray, net_body: np.ndar
         return body
     extra = body & ~net_body
     m, plab = cv2.connectedComponents(extra.view(np.uint8), connectivity=8)
-    for i in np.flatnonzero(np.bincount(plab.ravel(), minlength=m) >= MIN_PART_PX):
-        if i == 0:
+    if m <= 1:
+        return body
+    # each large part's window from its own pixels (full-frame passes per part cost more than the rest)
+    ys, xs = np.nonzero(plab)
+    labs = plab[ys, xs]
+    order = np.argsort(labs, kind="stable")
+    ys, xs, starts = ys[order], xs[order], np.searchsorted(labs[order], np.arange(m + 1))
+    for i in range(1, m):
+        a, b = starts[i], starts[i + 1]
+        if b - a < MIN_PART_PX:
             continue
-        part = plab == i
-        rows, cols = np.flatnonzero(part.any(axis=1)), np.flatnonzero(part.any(axis=0))
-        y0, y1 = max(0, rows[0] - 1), min(raw.shape[0], rows[-1] + 2)
-        x0, x1 = max(0, cols[0] - 1), min(raw.shape[1], cols[-1] + 2)
+        y0, y1 = max(0, int(ys[a:b].min()) - 1), min(raw.shape[0], int(ys[a:b].max()) + 2)
+        x0, x1 = max(0, int(xs[a:b].min()) - 1), min(raw.shape[1], int(xs[a:b].max()) + 2)
         win = np.s_[y0:y1, x0:x1]
-        if height_mm[win][part[win]].max() < PLATEAU_MIN_MM:  # lower than any block's top
+        part = plab[win] == i
+        if height_mm[win][part].max() < PLATEAU_MIN_MM:  # lower than any block's top
             continue
-        sel = part[win] & valid[win]
-        steep = _slope(points(int(x0), int(y0), int(x1 - x0), int(y1 - y0)), np.float32(normal)) >= STEEP_SLOPE
+        sel = part & valid[win]
+        steep = _slope(points(x0, y0, x1 - x0, y1 - y0), np.float32(normal)) >= STEEP_SLOPE
         if _is_block(height_mm[win][sel & ~steep], int(np.count_nonzero(sel & steep))):
-            body[part] = False
+            body[win][part] = False
     return body
 
 
