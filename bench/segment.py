@@ -6,7 +6,8 @@ the cell's default path: edges refined and the body from the depth
 (edge.segment.height). Baselines in the same table: the source paper's 7.8 s
 per image (DeepLab v3+ on ResNet-18, 256x256), the same model without the
 depth, and without the depth nor the edge refinement (edge.segment.refine),
-the default with flip averaging (2 and 4 passes), and the stages apart (locate pass, segment pass) so the split is visible.
+the default with flip averaging (2 and 4 passes; all these interleaved run by
+run, so that a shared machine's load falls on each alike), and the stages apart (locate pass, segment pass) so the split is visible.
 Targets: <= 40 ms at 1280x720, <= 120 ms at 3840x2160.
 
     python bench/segment.py [--runs 20] [--threads 2] [--model ONNX] [--bundle ../shared/samples/sample_1]
@@ -25,7 +26,7 @@ from edge.bundle import read_bundle
 from edge.segment import Segmenter, load_default
 from edge.segment import preprocess as pp
 
-from timing import median_ms  # bench/timing.py (bench/ is on sys.path when run as a script)
+from timing import median_ms, medians_ms  # bench/timing.py (bench/ is on sys.path when run as a script)
 
 PAPER_MS = 7800.0
 TARGET_MS = {(1280, 720): 40.0, (3840, 2160): 120.0}
@@ -54,10 +55,10 @@ def main() -> int:
         img = cv2.resize(base, size, interpolation=cv2.INTER_CUBIC)
         depth = cv2.resize(bundle.depth_mm, size, interpolation=cv2.INTER_NEAREST)
         cam = _scaled(cam0, size)
-        total = median_ms(lambda: seg.segment(img, depth, cam), runs, warmups=2)
-        no_depth = median_ms(lambda: seg.segment(img), runs, warmups=2)
-        unrefined = median_ms(lambda: plain.segment(img), runs, warmups=2)
-        flip_ms = [median_ms(lambda f=f: f.segment(img, depth, cam), runs, warmups=2) for f in flipped.values()]
+        ms = medians_ms({"total": lambda: seg.segment(img, depth, cam), "no_depth": lambda: seg.segment(img),
+                         "unrefined": lambda: plain.segment(img),
+                         **{k: (lambda f=f: f.segment(img, depth, cam)) for k, f in flipped.items()}}, runs, warmups=2)
+        total, no_depth, unrefined, flip_ms = ms["total"], ms["no_depth"], ms["unrefined"], [ms[2], ms[4]]
         lw, lh = pp.locate_size(*size)
         x_loc = pp.to_input(pp.resize(img, (lw, lh)))
         locate = median_ms(lambda: seg._run(x_loc), runs, warmups=2)
