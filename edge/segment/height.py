@@ -240,12 +240,14 @@ def _is_block(flat_heights: np.ndarray, n_steep: int) -> bool:
 def _slope(P: np.ndarray, n: np.ndarray) -> np.ndarray:
     """tan of the surface's slope against the table, per pixel, from camera points (h, w, 3): the surface
     normal (cross product of the two image directions' tangents) against the table's normal."""
-    du, dv = (np.dstack([cv2.Sobel(np.ascontiguousarray(P[..., c]), cv2.CV_32F, dx, 1 - dx, ksize=3)
-                         for c in range(3)]) for dx in (1, 0))
-    N = np.cross(du, dv)
-    up = np.abs(N @ n)
-    across = np.linalg.norm(N - (N @ n)[..., None] * n, axis=2)
-    return across / np.maximum(up, 1e-6 * (across + 1.0))
+    P = np.ascontiguousarray(P, np.float32)
+    du, dv = cv2.Sobel(P, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(P, cv2.CV_32F, 0, 1, ksize=3)
+    ux, uy, uz = du[..., 0], du[..., 1], du[..., 2]
+    vx, vy, vz = dv[..., 0], dv[..., 1], dv[..., 2]
+    nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    up = nx * n[0] + ny * n[1] + nz * n[2]
+    across2 = nx * nx + ny * ny + nz * nz - up * up
+    return np.sqrt(np.maximum(across2, 0)) / np.maximum(np.abs(up), np.float32(1e-12))
 
 
 def push_logits(planes: list[np.ndarray], body: np.ndarray, best: np.ndarray, margin: float = LOGIT_MARGIN) -> None:
