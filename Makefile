@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-SAMPLES ?= ../shared/samples
+SAMPLES ?= docs/samples
 OUT ?= out
 
 PROPERTY_TESTS := tests/planner/test_properties.py tests/protocol tests/cell/test_motion.py tests/camera/test_averaging.py

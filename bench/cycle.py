@@ -107,7 +107,7 @@ def main() -> int:
     args = ap.parse_args()
     sources = default_sources()
     if not sources:
-        raise SystemExit("bench/cycle.py: the spec samples (../shared/samples) are needed")
+        raise SystemExit("bench/cycle.py: the spec samples (docs/samples/) are needed")
     cfg = with_overrides(CellConfig(), simulate={"time_scale": args.time_scale}, planner={"save_overlay": False})
     with tempfile.TemporaryDirectory() as tmp:
         sim = Simulation(cfg, Path(tmp) / "sim", FaultSpec(), segmenter=args.segmenter)

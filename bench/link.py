@@ -32,7 +32,7 @@ from firmware_protocol.sim import SimProcess  # noqa: E402
 from firmware_protocol.axes import DEFAULT_AXES  # noqa: E402
 
 BAUD = 115200
-SAMPLE = REPO.parent / "shared" / "samples" / "sample_1" / "expected.json"
+SAMPLE = REPO / "docs" / "samples" / "sample_1" / "expected.json"
 
 
 def five_curve_job():

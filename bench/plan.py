@@ -5,7 +5,7 @@ i5 + GTX 1070, of which planning is a part) and this planner without its
 bounding-box crop (every rule run over the full frame), to show what the
 crop buys. Targets: <= 30 ms at 1280x720, <= 150 ms at 3840x2160 on 2 cores.
 
-    python bench/plan.py [--runs 20] [--bundle ../shared/samples/sample_1]
+    python bench/plan.py [--runs 20] [--bundle docs/samples/sample_1]
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from unittest import mock
 import cv2
 import numpy as np
 
-from edge.bundle import read_bundle
+from edge.bundle import SPEC_SAMPLES_DIR, read_bundle
 from edge.planner import lift_plan, plan_masks
 from edge.planner import plan as plan_module
 
@@ -44,8 +44,7 @@ def scaled(bundle, size):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20)
-    here = Path(__file__).resolve().parents[1]
-    ap.add_argument("--bundle", default=str(here.parent / "shared" / "samples" / "sample_1"))
+    ap.add_argument("--bundle", default=str(SPEC_SAMPLES_DIR / "sample_1"))
     args = ap.parse_args()
     bundle = read_bundle(args.bundle)
     rows = []

@@ -7,7 +7,7 @@ stages apart (locate pass, segment pass) so the split is visible, and the
 same model without the edge refinement (edge.segment.refine), which the cell
 runs by default. Target: <= 40 ms at 1280x720.
 
-    python bench/segment.py [--runs 20] [--threads 2] [--model ONNX] [--bundle ../shared/samples/sample_1]
+    python bench/segment.py [--runs 20] [--threads 2] [--model ONNX] [--bundle docs/samples/sample_1]
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from edge.bundle import SPEC_SAMPLES_DIR
 from edge.segment import Segmenter, load_default
 from edge.segment import preprocess as pp
 
@@ -25,7 +26,6 @@ from timing import median_ms  # bench/timing.py (bench/ is on sys.path when run 
 
 PAPER_MS = 7800.0
 TARGET_MS = {(1280, 720): 40.0}
-REPO = Path(__file__).resolve().parents[1]
 
 
 def main() -> int:
@@ -33,7 +33,7 @@ def main() -> int:
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--model", type=Path)
-    p.add_argument("--bundle", type=Path, default=REPO.parent / "shared" / "samples" / "sample_1")
+    p.add_argument("--bundle", type=Path, default=SPEC_SAMPLES_DIR / "sample_1")
     args = p.parse_args()
     runs = max(20, args.runs)
     make = ((lambda **kw: Segmenter(args.model, intra_op_threads=args.threads, **kw)) if args.model

@@ -1,4 +1,4 @@
-"""Frame bundles on disk (shared/spec/BUNDLE.md): validated reader, atomic writer.
+"""Frame bundles on disk (docs/spec/BUNDLE.md): validated reader, atomic writer.
 
 A bundle is read whole or refused: every file is checked before anything is
 returned, and each refusal names the file and what is wrong with it.
@@ -21,6 +21,9 @@ import numpy as np
 MIN_SIZE = (1280, 720)  # the Azure Kinect's smallest colour mode
 MAX_SIZE = (3840, 2160)
 RIGID_TOL = 1e-4  # |R^T R - I| and |det R - 1|; handeye.json is written with 9 decimals
+# The spec's sample bundles, copied into the repository beside the spec (docs/spec/../samples, as the spec
+# names them) so that a clone stands alone.
+SPEC_SAMPLES_DIR = Path(__file__).resolve().parents[1] / "docs" / "samples"
 
 
 class BundleError(ValueError):

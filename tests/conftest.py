@@ -1,4 +1,4 @@
-"""Shared fixtures: where the spec samples live (../shared beside the checkout)."""
+"""Shared fixtures: where the spec samples live (the repository's own copies in docs/samples/)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ from pathlib import Path
 import pytest
 from hypothesis import settings
 
+from edge.bundle import SPEC_SAMPLES_DIR
+
 # CI must not fail by chance: property tests draw the same examples every run
 # (derandomize). `make test-explore` (HYPOTHESIS_PROFILE=explore) draws fresh,
 # many more, to look for new failures; add any it finds as an @example.
@@ -16,15 +18,11 @@ settings.register_profile("explore", max_examples=400, derandomize=False)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
-SAMPLES = SHARED / "samples"
 
 
 @pytest.fixture(scope="session")
 def samples_dir() -> Path:
-    if not SAMPLES.is_dir():
-        pytest.skip(f"spec samples not found at {SAMPLES}")
-    return SAMPLES
+    return SPEC_SAMPLES_DIR
 
 
 @pytest.fixture(scope="session")

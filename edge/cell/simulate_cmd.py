@@ -31,15 +31,20 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", dest="json_path", help="write the summary as JSON here")
     parser.add_argument("--out", help="folder for the journal, bundles, overlays and logs (default: a temp dir)")
     parser.add_argument("--config", help="base configuration (default: built-in defaults)")
-    parser.add_argument("--sources", nargs="*", help="bundle folders the camera serves (default: ../shared/samples)")
+    parser.add_argument("--sources", nargs="*", help="bundle folders the camera serves (default: the spec samples, docs/samples/)")
     parser.add_argument("--segmenter", choices=("truth", "model"), default="truth",
                         help="plan from the bundles' truth masks (default) or the ONNX model")
     parser.add_argument("--time-scale", type=float, help="simulated time runs this many times faster")
 
 
 def table(summary: dict, vision: list[float]) -> str:
+    scale = summary["time_scale"]
     lines = [f"cycles requested {summary['cycles_requested']}, completed {summary['cycles_completed']}, "
-             f"faulted {summary['cycles_faulted']}", "", f"{'state':<16}{'median ms':>12}"]
+             f"faulted {summary['cycles_faulted']}", "",
+             f"wall-clock ms at time scale {scale:g}: the simulated MCU and plant ran {scale:g}x faster than "
+             f"real (the cut and the push rod take about {scale:g}x as long on the machine); "
+             "vision at real speed",
+             f"{'state':<16}{'median ms':>12}"]
     lines += [f"{s:<16}{v:>12.1f}" for s, v in summary["state_ms"].items()]
     if vision:
         vision = sorted(vision)
@@ -47,7 +52,9 @@ def table(summary: dict, vision: list[float]) -> str:
     lines.append(f"segments sent {summary['segments_sent']}, executed {summary['segments_executed']}, "
                  f"duplicated {summary['segments_duplicated']}")
     for f in summary["faults"]:
-        lines.append(f"fault: cycle {f['cycle']}: {f['code']}")
+        # a fault with no cycle (`"cycle": null` in the JSON) came while none ran, e.g. the MCU's boot latch
+        where = "outside any cycle" if f["cycle"] is None else f"cycle {f['cycle']}"
+        lines.append(f"fault: {where}: {f['code']}")
     return "\n".join(lines)
 
 

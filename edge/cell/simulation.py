@@ -44,6 +44,7 @@ from typing import Any
 
 from pymodbus.client import ModbusTcpClient
 
+from edge.bundle import SPEC_SAMPLES_DIR
 from edge.config import CellConfig, render_example, with_overrides
 from edge.errors import EdgeError
 
@@ -123,8 +124,8 @@ def free_port() -> int:
 
 
 def default_sources() -> list[str]:
-    shared = Path(__file__).resolve().parents[2].parent / "shared" / "samples"
-    return [str(p) for p in sorted(shared.glob("sample_*")) if (p / "color.png").exists()]
+    """The spec samples the repository ships."""
+    return [str(p) for p in sorted(SPEC_SAMPLES_DIR.glob("sample_*")) if (p / "color.png").exists()]
 
 
 class Simulation:
@@ -138,7 +139,7 @@ class Simulation:
         self.seed = seed
         self.sources = sources or default_sources()
         if not self.sources:
-            raise SpecError("no_sources", "no bundles to serve: pass --sources or provide ../shared/samples")
+            raise SpecError("no_sources", "no bundles to serve: pass --sources (docs/samples/ holds none)")
         sim = base.simulate
         self.exec_log = self.out / "mcu_exec.jsonl"
         self.daemon_log = self.out / "daemon.log"
@@ -374,6 +375,7 @@ def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
         faulted = sum(r["outcome"] in ("faulted", "interrupted") for r in rows)
         return {
             "cycles_requested": cycles,
+            "time_scale": sim.cfg.simulate.time_scale,  # state_ms is wall clock; the MCU and plant ran this much faster
             "cycles_completed": completed,
             "cycles_faulted": faulted,
             "faults": [{"cycle": f["cycle_id"], "code": f["code"]} for f in j.faults()],

@@ -1,4 +1,4 @@
-"""The cutting-curve planner (shared/spec/CUTTING.md): pure functions, arrays in, frozen dataclasses out.
+"""The cutting-curve planner (docs/spec/CUTTING.md): pure functions, arrays in, frozen dataclasses out.
 
 Fault codes (PlanError.code), all meaning "never cut this carcass":
   mask_shape_mismatch  masks are not 2-D or not of one size

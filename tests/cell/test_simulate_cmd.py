@@ -21,3 +21,30 @@ def test_bad_cycle_count_and_fault_spec_are_refused(tmp_path):
     assert edge("--cycles", "0", "--out", str(tmp_path / "a")).returncode == 2
     r = edge("--cycles", "1", "--faults", "meteor@G9", "--out", str(tmp_path / "b"))
     assert r.returncode == 2 and "--faults" in r.stderr
+
+
+def _summary(**over):
+    return {"cycles_requested": 1, "time_scale": 4.0, "cycles_completed": 1, "cycles_faulted": 0,
+            "faults": [{"cycle": None, "code": "mcu_fault_reset"}, {"cycle": 1, "code": "estop"}],
+            "state_ms": {"capture": 120.0, "cut_G1": 2500.0}, "segments_sent": 10, "segments_executed": 10,
+            "segments_duplicated": 0, **over}
+
+
+def test_the_table_says_what_its_milliseconds_are():
+    from edge.cell.simulate_cmd import table
+    text = table(_summary(time_scale=8.0), [300.0])
+    assert "wall-clock ms at time scale 8:" in text and "8x faster than real" in text
+    assert "vision at real speed" in text
+
+
+def test_a_fault_outside_any_cycle_is_printed_as_such():
+    from edge.cell.simulate_cmd import table
+    lines = table(_summary(), []).splitlines()
+    assert "fault: outside any cycle: mcu_fault_reset" in lines and "fault: cycle 1: estop" in lines
+    assert not any("None" in line for line in lines)
+
+
+def test_the_default_scenes_are_the_repositorys_samples():
+    from edge.bundle import SPEC_SAMPLES_DIR
+    from edge.cell.simulation import default_sources
+    assert default_sources() == [str(SPEC_SAMPLES_DIR / f"sample_{n}") for n in (1, 2, 3)]
