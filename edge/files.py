@@ -9,8 +9,12 @@ from pathlib import Path
 
 
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
-    """Temp file beside the target, fsync, rename over it; the temp file is removed on failure."""
+    """Temp file beside the target, fsync, rename over it; the temp file is removed on failure.
+
+    A folder that does not exist yet is created, parents too: every caller writes an output path a user named.
+    """
     dest = Path(path)
+    dest.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
     try:
         with os.fdopen(fd, "wb") as f:

@@ -74,6 +74,16 @@ def plan_once(bundle_arg: str, masks_dir: str | None, model_path: str | None) ->
         return error_to_json(err, bundle_arg, timing, model_info), bundle, masks, pixel
 
 
+def _write(path: str, data: bytes) -> bool:
+    """Write an output the user named (its folder created if need be); False, said on stderr, if it cannot be."""
+    try:
+        write_bytes_atomic(path, data)
+        return True
+    except OSError as exc:  # a file where a folder should be, no permission, a full disk
+        print(f"edge plan: cannot write {path}: {exc}", file=sys.stderr)
+        return False
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         result, bundle, masks, pixel = plan_once(args.bundle, args.masks, args.model)
@@ -82,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     text = json.dumps(result, indent=1).encode()
     if args.out:
-        write_bytes_atomic(args.out, text)
+        if not _write(args.out, text):
+            return EXIT_USAGE
     else:
         sys.stdout.buffer.write(text + b"\n")
     if args.overlay:
@@ -94,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
         if not ok:
             print(f"edge plan: cannot encode overlay {args.overlay}", file=sys.stderr)
             return EXIT_USAGE
-        write_bytes_atomic(args.overlay, buf.tobytes())
+        if not _write(args.overlay, buf.tobytes()):
+            return EXIT_USAGE
     if result["ok"]:
         print(f"edge plan: ok, {result['timing_ms']['total']:.0f} ms", file=sys.stderr)
         return EXIT_OK

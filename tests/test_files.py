@@ -25,3 +25,9 @@ def test_a_failed_write_keeps_the_old_file(tmp_path):
     with pytest.raises(TypeError):
         write_bytes_atomic(p, "not bytes")  # fails inside the write: the temp file is removed
     assert p.read_text() == "old" and [x.name for x in tmp_path.iterdir()] == ["r.json"]
+
+
+def test_a_folder_not_there_yet_is_created(tmp_path):
+    p = tmp_path / "a" / "b" / "r.json"
+    write_json_atomic(p, {"ok": True})
+    assert json.loads(p.read_text()) == {"ok": True} and [x.name for x in p.parent.iterdir()] == ["r.json"]

@@ -64,3 +64,22 @@ def test_missing_model_file_is_reported_not_run(sample_bundles, tmp_path):
     r = edge("plan", str(sample_bundles[0]), "--model", str(tmp_path / "none.onnx"))
     assert r.returncode == 3
     assert json.loads(r.stdout)["error"]["code"] == "model_missing"
+
+
+def test_out_and_overlay_into_folders_not_there_yet_are_created(sample_bundles, tmp_path):
+    folder = sample_bundles[0]
+    out, pic = tmp_path / "results" / "day 1" / "r.json", tmp_path / "pictures" / "a" / "o.png"
+    r = edge("plan", str(folder), "--masks", str(folder / "truth"), "--out", str(out), "--overlay", str(pic))
+    assert r.returncode == 0, r.stderr
+    assert json.loads(out.read_text())["ok"] is True
+    assert cv2.imread(str(pic)).shape == (720, 1280, 3)
+
+
+def test_an_output_that_cannot_be_written_exits_2_naming_it(sample_bundles, tmp_path):
+    folder = sample_bundles[0]
+    (tmp_path / "a_file").write_text("in the way")
+    for flag in ("--out", "--overlay"):
+        target = tmp_path / "a_file" / "x"
+        r = edge("plan", str(folder), "--masks", str(folder / "truth"), flag, str(target))
+        assert r.returncode == 2 and f"cannot write {target}" in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr
