@@ -11,6 +11,7 @@ import math
 import os
 import shutil
 import tempfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -145,17 +146,46 @@ def check_rigid(T: np.ndarray, name: str = "handeye.json") -> None:
         raise BundleError(name, f"'T_base_camera' last row must be 0 0 0 1, got {T[3].tolist()}")
 
 
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def png_damage(data: bytes) -> str | None:
+    """What is wrong with a PNG file's chunks (lengths, CRCs, IHDR first, IEND last), or None.
+
+    Checked before decoding: libpng prints its own complaint about a broken file straight to stderr, which
+    nothing here can silence, ahead of the clear message. A sub-millisecond pass even at 3840x2160.
+    """
+    if data[:8] != PNG_SIGNATURE:
+        return "not a PNG file"
+    mv, pos = memoryview(data), 8
+    while pos + 12 <= len(data):
+        length = int.from_bytes(mv[pos:pos + 4], "big")
+        kind = bytes(mv[pos + 4:pos + 8])
+        end = pos + 12 + length
+        label = kind.decode("ascii", "backslashreplace")
+        if end > len(data):
+            return f"truncated PNG (ends inside its {label} chunk)"
+        if pos == 8 and kind != b"IHDR":
+            return f"corrupt PNG (first chunk {label}, not IHDR)"
+        if zlib.crc32(mv[pos + 4:end - 4]) != int.from_bytes(mv[end - 4:end], "big"):
+            return f"corrupt PNG (CRC error in its {label} chunk)"
+        if kind == b"IEND":
+            return None
+        pos = end
+    return "truncated PNG (no IEND chunk)"
+
+
 def _read_png(folder: Path, name: str, dtype: type, channels: int, size: tuple[int, int] | None) -> np.ndarray:
     p = folder / name
     if not p.is_file():
         raise BundleError(name, "missing")
-    with open(p, "rb") as f:
-        head = f.read(8)
-    if head != b"\x89PNG\r\n\x1a\n":
-        raise BundleError(name, "not a PNG file")
-    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    data = p.read_bytes()
+    damage = png_damage(data)
+    if damage:
+        raise BundleError(name, damage)
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
-        raise BundleError(name, "unreadable PNG (truncated or corrupt)")
+        raise BundleError(name, "unreadable PNG (corrupt image data)")
     got_ch = 1 if img.ndim == 2 else img.shape[2]
     if img.dtype != dtype:
         bits = {np.uint8: 8, np.uint16: 16}
@@ -167,11 +197,20 @@ def _read_png(folder: Path, name: str, dtype: type, channels: int, size: tuple[i
     return img
 
 
-def read_bundle(folder: str | os.PathLike, with_truth: bool = True) -> FrameBundle:
-    """Read and validate a bundle folder; raises BundleError naming the file."""
+def read_bundle(folder: str | os.PathLike, with_truth: bool = True, prefix: str = "") -> FrameBundle:
+    """Read and validate a bundle folder; raises BundleError naming the file (after ``prefix``)."""
     root = Path(folder)
     if not root.is_dir():
         raise BundleError(str(folder), "not a bundle folder")
+    try:
+        return _read_bundle(root, with_truth, str(folder))
+    except BundleError as exc:
+        if not prefix:
+            raise
+        raise BundleError(prefix + exc.file, exc.problem) from None
+
+
+def _read_bundle(root: Path, with_truth: bool, folder: str) -> FrameBundle:
     camera = parse_camera(_read_json(root, "camera.json"))
     size = (camera.width, camera.height)
     if not (MIN_SIZE[0] <= size[0] <= MAX_SIZE[0] and MIN_SIZE[1] <= size[1] <= MAX_SIZE[1]):
@@ -191,7 +230,7 @@ def read_bundle(folder: str | os.PathLike, with_truth: bool = True) -> FrameBund
         truth = read_masks(root / "truth", size, prefix="truth/")
         if (root / "truth" / "depth_true.png").exists():
             truth["depth_true"] = _read_png(root / "truth", "depth_true.png", np.uint16, 1, size)
-    return FrameBundle(color, depth, camera, T, meta, raw, truth, str(folder))
+    return FrameBundle(color, depth, camera, T, meta, raw, truth, folder)
 
 
 MASK_NAMES = ("body", "ribs", "spine")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -48,8 +49,9 @@ def plan_once(bundle_arg: str, masks_dir: str | None, model_path: str | None) ->
     """Returns (result JSON, bundle, masks, pixel plan or None). Raises BundleError for a bad bundle."""
     t0 = time.perf_counter()
     timing: dict[str, float] = {}
-    bundle = read_bundle(bundle_arg, with_truth=False)
-    masks = read_masks(masks_dir, bundle.size, prefix=f"{masks_dir}/") if masks_dir else None
+    # every refusal names the file by its path, as given
+    bundle = read_bundle(bundle_arg, with_truth=False, prefix=os.path.join(bundle_arg, ""))
+    masks = read_masks(masks_dir, bundle.size, prefix=os.path.join(masks_dir, "")) if masks_dir else None
     model_info: dict[str, Any] = {"source": "masks", "masks": masks_dir} if masks_dir else {"source": "model"}
     t1 = time.perf_counter()
     timing["load"] = (t1 - t0) * 1e3

@@ -31,7 +31,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", dest="json_path", help="write the summary as JSON here")
     parser.add_argument("--out", help="folder for the journal, bundles, overlays and logs (default: a temp dir)")
     parser.add_argument("--config", help="base configuration (default: built-in defaults)")
-    parser.add_argument("--sources", nargs="*", help="bundle folders the camera serves (default: the spec samples, docs/samples/)")
+    parser.add_argument("--sources", nargs="*",
+                        help="bundle folders the camera serves (default: the spec samples, docs/samples/)")
     parser.add_argument("--segmenter", choices=("truth", "model"), default="truth",
                         help="plan from the bundles' truth masks (default) or the ONNX model")
     parser.add_argument("--time-scale", type=float, help="simulated time runs this many times faster")

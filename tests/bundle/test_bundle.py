@@ -92,7 +92,27 @@ def test_color_with_one_channel(bundle_dir):
 def test_truncated_png(bundle_dir):
     data = (bundle_dir / "color.png").read_bytes()
     (bundle_dir / "color.png").write_bytes(data[: len(data) // 3])
-    _expect(bundle_dir, "color.png", "unreadable")
+    _expect(bundle_dir, "color.png", "truncated PNG (ends inside its IDAT chunk)")
+
+
+@pytest.mark.parametrize("damage,words", [
+    (lambda d: d[:-12], "truncated PNG (no IEND chunk)"),
+    (lambda d: d[:60] + bytes([d[60] ^ 0x10]) + d[61:], "CRC error in its IDAT chunk"),
+    (lambda d: d[:12] + b"IDAT" + d[16:], "first chunk IDAT, not IHDR"),
+])
+def test_damaged_png_is_refused_before_libpng_sees_it(bundle_dir, capfd, damage, words):
+    data = (bundle_dir / "depth.png").read_bytes()
+    (bundle_dir / "depth.png").write_bytes(damage(data))
+    _expect(bundle_dir, "depth.png", words)
+    # libpng writes its own complaints to the process's stderr: none may precede the clear message
+    assert capfd.readouterr().err == ""
+
+
+def test_errors_name_the_file_after_a_prefix(bundle_dir):
+    (bundle_dir / "color.png").write_bytes(b"not a png")
+    with pytest.raises(BundleError) as e:
+        read_bundle(bundle_dir, prefix="plant/b/")
+    assert e.value.file == "plant/b/color.png" and str(e.value) == "plant/b/color.png: not a PNG file"
 
 
 def test_not_a_png(bundle_dir):

@@ -83,3 +83,16 @@ def test_an_output_that_cannot_be_written_exits_2_naming_it(sample_bundles, tmp_
         r = edge("plan", str(folder), "--masks", str(folder / "truth"), flag, str(target))
         assert r.returncode == 2 and f"cannot write {target}" in r.stderr, r.stderr
         assert "Traceback" not in r.stderr
+
+
+def test_a_damaged_colour_or_depth_image_is_named_by_its_path_alone(sample_bundles, tmp_path):
+    for name in ("color.png", "depth.png"):
+        folder = tmp_path / name.split(".")[0]
+        shutil.copytree(sample_bundles[0], folder)
+        data = (folder / name).read_bytes()
+        (folder / name).write_bytes(data[: len(data) // 2])
+        r = edge("plan", str(folder), "--masks", str(folder / "truth"))
+        assert r.returncode == 2
+        # one clear line, no libpng warning before it
+        assert r.stderr.splitlines() == [
+            f"edge plan: bad bundle: {folder / name}: truncated PNG (ends inside its IDAT chunk)"]
