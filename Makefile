@@ -18,8 +18,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-# The main job: the simulated cell (Modbus plant, simulated MCU on a pty, a camera serving freshly generated
-# scenes (seeds outside the model's training range), the shipped segmentation model, the real daemon).
+# The main job: the simulated cell (Modbus plant, simulated MCU on a pty, a camera serving scenes the model
+# never saw (generated on the first run with seeds outside its training range, reused after; `make clean`
+# removes them), the shipped segmentation model, the real daemon).
 DEMO_SCENES ?= $(OUT)/scenes
 demo: $(STAMP)
 	test -d $(DEMO_SCENES) || $(BIN)/edge synth --out $(DEMO_SCENES) --count 3 --seed 7000000

@@ -1,4 +1,4 @@
-"""`edge simulate --cycles N [--faults SPEC] [--seed S] [--json SUMMARY] [--out DIR]`: the simulated cell.
+"""`edge simulate --cycles N [--faults SPEC] [--seed S] [--json SUMMARY] [--out DIR] [--sources B ...]`: the simulated cell.
 
 Runs the real daemon (`edge run`) against a simulated plant (Modbus TCP on
 loopback), the simulated MCU on a pty and a camera serving bundles; prints a
