@@ -42,9 +42,8 @@ def table(summary: dict, vision: list[float]) -> str:
     scale = summary["time_scale"]
     lines = [f"cycles requested {summary['cycles_requested']}, completed {summary['cycles_completed']}, "
              f"faulted {summary['cycles_faulted']}", "",
-             f"wall-clock ms at time scale {scale:g}: the simulated MCU and plant ran {scale:g}x faster than "
-             f"real (the cut and the push rod take about {scale:g}x as long on the machine); "
-             "vision at real speed",
+             f"wall-clock ms at time scale {scale:g}: the simulated MCU and plant ran {scale:g}x faster than real",
+             f"(the cut and the push rod take about {scale:g}x as long on the machine; vision at real speed)",
              f"{'state':<16}{'median ms':>12}"]
     lines += [f"{s:<16}{v:>12.1f}" for s, v in summary["state_ms"].items()]
     if vision:
