@@ -12,6 +12,7 @@ import os
 import shutil
 import tempfile
 import zlib
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -146,6 +147,15 @@ def check_rigid(T: np.ndarray, name: str = "handeye.json") -> None:
         raise BundleError(name, f"'T_base_camera' last row must be 0 0 0 1, got {T[3].tolist()}")
 
 
+@contextmanager
+def _named_under(prefix: str):
+    """A BundleError raised inside names its file after ``prefix`` (a folder's path, as the user gave it)."""
+    try:
+        yield
+    except BundleError as exc:
+        raise BundleError(prefix + exc.file, exc.problem) from None
+
+
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
@@ -153,7 +163,7 @@ def png_damage(data: bytes) -> str | None:
     """What is wrong with a PNG file's chunks (lengths, CRCs, IHDR first, IEND last), or None.
 
     Checked before decoding: libpng prints its own complaint about a broken file straight to stderr, which
-    nothing here can silence, ahead of the clear message. A sub-millisecond pass even at 3840x2160.
+    nothing here can silence, ahead of the clear message. Costs a few per cent of the decode (the CRCs).
     """
     if data[:8] != PNG_SIGNATURE:
         return "not a PNG file"
@@ -202,12 +212,8 @@ def read_bundle(folder: str | os.PathLike, with_truth: bool = True, prefix: str 
     root = Path(folder)
     if not root.is_dir():
         raise BundleError(str(folder), "not a bundle folder")
-    try:
+    with _named_under(prefix):
         return _read_bundle(root, with_truth, str(folder))
-    except BundleError as exc:
-        if not prefix:
-            raise
-        raise BundleError(prefix + exc.file, exc.problem) from None
 
 
 def _read_bundle(root: Path, with_truth: bool, folder: str) -> FrameBundle:
@@ -240,12 +246,9 @@ def read_masks(folder: str | os.PathLike, size: tuple[int, int] | None = None, p
     """Read body/ribs/spine masks (8-bit, 0 or 255) as bool arrays."""
     root = Path(folder)
     out = {}
-    for name in MASK_NAMES:
-        try:
-            img = _read_png(root, f"{name}.png", np.uint8, 1, size)
-        except BundleError as exc:
-            raise BundleError(prefix + exc.file, exc.problem) from None
-        out[name] = img > 127
+    with _named_under(prefix):
+        for name in MASK_NAMES:
+            out[name] = _read_png(root, f"{name}.png", np.uint8, 1, size) > 127
     return out
 
 
