@@ -47,8 +47,7 @@ def draw_plan(color_bgr: np.ndarray, plan: PixelPlan | None, masks: dict[str, np
             cv2.circle(img, c, int(5 * scale), (0, 0, 0), max(1, int(scale)), cv2.LINE_AA)
             _label(img, name, (c[0] + 8, c[1] + 18), (255, 255, 255), scale)
         o = plan.orientation
-        _label(img, f"flip v={int(o.flip_vertical)} h={int(o.flip_horizontal)}"
-               + ("  degenerate spine" if plan.degenerate_spine else ""), (10, int(28 * scale)), (255, 255, 255), scale)
+        _label(img, f"flip v={int(o.flip_vertical)} h={int(o.flip_horizontal)}", (10, int(28 * scale)), (255, 255, 255), scale)
     if error:
         _label(img, f"NOT PLANNED: {error}", (10, int(28 * scale)), (0, 0, 255), scale)
     return img

@@ -27,7 +27,6 @@ def plan_to_json(plan: Plan, bundle_path: str, timing_ms: dict[str, float], mode
                 "base_mm": [[_r(c, 2) for c in p] for p in plan.curves_mm[k]]}
             for k in px.curves
         },
-        "degenerate_spine": px.degenerate_spine,
         "timing_ms": {k: _r(v, 2) for k, v in timing_ms.items()},
         "model": model,
     }

@@ -5,8 +5,9 @@ Fault codes (PlanError.code), all meaning "never cut this carcass":
   region_missing       body, ribs or spine absent
   region_too_small     ribs or spine under 2 % of the body
   region_outside_body  more than 10 % of ribs or spine outside the body
-  notch_not_found      no column in the hind-leg notch window
-  degenerate_geometry  a ray without direction or a rectangle without extent
+  carcass_across_table the spine's principal axis more than 45° from the table's direction (u)
+  no_notch             no column in the hind-leg notch window
+  degenerate_geometry  a region's contour without length or extent along the carcass
   depth_invalid        over 20 % of a curve's length without depth, or a key point without depth nearby
 """
 

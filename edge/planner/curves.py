@@ -6,8 +6,6 @@ import math
 
 import numpy as np
 
-from edge.errors import PlanError
-
 RAY_STEP_PX = 0.5
 RAY_START_PX = 1.0
 
@@ -15,12 +13,14 @@ RAY_START_PX = 1.0
 def ray_to_edge(body01: np.ndarray, a: np.ndarray, d: np.ndarray, stop01: np.ndarray | None = None) -> np.ndarray:
     """E(A, d) / E_S(A, d): the last march sample inside B (and before S) along d.
 
-    Samples start 1 px from A every 0.5 px; a sample's pixel is round-half-up.
-    Returns A itself when the first sample is already outside.
+    Samples A + t·d/|d| for t = 1, 1.5, 2, ..., each computed from A (not
+    accumulated); a sample's pixel is round-half-up, off the image is outside.
+    Returns A itself when the first sample is already outside, or d is zero.
     """
+    a = np.asarray(a, dtype=np.float64)
     norm = math.hypot(float(d[0]), float(d[1]))
-    if norm < 1e-9:
-        raise PlanError("degenerate_geometry", "a ray has no direction (coincident key points)")
+    if norm == 0.0:
+        return a.copy()
     step = np.asarray(d, dtype=np.float64) / norm
     h, w = body01.shape
     # Upper bound on the march: the image diagonal.
@@ -40,13 +40,15 @@ def ray_to_edge(body01: np.ndarray, a: np.ndarray, d: np.ndarray, stop01: np.nda
     return pts[first_out - 1]
 
 
-def _path(contour: np.ndarray, i: int, j: int, forward: bool) -> np.ndarray:
-    n = len(contour)
+def _path_index(n: int, i: int, j: int, forward: bool) -> np.ndarray:
+    """Contour indices from i to j, both ends included, forward (contour order) or backward."""
     if forward:
-        idx = np.arange(i, i + ((j - i) % n) + 1) % n
-    else:
-        idx = np.arange(i, i - ((i - j) % n) - 1, -1) % n
-    return contour[idx]
+        return np.arange(i, i + ((j - i) % n) + 1) % n
+    return np.arange(i, i - ((i - j) % n) - 1, -1) % n
+
+
+def _path(contour: np.ndarray, i: int, j: int, forward: bool) -> np.ndarray:
+    return contour[_path_index(len(contour), i, j, forward)]
 
 
 def _length(path: np.ndarray) -> float:
@@ -70,10 +72,15 @@ def chain_avoiding(contour: np.ndarray, ia: int, ib: int, pc: np.ndarray) -> np.
     return bwd if on_f else fwd
 
 
-def chain_lower(contour: np.ndarray, ia: int, ib: int) -> np.ndarray:
-    """chain_S(Pa → Pb, lower): of the two contour paths, the one with the larger mean v."""
-    fwd, bwd = _path(contour, ia, ib, True), _path(contour, ia, ib, False)
-    return fwd if fwd[:, 1].mean() >= bwd[:, 1].mean() else bwd
+def chain_lower(contour: np.ndarray, v_frame: np.ndarray, ia: int, ib: int) -> np.ndarray:
+    """chain_S(Pa → Pb, lower): of the two contour paths, the ventral one.
+
+    Ventral: the larger mean v' in the carcass frame (v_frame, one per contour
+    point), over every point of the path, both ends included; an exact tie
+    takes the path in contour order.
+    """
+    fwd, bwd = (_path_index(len(contour), ia, ib, f) for f in (True, False))
+    return contour[fwd] if v_frame[fwd].mean() >= v_frame[bwd].mean() else contour[bwd]
 
 
 def densify(poly: np.ndarray, max_step_px: float = 1.0) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Aligned extreme points P1..P6 and the hind-leg notch P7 (CUTTING.md).
+"""The carcass frame, touch and corner points P1..P6 and the hind-leg notch P7 (CUTTING.md).
 
 All in the canonical view. Contour points are (u, v) float arrays; a chosen
 point keeps its contour index so chains can start from the very same point.
@@ -14,12 +14,12 @@ import numpy as np
 
 from edge.errors import PlanError
 
-TIE_PX = 1.0
-TILT_TIE_DEG = 0.001
+ACROSS_TABLE_RAD = math.pi / 4
+TOUCH_TAU_SHARE = 0.02
 
 
 def external_contour(mask01: np.ndarray) -> np.ndarray:
-    """The external contour with every boundary pixel, (N, 2) float (u, v), OpenCV order."""
+    """The external contour with every boundary pixel, (N, 2) float (u, v), OpenCV order, repeats kept."""
     contours, _ = cv2.findContours(mask01, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         raise PlanError("region_missing", "a region has no contour")
@@ -27,79 +27,78 @@ def external_contour(mask01: np.ndarray) -> np.ndarray:
     return c.reshape(-1, 2).astype(np.float64)
 
 
-def rectangle_tilt(contour: np.ndarray) -> tuple[float, float]:
-    """(alpha_rad, longer side length) of the minimum-area rectangle.
+def spine_axis(spine01: np.ndarray) -> float:
+    """α of the carcass frame (radians, in (-45°, 45°]) from the reduced spine's second central moments.
 
-    alpha is the edge direction folded into (-90°, 90°] with the smallest |φ|,
-    a tie (within 0.001°) to the positive one, so alpha ∈ (-45°, 45°]. Derived
-    from the corners because minAreaRect's own angle convention changed
-    between OpenCV versions.
+    A principal axis more than 45° from the u axis before folding is a carcass
+    lying across the table: implausible (the flips and the frame assume it along).
     """
-    box = cv2.boxPoints(cv2.minAreaRect(contour.astype(np.float32))).astype(np.float64)
-    best: float | None = None
-    sides = []
-    for i in range(4):
-        du, dv = box[(i + 1) % 4] - box[i]
-        sides.append(math.hypot(du, dv))
-        if du == 0 and dv == 0:
-            continue
-        phi = math.degrees(math.atan2(dv, du))
-        while phi <= -90.0:
-            phi += 180.0
-        while phi > 90.0:
-            phi -= 180.0
-        if best is None or abs(phi) < abs(best) - TILT_TIE_DEG:
-            best = phi
-        elif abs(abs(phi) - abs(best)) <= TILT_TIE_DEG and phi > best:
-            best = phi
-    if best is None:
-        raise PlanError("degenerate_geometry", "region rectangle has no extent")
-    return math.radians(best), max(sides)
+    m = cv2.moments(spine01, binaryImage=True)
+    raw = 0.5 * math.atan2(2.0 * m["mu11"], m["mu20"] - m["mu02"])
+    if abs(raw) > ACROSS_TABLE_RAD:
+        raise PlanError("carcass_across_table",
+                        f"the spine's axis lies {math.degrees(raw):.1f}° from the table's direction (> 45°)")
+    # Folding into (-45°, 45°]: only an exact -45° moves, to +45°.
+    return raw + math.pi / 2 if raw <= -ACROSS_TABLE_RAD else raw
 
 
 @dataclass(frozen=True, eq=False)
-class Extremes:
-    """Aligned extreme points of one region, each as (point (u, v), contour index)."""
+class RegionFrame:
+    """A region's contour in the carcass frame: p' = Rot(-α)(p - c) about the region's own centroid."""
 
-    contour: np.ndarray
-    alpha_rad: float
-    long_side_px: float
-    min_u: tuple[np.ndarray, int]
-    max_u: tuple[np.ndarray, int]
-    max_v: tuple[np.ndarray, int]
-
-
-def _pick(contour: np.ndarray, values: np.ndarray, extreme: float) -> tuple[np.ndarray, int]:
-    tied = np.flatnonzero(np.abs(values - extreme) <= TIE_PX)
-    pts = contour[tied]
-    mean = pts.mean(axis=0)
-    k = int(np.argmin(((pts - mean) ** 2).sum(axis=1)))  # argmin: an exact tie goes to the first
-    idx = int(tied[k])
-    return contour[idx], idx
+    contour: np.ndarray  # (N, 2) canonical (u, v)
+    u: np.ndarray  # (N,) u'
+    v: np.ndarray  # (N,) v'
+    theta: np.ndarray  # (N,) arc position as an angle, 2π t / perimeter
+    own: np.ndarray  # (N,) arc length each point owns (half of each of its two segments)
 
 
-def aligned_extremes(mask01: np.ndarray) -> Extremes:
+def region_frame(mask01: np.ndarray, alpha: float) -> RegionFrame:
     contour = external_contour(mask01)
     m = cv2.moments(mask01, binaryImage=True)
-    c = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
-    alpha, long_side = rectangle_tilt(contour)
+    d = contour - np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
     ca, sa = math.cos(alpha), math.sin(alpha)
-    d = contour - c
-    # p' = Rot(-alpha)(p - c)
-    u_r = ca * d[:, 0] + sa * d[:, 1]
-    v_r = -sa * d[:, 0] + ca * d[:, 1]
-    return Extremes(
-        contour=contour, alpha_rad=alpha, long_side_px=long_side,
-        min_u=_pick(contour, u_r, u_r.min()),
-        max_u=_pick(contour, u_r, u_r.max()),
-        max_v=_pick(contour, v_r, v_r.max()),
+    # The closing segment (last point back to the first) is a segment like the others.
+    seg = np.hypot(*(np.roll(contour, -1, axis=0) - contour).T)
+    perimeter = float(seg.sum())
+    if perimeter <= 0.0:
+        raise PlanError("degenerate_geometry", "a region's contour has no length")
+    t = np.concatenate([[0.0], np.cumsum(seg[:-1])])
+    return RegionFrame(
+        contour=contour,
+        u=ca * d[:, 0] + sa * d[:, 1],
+        v=-sa * d[:, 0] + ca * d[:, 1],
+        theta=2.0 * math.pi * t / perimeter,
+        own=0.5 * (seg + np.roll(seg, 1)),
     )
 
 
-def normal_of_ribs(alpha_rad: float) -> np.ndarray:
-    """Unit vector along the rib rectangle's near-vertical side (alpha + 90°), v positive."""
-    n = np.array([math.cos(alpha_rad + math.pi / 2), math.sin(alpha_rad + math.pi / 2)])
-    return n if n[1] > 0 else -n
+def touch_point(f: RegionFrame, side: int) -> int:
+    """Contour index of the touch point of the max-u' side (side = +1) or the min-u' side (side = -1).
+
+    The weighted circular mean of arc position, weights decaying with the
+    distance from the side; the point circularly nearest to it, an exact tie to
+    the first in contour order.
+    """
+    tau = TOUCH_TAU_SHARE * float(f.u.max() - f.u.min())
+    if tau <= 0.0:
+        raise PlanError("degenerate_geometry", "a region has no extent along the carcass")
+    s = side * f.u
+    w = f.own * np.exp(-(s.max() - s) / tau)
+    mean = math.atan2(float((w * np.sin(f.theta)).sum()), float((w * np.cos(f.theta)).sum()))
+    gap = np.abs(np.mod(f.theta - mean + math.pi, 2.0 * math.pi) - math.pi)
+    return int(np.argmin(gap))
+
+
+def corner_point(f: RegionFrame) -> int:
+    """Contour index nearest the rectangle's ventral-anterior corner (max u', max v'); a tie to the first."""
+    d2 = (f.u - f.u.max()) ** 2 + (f.v - f.v.max()) ** 2
+    return int(np.argmin(d2))
+
+
+def carcass_normal(alpha: float) -> np.ndarray:
+    """n = (-sin α, cos α): across the carcass, towards the belly."""
+    return np.array([-math.sin(alpha), math.cos(alpha)])
 
 
 def running_median(values: np.ndarray, k: int) -> np.ndarray:
@@ -118,7 +117,7 @@ def hind_leg_notch(body01: np.ndarray) -> np.ndarray:
     length = u1 - u0
     lo, hi = math.ceil(u0 + length / 4), math.floor(u0 + length / 2)
     if hi < lo:
-        raise PlanError("notch_not_found", f"no column in the hind-leg notch window (body {length} px long)")
+        raise PlanError("no_notch", f"no column in the hind-leg notch window (body {length} px long)")
     k = max(3, int(math.floor(length / 100 + 0.5))) | 1
     # The median at the window's ends uses the real widths next to it (reading 3).
     smooth = running_median(widths, k)[lo:hi + 1]

@@ -84,7 +84,7 @@ def lift_plan(plan: PixelPlan, depth_mm: np.ndarray, cam: CameraIntrinsics, T_ba
     for name, p in plan.keypoints.items():
         z = on_curve.get(tuple(p))
         if z is None:
-            # Off every curve (P5, or P6 on a degenerate spine): read it from the body around it.
+            # Off every curve (P5): read it from the body around it.
             z = window_depth(depth_mm, body, p)
         keypoints_mm[name] = transform(T_base_camera, backproject(np.array([p]), np.array([z]), cam))[0]
     return Plan(pixel=plan, keypoints_mm=keypoints_mm, curves_mm=curves_mm, invalid_depth_share=shares)

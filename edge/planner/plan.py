@@ -7,8 +7,9 @@ import math
 import cv2
 import numpy as np
 
+from edge.errors import PlanError
 from edge.planner.curves import chain_avoiding, chain_lower, densify, ray_to_edge
-from edge.planner.extremes import aligned_extremes, hind_leg_notch, normal_of_ribs
+from edge.planner.extremes import carcass_normal, corner_point, hind_leg_notch, region_frame, spine_axis, touch_point
 from edge.planner.regions import clean_and_check, orientation_flips
 from edge.planner.types import CURVES, KEYPOINTS, Orientation, PixelPlan, frozen_array
 
@@ -29,8 +30,6 @@ def plan_masks(body: np.ndarray, ribs: np.ndarray, spine: np.ndarray) -> PixelPl
     """Plan P1..P7 and G1..G5 from three masks of one image (any dtype, nonzero = in)."""
     b, r, s = (np.asarray(m) != 0 for m in (body, ribs, spine))
     if b.ndim != 2 or b.shape != r.shape or b.shape != s.shape:
-        from edge.errors import PlanError
-
         raise PlanError("mask_shape_mismatch", f"masks must be 2-D and of one size, got {b.shape}, {r.shape}, {s.shape}")
     H, W = b.shape
     if not (b.any() and r.any() and s.any()):
@@ -51,20 +50,20 @@ def plan_masks(body: np.ndarray, ribs: np.ndarray, spine: np.ndarray) -> PixelPl
 
     B, R, S = canon(regions.body), canon(regions.ribs), canon(regions.spine)
     ch, cw = B.shape
-    ex_r, ex_s = aligned_extremes(R), aligned_extremes(S)
-    (p1, i1), (p2, i2), (p3, i3) = ex_r.min_u, ex_r.max_u, ex_r.max_v
-    (p4, i4), (p5, i5), (p6, i6) = ex_s.min_u, ex_s.max_u, ex_s.max_v
+    alpha = spine_axis(S)  # carcass_across_table before no_notch
     p7 = hind_leg_notch(B)
-    n_r = normal_of_ribs(ex_r.alpha_rad)
-
-    degenerate = math.hypot(*(p6 - p4)) < ex_s.long_side_px / 4
-    p6_cut, i6_cut = (p5, i5) if degenerate else (p6, i6)
+    fr, fs = region_frame(R, alpha), region_frame(S, alpha)
+    i1, i2, i3 = touch_point(fr, -1), touch_point(fr, +1), corner_point(fr)
+    i4, i5, i6 = touch_point(fs, -1), touch_point(fs, +1), corner_point(fs)
+    p1, p2, p3 = (fr.contour[i] for i in (i1, i2, i3))
+    p4, p5, p6 = (fs.contour[i] for i in (i4, i5, i6))
+    n = carcass_normal(alpha)
 
     g1 = np.vstack([p7, p4, ray_to_edge(B, p4, p4 - p7)])
-    g2 = np.vstack([chain_lower(ex_s.contour, i4, i6_cut), ray_to_edge(B, p6_cut, p6_cut - p4)])
-    g3 = np.vstack([ray_to_edge(B, p1, -n_r, stop01=S), p1, ray_to_edge(B, p1, n_r)])
-    g4 = np.vstack([chain_avoiding(ex_r.contour, i1, i3, p2), ray_to_edge(B, p3, p3 - p1)])
-    g5 = np.vstack([ray_to_edge(B, p2, p2 - p3, stop01=S), p2, chain_avoiding(ex_r.contour, i2, i3, p1)])
+    g2 = np.vstack([chain_lower(fs.contour, fs.v, i4, i6), ray_to_edge(B, p6, p6 - p4)])
+    g3 = np.vstack([ray_to_edge(B, p1, -n, stop01=S), p1, ray_to_edge(B, p1, n)])
+    g4 = np.vstack([chain_avoiding(fr.contour, i1, i3, p2), ray_to_edge(B, p3, p3 - p1)])
+    g5 = np.vstack([ray_to_edge(B, p2, -n, stop01=S), p2, chain_avoiding(fr.contour, i2, i3, p1)])
 
     def back(pts: np.ndarray) -> np.ndarray:
         """Canonical crop coordinates -> original image pixels."""
@@ -84,8 +83,6 @@ def plan_masks(body: np.ndarray, ribs: np.ndarray, spine: np.ndarray) -> PixelPl
         orientation=Orientation(bool(flip_v), bool(flip_h)),
         keypoints=keypoints,
         curves=curves,
-        alpha_ribs_deg=math.degrees(ex_r.alpha_rad),
-        alpha_spine_deg=math.degrees(ex_s.alpha_rad),
-        degenerate_spine=bool(degenerate),
+        alpha_deg=math.degrees(alpha),
         image_size=(W, H),
     )

@@ -34,9 +34,7 @@ class PixelPlan:
     orientation: Orientation
     keypoints: dict[str, tuple[float, float]]
     curves: dict[str, np.ndarray]  # (N, 2), densified to <= 1 px spacing, in cutting order
-    alpha_ribs_deg: float
-    alpha_spine_deg: float
-    degenerate_spine: bool
+    alpha_deg: float  # the carcass frame's α (spine's principal axis), in the canonical view
     image_size: tuple[int, int]  # (width, height)
 
 

@@ -1,4 +1,4 @@
-"""Properties of the planner over randomly posed carcasses (hypothesis)."""
+"""Properties of the v2 planner over randomly posed carcasses (hypothesis)."""
 
 from __future__ import annotations
 
@@ -45,6 +45,38 @@ def test_the_four_flips_give_the_same_points_mapped_back(pose):
             assert np.allclose(_unflip(p.keypoints[k], fv, fh), ref.keypoints[k], atol=1e-9), k
         for k in ref.curves:
             assert np.allclose(_unflip(p.curves[k], fv, fh), ref.curves[k], atol=1e-9), k
+
+
+@SETTINGS
+@given(poses, st.integers(-40, 40), st.integers(-30, 30))
+def test_a_whole_pixel_shift_shifts_the_plan_by_the_same(pose, du, dv):
+    m = scenes.masks(**pose)
+    ref = _plan(m)
+    moved = _plan({k: np.roll(np.roll(v, dv, axis=0), du, axis=1) for k, v in m.items()})
+    for k in ref.keypoints:
+        assert np.allclose(np.subtract(moved.keypoints[k], ref.keypoints[k]), (du, dv), atol=1e-9), k
+    for k in ref.curves:
+        assert np.allclose(moved.curves[k] - ref.curves[k], (du, dv), atol=1e-9), k
+
+
+def _smooth_noise(mask: np.ndarray, rng: np.random.Generator, sd_px: float = 0.7) -> np.ndarray:
+    """The spec's noise model: signed distance plus white noise blurred (σ = 3 px) to sd_px, at 0."""
+    m = mask.astype(np.uint8)
+    signed = cv2.distanceTransform(m, cv2.DIST_L2, 5) - cv2.distanceTransform(1 - m, cv2.DIST_L2, 5)
+    noise = cv2.GaussianBlur(rng.standard_normal(mask.shape).astype(np.float32), (0, 0), 3.0)
+    return signed + noise * (sd_px / noise.std()) > 0
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(poses, st.integers(0, 2**32 - 1))
+def test_small_boundary_noise_moves_key_points_little(pose, seed):
+    # v1 moved P6 by hundreds of pixels under such noise; v2's points stay within a few.
+    m = scenes.masks(**pose)
+    ref = _plan(m)
+    rng = np.random.default_rng(seed)
+    noisy = _plan({k: _smooth_noise(v, rng) for k, v in m.items()})
+    for k in ref.keypoints:
+        assert np.hypot(*np.subtract(noisy.keypoints[k], ref.keypoints[k])) <= 6.0, k
 
 
 def _boundary(mask: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ def test_perfect_masks_succeed_and_the_control_moves_the_plan():
 def test_located_rate_counts_points_and_curves_one_by_one():
     rows = [
         {"planned": True, "success": False, "errors_mm": {"P1": 3.0, "P2": 40.0, "G1": 2.0, "G2": 12.0}},
-        {"planned": True, "success": False, "error": "notch_not_found"},  # a refused plan misses everything
+        {"planned": True, "success": False, "error": "no_notch"},  # a refused plan misses everything
         {"planned": False, "truth_error": "region_missing"},  # not counted at all
     ]
     for r in rows:

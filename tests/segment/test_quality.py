@@ -107,7 +107,7 @@ def test_non_carcass_images_are_refused(segmenter, sample_bundles):
             plan_masks(m["body"], m["ribs"], m["spine"])
         code = err.value.code
         assert code == "segmentation_unsure" or code.startswith("region_") or code in {
-            "notch_not_found", "degenerate_geometry"}, name
+            "no_notch", "carcass_across_table", "degenerate_geometry"}, name
 
 
 def test_the_confidence_gate_refuses_a_boneless_red_blob(segmenter, sample_bundles):
