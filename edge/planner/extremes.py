@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from edge.errors import PlanError
+from edge.planner.regions import moments
 
 ACROSS_TABLE_RAD = math.pi / 4
 TOUCH_TAU_SHARE = 0.02
@@ -33,7 +34,7 @@ def spine_axis(spine01: np.ndarray) -> float:
     A principal axis more than 45° from the u axis before folding is a carcass
     lying across the table: implausible (the flips and the frame assume it along).
     """
-    m = cv2.moments(spine01, binaryImage=True)
+    m, _, _ = moments(spine01)
     raw = 0.5 * math.atan2(2.0 * m["mu11"], m["mu20"] - m["mu02"])
     if abs(raw) > ACROSS_TABLE_RAD:
         raise PlanError("carcass_across_table",
@@ -55,8 +56,8 @@ class RegionFrame:
 
 def region_frame(mask01: np.ndarray, alpha: float) -> RegionFrame:
     contour = external_contour(mask01)
-    m = cv2.moments(mask01, binaryImage=True)
-    d = contour - np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+    m, u0, v0 = moments(mask01)
+    d = contour - np.array([m["m10"] / m["m00"] + u0, m["m01"] / m["m00"] + v0])
     ca, sa = math.cos(alpha), math.sin(alpha)
     # The closing segment (last point back to the first) is a segment like the others.
     seg = np.hypot(*(np.roll(contour, -1, axis=0) - contour).T)

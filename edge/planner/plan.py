@@ -18,27 +18,36 @@ CROP_MARGIN_PX = 2
 
 def _crop_box(*masks: np.ndarray) -> tuple[int, int, int, int]:
     """Union bounding box of the masks plus a margin: all the rules look only there."""
-    union = masks[0] | masks[1] | masks[2]
-    x, y, w, h = cv2.boundingRect(union)
-    H, W = union.shape
-    x0, y0 = max(0, x - CROP_MARGIN_PX), max(0, y - CROP_MARGIN_PX)
-    x1, y1 = min(W, x + w + CROP_MARGIN_PX), min(H, y + h + CROP_MARGIN_PX)
+    boxes = [cv2.boundingRect(m) for m in masks]
+    H, W = masks[0].shape
+    x0 = max(0, min(x for x, _, _, _ in boxes) - CROP_MARGIN_PX)
+    y0 = max(0, min(y for _, y, _, _ in boxes) - CROP_MARGIN_PX)
+    x1 = min(W, max(x + w for x, _, w, _ in boxes) + CROP_MARGIN_PX)
+    y1 = min(H, max(y + h for _, y, _, h in boxes) + CROP_MARGIN_PX)
     return x0, y0, x1, y1
+
+
+def _as_mask(m: np.ndarray) -> np.ndarray:
+    """Nonzero = in, as uint8 (bool is viewed, not copied: at 4K a copy costs milliseconds)."""
+    m = np.ascontiguousarray(m)
+    if m.dtype == np.bool_:
+        return m.view(np.uint8)
+    return m if m.dtype == np.uint8 else (m != 0).view(np.uint8)
 
 
 def plan_masks(body: np.ndarray, ribs: np.ndarray, spine: np.ndarray) -> PixelPlan:
     """Plan P1..P7 and G1..G5 from three masks of one image (any dtype, nonzero = in)."""
-    b, r, s = (np.asarray(m) != 0 for m in (body, ribs, spine))
+    b, r, s = (_as_mask(m) for m in (body, ribs, spine))
     if b.ndim != 2 or b.shape != r.shape or b.shape != s.shape:
         raise PlanError("mask_shape_mismatch", f"masks must be 2-D and of one size, got {b.shape}, {r.shape}, {s.shape}")
     H, W = b.shape
-    if not (b.any() and r.any() and s.any()):
+    if not (cv2.countNonZero(b) and cv2.countNonZero(r) and cv2.countNonZero(s)):
         # Let clean_and_check name the missing region.
         x0, y0, x1, y1 = 0, 0, W, H
     else:
-        x0, y0, x1, y1 = _crop_box(b.view(np.uint8), r.view(np.uint8), s.view(np.uint8))
+        x0, y0, x1, y1 = _crop_box(b, r, s)
     crop = (slice(y0, y1), slice(x0, x1))
-    regions = clean_and_check(b[crop].view(np.uint8), r[crop].view(np.uint8), s[crop].view(np.uint8))
+    regions = clean_and_check(b[crop], r[crop], s[crop])
     flip_v, flip_h = orientation_flips(regions)
 
     def canon(m: np.ndarray) -> np.ndarray:

@@ -14,12 +14,23 @@ MIN_SHARE_OF_BODY = 0.02
 MAX_SHARE_OUTSIDE_BODY = 0.10
 
 
-def largest_component(mask: np.ndarray) -> np.ndarray:
-    """Largest 8-connected component as uint8 0/1; a tie goes to the first label in raster order."""
-    m = np.ascontiguousarray(mask, dtype=np.uint8)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
-    if n <= 1:
-        return np.zeros_like(m)
+def _box(mask01: np.ndarray) -> tuple[slice, slice] | None:
+    """The mask's bounding box as slices (the rules below work only there), None when empty."""
+    x, y, w, h = cv2.boundingRect(mask01)
+    return (slice(y, y + h), slice(x, x + w)) if w else None
+
+
+def _is_one_component(sub01: np.ndarray) -> bool:
+    """One 8-connected component: a single outer border (components in holes have their own)."""
+    padded = cv2.copyMakeBorder(sub01, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    _, hierarchy = cv2.findContours(padded, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    return hierarchy is not None and int((hierarchy[0][:, 3] == -1).sum()) == 1
+
+
+def _largest(sub01: np.ndarray) -> np.ndarray:
+    if _is_one_component(sub01):
+        return sub01.copy()
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(sub01, connectivity=8)
     areas = stats[1:, cv2.CC_STAT_AREA]
     best = np.flatnonzero(areas == areas.max()) + 1
     if len(best) > 1:
@@ -29,42 +40,78 @@ def largest_component(mask: np.ndarray) -> np.ndarray:
     return (labels == best[0]).astype(np.uint8)
 
 
-def fill_holes(mask01: np.ndarray) -> np.ndarray:
-    """Fill background pockets not 4-connected to the border (the dual of 8-connected foreground)."""
-    h, w = mask01.shape
-    pad = np.zeros((h + 2, w + 2), np.uint8)
-    pad[1:-1, 1:-1] = mask01
-    flood = pad.copy()
+def largest_component(mask: np.ndarray) -> np.ndarray:
+    """Largest 8-connected component as uint8 0/1; a tie goes to the first label in raster order."""
+    m = (np.asarray(mask) != 0).astype(np.uint8)
+    out = np.zeros_like(m)
+    box = _box(m)
+    if box is not None:
+        out[box] = _largest(np.ascontiguousarray(m[box]))
+    return out
+
+
+def _fill(sub01: np.ndarray) -> np.ndarray:
+    h, w = sub01.shape
+    flood = cv2.copyMakeBorder(sub01, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
     cv2.floodFill(flood, np.zeros((h + 4, w + 4), np.uint8), (0, 0), 2, flags=4)
     return (flood[1:-1, 1:-1] != 2).astype(np.uint8)
 
 
+def fill_holes(mask01: np.ndarray) -> np.ndarray:
+    """Fill background pockets not 4-connected to the border (the dual of 8-connected foreground)."""
+    m = np.ascontiguousarray(mask01, dtype=np.uint8)
+    out = np.zeros_like(m)
+    box = _box(m)
+    if box is not None:
+        out[box] = _fill(np.ascontiguousarray(m[box]))
+    return out
+
+
 def clean_region(mask: np.ndarray) -> np.ndarray:
-    return fill_holes(largest_component(mask))
+    """Largest component, holes filled: both on the region's bounding box."""
+    m = (np.asarray(mask) != 0).astype(np.uint8)
+    out = np.zeros_like(m)
+    box = _box(m)
+    if box is not None:
+        out[box] = _fill(_largest(np.ascontiguousarray(m[box])))
+    return out
 
 
 def join_spine(spine: np.ndarray, body_length_px: int) -> np.ndarray:
     """The broken spine as one: pieces >= 10 % of the largest, closed with the ellipse, then reduced."""
-    m = np.ascontiguousarray(spine, dtype=np.uint8)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
-    if n <= 1:
-        return np.zeros_like(m)
-    areas = stats[1:, cv2.CC_STAT_AREA]
-    keep = np.flatnonzero(10 * areas >= areas.max()) + 1  # integer form of "at least 10 %"
-    if len(keep) < n - 1:
-        m = np.isin(labels, keep).astype(np.uint8)
+    m = (np.asarray(spine) != 0).astype(np.uint8)
+    box = _box(m)
+    if box is None:
+        return m
+    sub = np.ascontiguousarray(m[box])
+    if not _is_one_component(sub):
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(sub, connectivity=8)
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        keep = np.flatnonzero(10 * areas >= areas.max()) + 1  # integer form of "at least 10 %"
+        sub = np.isin(labels, keep).astype(np.uint8)
+    m[box] = sub  # the closing never leaves the pieces' box, so it can stay there
     return clean_region(close_ellipse(m, ellipse_size(body_length_px)))
 
 
 def body_length(body01: np.ndarray) -> int:
     """L = u1 - u0 of a body mask."""
-    cols = np.flatnonzero(body01.any(axis=0))
-    return int(cols[-1] - cols[0])
+    x, _, w, _ = cv2.boundingRect(np.ascontiguousarray(body01, dtype=np.uint8))
+    return max(0, w - 1)
+
+
+def moments(mask01: np.ndarray) -> tuple[dict[str, float], float, float]:
+    """cv2.moments of a binary mask on its bounding box, and the box's (u, v) offset.
+
+    Central moments do not depend on the offset; raw ones are of the box.
+    """
+    m = np.ascontiguousarray(mask01, dtype=np.uint8)
+    box = _box(m)
+    return cv2.moments(np.ascontiguousarray(m[box]), binaryImage=True), float(box[1].start), float(box[0].start)
 
 
 def centroid(mask01: np.ndarray) -> tuple[float, float]:
-    m = cv2.moments(mask01, binaryImage=True)
-    return m["m10"] / m["m00"], m["m01"] / m["m00"]
+    m, u0, v0 = moments(mask01)
+    return m["m10"] / m["m00"] + u0, m["m01"] / m["m00"] + v0
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,14 +139,15 @@ def clean_and_check(body: np.ndarray, ribs: np.ndarray, spine: np.ndarray) -> Re
     s = join_spine(spine, body_length(b))
     if not s.any():
         raise PlanError("region_missing", "no spine region in the masks")
-    body_area = int(b.sum())
-    areas = {"ribs": int(r.sum()), "spine": int(s.sum())}
+    body_area = cv2.countNonZero(b)
+    areas = {"ribs": cv2.countNonZero(r), "spine": cv2.countNonZero(s)}
     for name in ("ribs", "spine"):
         if areas[name] < MIN_SHARE_OF_BODY * body_area:
             raise PlanError("region_too_small", f"{name} covers {100 * areas[name] / body_area:.2f} % "
                                                 f"of the body (< {100 * MIN_SHARE_OF_BODY:.0f} %)")
     for name, x in (("ribs", r), ("spine", s)):
-        outside = int((x & (1 - b)).sum())
+        box = _box(x)
+        outside = areas[name] - cv2.countNonZero(x[box] & b[box])
         if outside > MAX_SHARE_OUTSIDE_BODY * areas[name]:
             raise PlanError("region_outside_body", f"{100 * outside / areas[name]:.1f} % of the {name} lies "
                                                    f"outside the body (> {100 * MAX_SHARE_OUTSIDE_BODY:.0f} %)")

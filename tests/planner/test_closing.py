@@ -20,9 +20,8 @@ def test_rectangles_rebuild_the_ellipse(k):
     ellipse = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
     union = np.zeros_like(ellipse)
     r = k // 2
-    for ker in ellipse_rectangles(k):
-        h, w = ker.shape
-        union[r - h // 2:r + h // 2 + 1, r - w // 2:r + w // 2 + 1] = 1
+    for b, a in ellipse_rectangles(k):
+        union[r - b:r + b + 1, r - a:r + a + 1] = 1
     assert np.array_equal(union, ellipse)
 
 

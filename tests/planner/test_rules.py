@@ -56,6 +56,24 @@ def test_largest_component_tie_goes_to_first_in_raster_order():
     assert out[3, 31] == 1 and out[31, 3] == 0
 
 
+def _largest_by_labels(m):
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    best = [lab + 1 for lab in np.flatnonzero(areas == areas.max())]
+    return (labels == min(best, key=lambda lab: int(np.argmax(labels.ravel() == lab)))).astype(np.uint8)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_largest_component_on_the_box_equals_labelling_the_whole_image(seed):
+    rng = np.random.default_rng(seed)
+    m = cv2.dilate((rng.random((90, 120)) < 0.01 * (seed + 1)).astype(np.uint8), np.ones((5, 5), np.uint8))
+    if seed % 2:
+        m[:, :3] = 1  # touching the border
+    if seed == 3:
+        m = cv2.dilate(m, np.ones((25, 25), np.uint8))  # one component
+    assert np.array_equal(largest_component(m), _largest_by_labels(m))
+
+
 def test_fill_holes_fills_inner_pockets_not_outer_bays():
     m = np.zeros((40, 40), np.uint8)
     m[5:35, 5:35] = 1
