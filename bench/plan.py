@@ -1,9 +1,12 @@
 """Planner latency on truth masks: median of >= 20 runs at 1280x720 and 3840x2160.
 
-Baselines in the same run: the source paper's whole vision step (4.2 s on an
-i5 + GTX 1070, of which planning is a part) and this planner without its
-bounding-box crop (every rule run over the full frame), to show what the
-crop buys. Targets: <= 30 ms at 1280x720, <= 150 ms at 3840x2160 on 2 cores.
+Baselines in the same run: this planner without its bounding-box crop (every
+rule run over the full frame), the spine's joining closing computed literally
+(cv2.morphologyEx with the spec's ellipse on the spine's zero-padded crop)
+against ours, and the source paper's whole vision step (4.2 s on an i5 + GTX
+1070, of which planning is a part). The closings and the plans with and
+without the crop are checked equal. Targets: <= 30 ms at 1280x720,
+<= 150 ms at 3840x2160 (plan + lift) on 2 cores.
 
     python bench/plan.py [--runs 20] [--bundle ../shared/samples/sample_1]
 """
@@ -11,6 +14,8 @@ crop buys. Targets: <= 30 ms at 1280x720, <= 150 ms at 3840x2160 on 2 cores.
 from __future__ import annotations
 
 import argparse
+import os
+import time
 from pathlib import Path
 from unittest import mock
 
@@ -20,6 +25,8 @@ import numpy as np
 from edge.bundle import read_bundle
 from edge.planner import lift_plan, plan_masks
 from edge.planner import plan as plan_module
+from edge.planner.closing import close_ellipse, ellipse_size
+from edge.planner.regions import body_length
 
 from timing import median_ms  # bench/timing.py (bench/ is on sys.path when run as a script)
 
@@ -41,6 +48,16 @@ def scaled(bundle, size):
     return masks, depth, cam
 
 
+def literal_closing(spine: np.ndarray, k: int) -> np.ndarray:
+    """The spec's closing as written: OpenCV's ellipse on the spine's crop, zero-padded by k."""
+    x, y, w, h = cv2.boundingRect(spine)
+    crop = np.pad(spine[y:y + h, x:x + w], k)
+    ellipse = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    out = np.zeros_like(spine)
+    out[y:y + h, x:x + w] = cv2.morphologyEx(crop, cv2.MORPH_CLOSE, ellipse)[k:-k, k:-k]
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20)
@@ -56,17 +73,34 @@ def main() -> None:
         lift = lambda: lift_plan(pixel, depth, cam, bundle.T_base_camera, body=m["body"])  # noqa: E731
         both = lambda: lift_plan(plan(), depth, cam, bundle.T_base_camera, body=m["body"])  # noqa: E731
         t_plan, t_lift, t_both = median_ms(plan, args.runs), median_ms(lift, args.runs), median_ms(both, args.runs)
+        t_cpu = median_ms(both, args.runs, clock=time.process_time)
         h, w = depth.shape
         with mock.patch.object(plan_module, "_crop_box", lambda *a: (0, 0, w, h)):
-            t_nocrop = median_ms(lambda: lift_plan(plan(), depth, cam, bundle.T_base_camera, body=m["body"]), args.runs)
-        rows.append((size, t_plan, t_lift, t_both, t_nocrop))
-    print(f"planner latency, median of {args.runs} runs, truth masks of {Path(args.bundle).name}")
-    print(f"{'size':>11} | {'plan ms':>8} | {'lift ms':>8} | {'plan+lift':>9} | {'no crop':>8} | {'target':>6} | {'paper vision':>12} | verdict")
-    print("-" * 92)
-    for (w, h), tp, tl, tb, tn in rows:
+            full = plan()
+            t_full = median_ms(lambda: lift_plan(plan(), depth, cam, bundle.T_base_camera, body=m["body"]), args.runs)
+        same = all(full.keypoints[k] == pixel.keypoints[k] for k in pixel.keypoints)
+        spine = m["spine"].astype(np.uint8)
+        k = ellipse_size(body_length(m["body"].astype(np.uint8)))
+        equal = np.array_equal(close_ellipse(spine, k), literal_closing(spine, k))
+        t_ours = median_ms(lambda: close_ellipse(spine, k), args.runs)
+        t_literal = median_ms(lambda: literal_closing(spine, k), max(3, args.runs // 4))
+        rows.append((size, t_plan, t_lift, t_both, t_cpu, t_full, same, k, t_ours, t_literal, equal))
+    load = os.getloadavg()[0]
+    print(f"planner latency, median of {args.runs} runs, truth masks of {Path(args.bundle).name}; "
+          f"load average {load:.1f} on {os.cpu_count()} cores (cpu ms: the process's own CPU time, all threads)")
+    print(f"{'size':>11} | {'plan ms':>8} | {'lift ms':>8} | {'plan+lift':>9} | {'cpu ms':>7} | {'full frame':>10} | {'target':>6} | verdict")
+    print("-" * 100)
+    for (w, h), tp, tl, tb, tc, tf, same, *_ in rows:
         target = TARGET_MS[(w, h)]
-        print(f"{w:>5}x{h:<5} | {tp:8.1f} | {tl:8.1f} | {tb:9.1f} | {tn:8.1f} | {target:6.0f} | {PAPER_VISION_MS:12.0f} | "
-              f"{'meets' if tb <= target else 'MISSES'} target, {PAPER_VISION_MS / tb:.0f}x under the paper's vision step")
+        print(f"{w:>5}x{h:<5} | {tp:8.1f} | {tl:8.1f} | {tb:9.1f} | {tc:7.1f} | {tf:10.1f} | {target:6.0f} | "
+              f"{'meets' if tb <= target else 'MISSES'} target, {tf / tb:.1f}x under the full frame "
+              f"({'same plan' if same else 'PLANS DIFFER'}), {PAPER_VISION_MS / tb:.0f}x under the paper's vision step")
+    print()
+    print(f"{'size':>11} | {'k':>3} | {'closing ms':>10} | {'cv2 literal':>11} | result")
+    print("-" * 64)
+    for (w, h), *_, k, t_ours, t_literal, equal in rows:
+        print(f"{w:>5}x{h:<5} | {k:3d} | {t_ours:10.1f} | {t_literal:11.1f} | "
+              f"{'bit-equal' if equal else 'DIFFERS'}, {t_literal / t_ours:.1f}x faster")
 
 
 if __name__ == "__main__":

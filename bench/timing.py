@@ -7,12 +7,15 @@ import time
 from typing import Callable
 
 
-def median_ms(fn: Callable[[], object], runs: int, warmups: int = 1) -> float:
+def median_ms(fn: Callable[[], object], runs: int, warmups: int = 1,
+              clock: Callable[[], float] = time.perf_counter) -> float:
+    """Wall time by default; clock=time.process_time gives the CPU the process used (all threads),
+    which a machine loaded by other work inflates far less."""
     for _ in range(warmups):
         fn()  # first runs allocate (arenas, caches) and would skew a small sample
     times = []
     for _ in range(runs):
-        t = time.perf_counter()
+        t = clock()
         fn()
-        times.append((time.perf_counter() - t) * 1e3)
+        times.append((clock() - t) * 1e3)
     return statistics.median(times)
