@@ -41,11 +41,18 @@ def draw_plan(color_bgr: np.ndarray, plan: PixelPlan | None, masks: dict[str, np
             cv2.polylines(img, [pts], False, colour, thick, cv2.LINE_AA, shift=4)
             mid = px[len(px) // 2]
             _label(img, f"{name} {PIECE_OF_CURVE[name]}", (int(mid[0]) + 6, int(mid[1]) - 6), colour, scale)
+        placed: list[tuple[int, int]] = []
+        line = int(20 * scale)
         for name, (u, v) in plan.keypoints.items():
             c = (int(round(u)), int(round(v)))
             cv2.circle(img, c, int(5 * scale), (255, 255, 255), -1, cv2.LINE_AA)
             cv2.circle(img, c, int(5 * scale), (0, 0, 0), max(1, int(scale)), cv2.LINE_AA)
-            _label(img, name, (c[0] + 8, c[1] + 18), (255, 255, 255), scale)
+            at = (c[0] + int(8 * scale), c[1] + int(18 * scale))
+            # Key points a few pixels apart (P5 and P6 often are): stack their labels, don't overprint.
+            while any(abs(at[0] - x) < 3 * line and abs(at[1] - y) < line for x, y in placed):
+                at = (at[0], at[1] + line)
+            placed.append(at)
+            _label(img, name, at, (255, 255, 255), scale)
         o = plan.orientation
         _label(img, f"flip v={int(o.flip_vertical)} h={int(o.flip_horizontal)}", (10, int(28 * scale)), (255, 255, 255), scale)
     if error:
