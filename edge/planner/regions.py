@@ -40,13 +40,13 @@ def _largest(sub01: np.ndarray) -> np.ndarray:
     return (labels == best[0]).astype(np.uint8)
 
 
-def largest_component(mask: np.ndarray) -> np.ndarray:
-    """Largest 8-connected component as uint8 0/1; a tie goes to the first label in raster order."""
+def _on_box(mask: np.ndarray, fn) -> np.ndarray:
+    """fn applied to the mask's bounding box only (0/1 uint8 in and out); zeros elsewhere."""
     m = (np.asarray(mask) != 0).astype(np.uint8)
     out = np.zeros_like(m)
     box = _box(m)
     if box is not None:
-        out[box] = _largest(np.ascontiguousarray(m[box]))
+        out[box] = fn(np.ascontiguousarray(m[box]))
     return out
 
 
@@ -57,24 +57,19 @@ def _fill(sub01: np.ndarray) -> np.ndarray:
     return (flood[1:-1, 1:-1] != 2).astype(np.uint8)
 
 
+def largest_component(mask: np.ndarray) -> np.ndarray:
+    """Largest 8-connected component as uint8 0/1; a tie goes to the first label in raster order."""
+    return _on_box(mask, _largest)
+
+
 def fill_holes(mask01: np.ndarray) -> np.ndarray:
     """Fill background pockets not 4-connected to the border (the dual of 8-connected foreground)."""
-    m = np.ascontiguousarray(mask01, dtype=np.uint8)
-    out = np.zeros_like(m)
-    box = _box(m)
-    if box is not None:
-        out[box] = _fill(np.ascontiguousarray(m[box]))
-    return out
+    return _on_box(mask01, _fill)
 
 
 def clean_region(mask: np.ndarray) -> np.ndarray:
-    """Largest component, holes filled: both on the region's bounding box."""
-    m = (np.asarray(mask) != 0).astype(np.uint8)
-    out = np.zeros_like(m)
-    box = _box(m)
-    if box is not None:
-        out[box] = _fill(_largest(np.ascontiguousarray(m[box])))
-    return out
+    """Largest component, holes filled."""
+    return _on_box(mask, lambda sub: _fill(_largest(sub)))
 
 
 def join_spine(spine: np.ndarray, body_length_px: int) -> np.ndarray:
