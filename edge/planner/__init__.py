@@ -1,14 +1,14 @@
 """The cutting-curve planner (shared/spec/CUTTING.md): pure functions, arrays in, frozen dataclasses out.
 
 Fault codes (PlanError.code), all meaning "never cut this carcass":
-  mask_shape_mismatch  masks are not 2-D or not of one size
-  region_missing       body, ribs or spine absent
-  region_too_small     ribs or spine under 2 % of the body
-  region_outside_body  more than 10 % of ribs or spine outside the body
-  carcass_across_table the spine's principal axis more than 45° from the table's direction (u)
-  no_notch             no column in the hind-leg notch window
-  degenerate_geometry  a region's contour without length or extent along the carcass
-  depth_invalid        over 20 % of a curve's length without depth, or a key point without depth nearby
+  mask_shape_mismatch   masks are not 2-D or not of one size
+  region_missing        body, ribs or spine absent
+  region_too_small      ribs or spine under 2 % of the body
+  region_outside_body   more than 10 % of ribs or spine outside the body
+  carcass_across_table  the spine's principal axis more than 45° from the table's direction (u)
+  no_notch              no column in the hind-leg notch window
+  degenerate_geometry   a region's contour without length or extent along the carcass
+  depth_invalid         over 20 % of a curve's length without depth, or a key point without depth nearby
 """
 
 from __future__ import annotations
