@@ -34,12 +34,28 @@ def _unflip(pts, fv, fh):
     return p
 
 
+def _broken(m: dict[str, np.ndarray], gap_at: float | None) -> dict[str, np.ndarray]:
+    """The spine cut across by a 5 px gap at a share of its length (None: whole)."""
+    if gap_at is None:
+        return m
+    cols = np.flatnonzero(m["spine"].any(axis=0))
+    u = int(cols[0] + gap_at * (cols[-1] - cols[0]))
+    spine = m["spine"].copy()
+    spine[:, u:u + 5] = False
+    return dict(m, spine=spine)
+
+
+def _flipped(m: dict[str, np.ndarray], fv: bool, fh: bool) -> dict[str, np.ndarray]:
+    return {k: np.ascontiguousarray(v[::-1 if fv else 1, ::-1 if fh else 1]) for k, v in m.items()}
+
+
 @SETTINGS
-@given(poses)
-def test_the_four_flips_give_the_same_points_mapped_back(pose):
-    ref = _plan(scenes.masks(**pose))
+@given(poses, st.one_of(st.none(), st.floats(0.05, 0.95)))
+def test_the_four_flips_give_the_same_points_mapped_back(pose, gap_at):
+    m = _broken(scenes.masks(**pose), gap_at)
+    ref = _plan(m)
     for fv, fh in ((True, False), (False, True), (True, True)):
-        p = _plan(scenes.masks(**pose, flip_v=fv, flip_h=fh))
+        p = _plan(_flipped(m, fv, fh))
         assert p.orientation.flip_vertical != ref.orientation.flip_vertical or not fv
         for k in ref.keypoints:
             assert np.allclose(_unflip(p.keypoints[k], fv, fh), ref.keypoints[k], atol=1e-9), k
