@@ -7,8 +7,9 @@ import math
 import cv2
 import numpy as np
 
+from edge.errors import PlanError
 from edge.planner.curves import chain_avoiding, chain_lower, densify, ray_to_edge
-from edge.planner.extremes import aligned_extremes, hind_leg_notch, normal_of_ribs
+from edge.planner.extremes import carcass_normal, corner_point, hind_leg_notch, region_frame, spine_axis, touch_point
 from edge.planner.regions import clean_and_check, orientation_flips
 from edge.planner.types import CURVES, KEYPOINTS, Orientation, PixelPlan, frozen_array
 
@@ -17,29 +18,36 @@ CROP_MARGIN_PX = 2
 
 def _crop_box(*masks: np.ndarray) -> tuple[int, int, int, int]:
     """Union bounding box of the masks plus a margin: all the rules look only there."""
-    union = masks[0] | masks[1] | masks[2]
-    x, y, w, h = cv2.boundingRect(union)
-    H, W = union.shape
-    x0, y0 = max(0, x - CROP_MARGIN_PX), max(0, y - CROP_MARGIN_PX)
-    x1, y1 = min(W, x + w + CROP_MARGIN_PX), min(H, y + h + CROP_MARGIN_PX)
+    boxes = [cv2.boundingRect(m) for m in masks]
+    H, W = masks[0].shape
+    x0 = max(0, min(x for x, _, _, _ in boxes) - CROP_MARGIN_PX)
+    y0 = max(0, min(y for _, y, _, _ in boxes) - CROP_MARGIN_PX)
+    x1 = min(W, max(x + w for x, _, w, _ in boxes) + CROP_MARGIN_PX)
+    y1 = min(H, max(y + h for _, y, _, h in boxes) + CROP_MARGIN_PX)
     return x0, y0, x1, y1
+
+
+def _as_mask(m: np.ndarray) -> np.ndarray:
+    """Nonzero = in, as uint8 (bool is viewed, not copied: at 4K a copy costs milliseconds)."""
+    m = np.ascontiguousarray(m)
+    if m.dtype == np.bool_:
+        return m.view(np.uint8)
+    return m if m.dtype == np.uint8 else (m != 0).view(np.uint8)
 
 
 def plan_masks(body: np.ndarray, ribs: np.ndarray, spine: np.ndarray) -> PixelPlan:
     """Plan P1..P7 and G1..G5 from three masks of one image (any dtype, nonzero = in)."""
-    b, r, s = (np.asarray(m) != 0 for m in (body, ribs, spine))
+    b, r, s = (_as_mask(m) for m in (body, ribs, spine))
     if b.ndim != 2 or b.shape != r.shape or b.shape != s.shape:
-        from edge.errors import PlanError
-
         raise PlanError("mask_shape_mismatch", f"masks must be 2-D and of one size, got {b.shape}, {r.shape}, {s.shape}")
     H, W = b.shape
-    if not (b.any() and r.any() and s.any()):
+    if not (cv2.countNonZero(b) and cv2.countNonZero(r) and cv2.countNonZero(s)):
         # Let clean_and_check name the missing region.
         x0, y0, x1, y1 = 0, 0, W, H
     else:
-        x0, y0, x1, y1 = _crop_box(b.view(np.uint8), r.view(np.uint8), s.view(np.uint8))
+        x0, y0, x1, y1 = _crop_box(b, r, s)
     crop = (slice(y0, y1), slice(x0, x1))
-    regions = clean_and_check(b[crop].view(np.uint8), r[crop].view(np.uint8), s[crop].view(np.uint8))
+    regions = clean_and_check(b[crop], r[crop], s[crop])
     flip_v, flip_h = orientation_flips(regions)
 
     def canon(m: np.ndarray) -> np.ndarray:
@@ -51,20 +59,20 @@ def plan_masks(body: np.ndarray, ribs: np.ndarray, spine: np.ndarray) -> PixelPl
 
     B, R, S = canon(regions.body), canon(regions.ribs), canon(regions.spine)
     ch, cw = B.shape
-    ex_r, ex_s = aligned_extremes(R), aligned_extremes(S)
-    (p1, i1), (p2, i2), (p3, i3) = ex_r.min_u, ex_r.max_u, ex_r.max_v
-    (p4, i4), (p5, i5), (p6, i6) = ex_s.min_u, ex_s.max_u, ex_s.max_v
+    alpha = spine_axis(S)  # carcass_across_table before no_notch
     p7 = hind_leg_notch(B)
-    n_r = normal_of_ribs(ex_r.alpha_rad)
-
-    degenerate = math.hypot(*(p6 - p4)) < ex_s.long_side_px / 4
-    p6_cut, i6_cut = (p5, i5) if degenerate else (p6, i6)
+    fr, fs = region_frame(R, alpha), region_frame(S, alpha)
+    i1, i2, i3 = touch_point(fr, -1), touch_point(fr, +1), corner_point(fr)
+    i4, i5, i6 = touch_point(fs, -1), touch_point(fs, +1), corner_point(fs)
+    p1, p2, p3 = (fr.contour[i] for i in (i1, i2, i3))
+    p4, p5, p6 = (fs.contour[i] for i in (i4, i5, i6))
+    n = carcass_normal(alpha)
 
     g1 = np.vstack([p7, p4, ray_to_edge(B, p4, p4 - p7)])
-    g2 = np.vstack([chain_lower(ex_s.contour, i4, i6_cut), ray_to_edge(B, p6_cut, p6_cut - p4)])
-    g3 = np.vstack([ray_to_edge(B, p1, -n_r, stop01=S), p1, ray_to_edge(B, p1, n_r)])
-    g4 = np.vstack([chain_avoiding(ex_r.contour, i1, i3, p2), ray_to_edge(B, p3, p3 - p1)])
-    g5 = np.vstack([ray_to_edge(B, p2, p2 - p3, stop01=S), p2, chain_avoiding(ex_r.contour, i2, i3, p1)])
+    g2 = np.vstack([chain_lower(fs.contour, fs.v, i4, i6), ray_to_edge(B, p6, p6 - p4)])
+    g3 = np.vstack([ray_to_edge(B, p1, -n, stop01=S), p1, ray_to_edge(B, p1, n)])
+    g4 = np.vstack([chain_avoiding(fr.contour, i1, i3, p2), ray_to_edge(B, p3, p3 - p1)])
+    g5 = np.vstack([ray_to_edge(B, p2, -n, stop01=S), p2, chain_avoiding(fr.contour, i2, i3, p1)])
 
     def back(pts: np.ndarray) -> np.ndarray:
         """Canonical crop coordinates -> original image pixels."""
@@ -84,8 +92,6 @@ def plan_masks(body: np.ndarray, ribs: np.ndarray, spine: np.ndarray) -> PixelPl
         orientation=Orientation(bool(flip_v), bool(flip_h)),
         keypoints=keypoints,
         curves=curves,
-        alpha_ribs_deg=math.degrees(ex_r.alpha_rad),
-        alpha_spine_deg=math.degrees(ex_s.alpha_rad),
-        degenerate_spine=bool(degenerate),
+        alpha_deg=math.degrees(alpha),
         image_size=(W, H),
     )
