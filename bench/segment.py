@@ -7,10 +7,11 @@ the cell's default path: edges refined and the body from the depth
 per image (DeepLab v3+ on ResNet-18, 256x256), the same model without the
 depth, and without the depth nor the edge refinement (edge.segment.refine),
 the default with flip averaging (2 and 4 passes; all these interleaved run by
-run, so that a shared machine's load falls on each alike), and the stages apart (locate pass, segment pass) so the split is visible.
+run, so that a shared machine's load falls on each alike), and the stages
+apart (locate pass, segment pass) so the split is visible.
 Targets: <= 40 ms at 1280x720, <= 120 ms at 3840x2160.
 
-    python bench/segment.py [--runs 20] [--threads 2] [--model ONNX] [--bundle ../shared/samples/sample_1]
+    python bench/segment.py [--runs 20] [--threads 2] [--model ONNX] [--bundle docs/samples/sample_1]
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edge.bundle import read_bundle
+from edge.bundle import SPEC_SAMPLES_DIR, read_bundle
 from edge.segment import Segmenter, load_default
 from edge.segment import preprocess as pp
 
@@ -30,7 +31,6 @@ from timing import median_ms, medians_ms  # bench/timing.py (bench/ is on sys.pa
 
 PAPER_MS = 7800.0
 TARGET_MS = {(1280, 720): 40.0, (3840, 2160): 120.0}
-REPO = Path(__file__).resolve().parents[1]
 
 
 def main() -> int:
@@ -38,7 +38,7 @@ def main() -> int:
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--model", type=Path)
-    p.add_argument("--bundle", type=Path, default=REPO.parent / "shared" / "samples" / "sample_1")
+    p.add_argument("--bundle", type=Path, default=SPEC_SAMPLES_DIR / "sample_1")
     args = p.parse_args()
     runs = max(20, args.runs)
     make = ((lambda **kw: Segmenter(args.model, intra_op_threads=args.threads, **kw)) if args.model

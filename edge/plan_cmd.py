@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -48,8 +49,9 @@ def plan_once(bundle_arg: str, masks_dir: str | None, model_path: str | None) ->
     """Returns (result JSON, bundle, masks, pixel plan or None). Raises BundleError for a bad bundle."""
     t0 = time.perf_counter()
     timing: dict[str, float] = {}
-    bundle = read_bundle(bundle_arg, with_truth=False)
-    masks = read_masks(masks_dir, bundle.size, prefix=f"{masks_dir}/") if masks_dir else None
+    # every refusal names the file by its path, as given
+    bundle = read_bundle(bundle_arg, with_truth=False, prefix=os.path.join(bundle_arg, ""))
+    masks = read_masks(masks_dir, bundle.size, prefix=os.path.join(masks_dir, "")) if masks_dir else None
     model_info: dict[str, Any] = {"source": "masks", "masks": masks_dir} if masks_dir else {"source": "model"}
     t1 = time.perf_counter()
     timing["load"] = (t1 - t0) * 1e3
@@ -74,6 +76,16 @@ def plan_once(bundle_arg: str, masks_dir: str | None, model_path: str | None) ->
         return error_to_json(err, bundle_arg, timing, model_info), bundle, masks, pixel
 
 
+def _write(path: str, data: bytes) -> bool:
+    """Write an output the user named (its folder created if need be); False, said on stderr, if it cannot be."""
+    try:
+        write_bytes_atomic(path, data)
+        return True
+    except OSError as exc:  # a file where a folder should be, no permission, a full disk
+        print(f"edge plan: cannot write {path}: {exc}", file=sys.stderr)
+        return False
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         result, bundle, masks, pixel = plan_once(args.bundle, args.masks, args.model)
@@ -82,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     text = json.dumps(result, indent=1).encode()
     if args.out:
-        write_bytes_atomic(args.out, text)
+        if not _write(args.out, text):
+            return EXIT_USAGE
     else:
         sys.stdout.buffer.write(text + b"\n")
     if args.overlay:
@@ -94,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
         if not ok:
             print(f"edge plan: cannot encode overlay {args.overlay}", file=sys.stderr)
             return EXIT_USAGE
-        write_bytes_atomic(args.overlay, buf.tobytes())
+        if not _write(args.overlay, buf.tobytes()):
+            return EXIT_USAGE
     if result["ok"]:
         print(f"edge plan: ok, {result['timing_ms']['total']:.0f} ms", file=sys.stderr)
         return EXIT_OK
