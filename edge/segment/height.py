@@ -42,9 +42,9 @@ from edge.geometry import undistort_pixels
 MIN_HEIGHT_MM = 2.0  # least height threshold, whatever the noise
 NOISE_SIGMAS = 3.0  # height threshold in table-noise sigmas
 RAY_STEP_PX = 8  # normalised rays are computed on this grid and interpolated (distortion is smooth)
-FIT_POINTS = 3_000  # about this many depth samples for the plane fit
-RANSAC_ITERATIONS = 96
-RANSAC_SCORE_POINTS = 1500  # hypotheses are scored on this many of them
+FIT_POINTS = 2_000  # about this many depth samples for the plane fit
+RANSAC_ITERATIONS = 64  # all 64 miss a table that is 60 % of the view with odds 2e-7
+RANSAC_SCORE_POINTS = 600  # hypotheses are scored on this many of them
 RANSAC_INLIER_MM = 4.0
 MIN_TABLE_SHARE = 0.3  # a plane that explains less of the frame is not the table: no depth fusion
 MIN_BLOB_NET_SHARE = 0.5  # a height blob is the carcass when the network calls at least this share of it carcass
@@ -195,7 +195,8 @@ def body_from_height(height_mm: np.ndarray, valid: np.ndarray, net_body: np.ndar
     if m <= 1:
         return body
     # each large part's window from its own pixels (full-frame passes per part cost more than the rest)
-    ys, xs = np.nonzero(plab)
+    yx = cv2.findNonZero(extra.view(np.uint8)).reshape(-1, 2)  # (x, y); several times faster than np.nonzero
+    xs, ys = yx[:, 0], yx[:, 1]
     labs = plab[ys, xs]
     order = np.argsort(labs, kind="stable")
     ys, xs, starts = ys[order], xs[order], np.searchsorted(labs[order], np.arange(m + 1))
