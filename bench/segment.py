@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import time
 from pathlib import Path
 
 import cv2
@@ -51,6 +52,7 @@ def main() -> int:
     print(f"{'input':<11}{'segment ms':>12}{'no depth':>10}{'unrefined':>11}{'2 flips':>9}{'4 flips':>9}{'locate ms':>11}{'crop ms':>9}"
           f"{'paper ms':>10}{'speed-up':>10}{'target':>10}")
     ok = True
+    cpu_rows: list[str] = []
     for size in ((1280, 720), (3840, 2160)):
         img = cv2.resize(base, size, interpolation=cv2.INTER_CUBIC)
         depth = cv2.resize(bundle.depth_mm, size, interpolation=cv2.INTER_NEAREST)
@@ -59,6 +61,12 @@ def main() -> int:
                          "unrefined": lambda: plain.segment(img),
                          **{k: (lambda f=f: f.segment(img, depth, cam)) for k, f in flipped.items()}}, runs, warmups=2)
         total, no_depth, unrefined, flip_ms = ms["total"], ms["no_depth"], ms["unrefined"], [ms[2], ms[4]]
+        # CPU of the process (all threads): what the depth adds is single-threaded numpy/OpenCV work, so
+        # its CPU is the wall time it adds on a free machine, which a loaded one inflates far less
+        cpu = medians_ms({"total": lambda: seg.segment(img, depth, cam), "no_depth": lambda: seg.segment(img)},
+                         runs, warmups=1, clock=time.process_time)
+        cpu_rows.append(f"{size[0]}x{size[1]}: CPU {cpu['total']:.1f} ms with the depth, {cpu['no_depth']:.1f} ms "
+                        f"without (+{cpu['total'] - cpu['no_depth']:.1f} ms)")
         lw, lh = pp.locate_size(*size)
         x_loc = pp.to_input(pp.resize(img, (lw, lh)))
         locate = median_ms(lambda: seg._run(x_loc), runs, warmups=2)
@@ -73,6 +81,7 @@ def main() -> int:
           "default); no depth = the same from the colour image alone; unrefined = neither depth nor refinement; "
           "2 / 4 flips = the default with the segment pass averaged over the crop's mirror images ([segmenter] flips); "
           "locate/crop = onnxruntime alone for each pass")
+    print("; ".join(cpu_rows))
     return 0 if ok else 1
 
 
