@@ -4,8 +4,9 @@ Full-pipeline success for one scene: the plan from the model's masks and the
 plan from the truth masks (same bundle, same depth) agree on all seven key
 points within ``TOLERANCE_MM`` (3-D distance, robot base frame) and on all five
 curves within ``TOLERANCE_MM`` (symmetric Hausdorff distance between the
-lifted polylines). A scene whose truth masks the planner itself rejects says
-nothing about the model: it is counted apart, not in the rate.
+lifted polylines in x-y of the robot base frame, the table's plane), the
+measure of CUTTING.md's Conditioning. A scene whose truth masks the planner
+itself rejects says nothing about the model: it is counted apart, not in the rate.
 
 The control ``truth ±1 px``: the same comparison for the truth masks
 eroded, and dilated, by one pixel (3×3 cross), i.e. a segmenter whose only
@@ -23,6 +24,7 @@ import numpy as np
 from edge.errors import PlanError
 
 TOLERANCE_MM = 10.0
+CURVE_AXES = 2  # curves are compared in x-y: the saw's path on the table, not the depth camera's noise at an edge
 CLASSES = ("carcass", "ribs", "spine")
 MASK_OF = {"carcass": "body", "ribs": "ribs", "spine": "spine"}
 
@@ -42,10 +44,11 @@ def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def plan_errors(pred, truth) -> dict[str, float]:
-    """Per key point (3-D distance) and per curve (Hausdorff), mm, keyed P1..P7, G1..G5."""
+    """Per key point (3-D distance) and per curve (Hausdorff in x-y), mm, keyed P1..P7, G1..G5."""
     out = {k: float(np.linalg.norm(np.asarray(pred.keypoints_mm[k]) - np.asarray(truth.keypoints_mm[k])))
            for k in truth.keypoints_mm}
-    out.update({k: hausdorff(pred.curves_mm[k], truth.curves_mm[k]) for k in truth.curves_mm})
+    out.update({k: hausdorff(np.asarray(pred.curves_mm[k])[:, :CURVE_AXES], np.asarray(truth.curves_mm[k])[:, :CURVE_AXES])
+                for k in truth.curves_mm})
     return out
 
 
