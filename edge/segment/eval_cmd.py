@@ -5,6 +5,32 @@
 Seeds are ``seed .. seed + count - 1``; ranges the model trained or validated
 on (edge.segment.seeds) are refused. Exit 0 after a completed evaluation
 (whatever the numbers), 2 for a bad command line or model.
+
+Within the tolerance (10 mm) means as CUTTING.md's Conditioning: a key point
+in 3-D, a curve by its Hausdorff distance in x-y of the robot base frame, both
+against the plan from the same scene's truth masks (edge.segment.evaluate).
+The summary's keys (``--json`` adds ``per_scene``, one row per scene):
+
+    scenes, iou, iou_pooled, iou_min     per class: carcass, ribs, spine
+    planned_from_truth, truth_unplannable
+                                    scenes counted / left out (truth masks refused)
+    plans_within_tolerance          whole plans: all of P1..P7 and G1..G5 within (= success_rate)
+    keypoints_within_tolerance      key points within, one by one, over all plans
+    curves_within_tolerance         curves within, one by one (the paper's 98.4 % of curves located)
+    located_rate                    the same per name (P1..P7, G1..G5) and pooled (keypoints, curves)
+    success_rate                    = plans_within_tolerance
+    refused_unsure, plan_errors     plans refused by the confidence gate / by the planner (codes);
+                                    a refused plan locates nothing
+    keypoint_mm_median, keypoint_mm_p99, curve_mm_median, curve_mm_p99
+                                    of each plan's worst key point / curve
+    truth_noise                     the control: the truth masks under the spec's noise model
+                                    (0.7 px smooth boundary noise), the planner's own limit:
+                                    plans_within_tolerance, keypoints_within_tolerance,
+                                    curves_within_tolerance, located_rate, plans, plan_errors,
+                                    keypoint_mm_median, curve_mm_median
+    truth_one_px                    the control: the truth masks eroded and dilated by 1 px:
+                                    success_rate, keypoint_mm_median, curve_mm_median
+    tolerance_mm, model, refine_edges, seeds, size, segment_ms_median, wall_s
 """
 
 from __future__ import annotations
@@ -46,23 +72,29 @@ def table(summary: dict) -> str:
         lines.append(f"{c:<10}{summary['iou'][c] * 100:>9.2f}%{summary['iou_pooled'][c] * 100:>8.2f}%"
                      f"{summary['iou_min'][c] * 100:>8.2f}%{t * 100:>8.0f}%")
     n = summary["planned_from_truth"]
+    tol = summary["tolerance_mm"]
     lines.append("-" * 47)
-    lines.append(f"full-pipeline success {summary['success_rate'] * 100:.2f} % of {n} scenes "
-                 f"(target 99 %; all P1..P7 and G1..G5 within {summary['tolerance_mm']:.0f} mm of the truth plan)")
+    lines.append(f"within {tol:.0f} mm of the truth plan (key points in 3-D, curves in x-y), {n} scenes:")
+    lines.append(_shares("model masks", summary) + " (paper: 98.4 % of curves)")
+    noise = summary.get("truth_noise")
+    if noise:
+        lines.append(_shares("truth + 0.7 px noise", noise) + " (the control: the planner's own limit)")
     if summary["keypoint_mm_median"] is not None:
-        lines.append(f"key-point error median {summary['keypoint_mm_median']:.2f} mm, p99 {summary['keypoint_mm_p99']:.2f} mm; "
-                     f"curve Hausdorff median {summary['curve_mm_median']:.2f} mm, p99 {summary['curve_mm_p99']:.2f} mm")
+        lines.append(f"worst key point per plan: median {summary['keypoint_mm_median']:.2f} mm, p99 {summary['keypoint_mm_p99']:.2f} mm; "
+                     f"worst curve: median {summary['curve_mm_median']:.2f} mm, p99 {summary['curve_mm_p99']:.2f} mm")
     loc = summary.get("located_rate")
     if loc:
-        lines.append("located within the tolerance, one by one: " + ", ".join(
-            f"{k} {v * 100:.0f} %" for k, v in loc.items() if k != "curves")
-            + (f"; curves {loc['curves'] * 100:.1f} % (paper: 98.4 % of cutting curves located)" if "curves" in loc else ""))
+        lines.append("located one by one: " + ", ".join(f"{k} {v * 100:.0f} %" for k, v in loc.items()
+                                                         if k not in ("keypoints", "curves")))
+    if noise and noise["located_rate"]:
+        lines.append("  control (noise):  " + ", ".join(f"{k} {v * 100:.0f} %" for k, v in noise["located_rate"].items()
+                                                        if k not in ("keypoints", "curves")))
     ctl = summary.get("truth_one_px")
     if ctl:
         kp = "-" if ctl["keypoint_mm_median"] is None else f"{ctl['keypoint_mm_median']:.2f} mm"
         cv = "-" if ctl["curve_mm_median"] is None else f"{ctl['curve_mm_median']:.2f} mm"
-        lines.append(f"control, the truth masks eroded/dilated by 1 px: success {ctl['success_rate'] * 100:.2f} %, "
-                     f"key-point median {kp}, curve median {cv} (the criterion's own ceiling)")
+        lines.append(f"control, the truth masks eroded/dilated by 1 px: whole plans {ctl['success_rate'] * 100:.1f} %, "
+                     f"worst key point median {kp}, worst curve median {cv}")
     if summary["truth_unplannable"]:
         lines.append(f"{summary['truth_unplannable']} scene(s) not counted: the planner rejects their truth masks")
     if summary.get("refused_unsure"):
@@ -70,6 +102,11 @@ def table(summary: dict) -> str:
     if summary["plan_errors"]:
         lines.append(f"plans refused on model masks: {summary['plan_errors']}")
     return "\n".join(lines)
+
+
+def _shares(label: str, s: dict) -> str:
+    return (f"  {label:<22} whole plans {s['plans_within_tolerance'] * 100:5.1f} %, key points "
+            f"{s['keypoints_within_tolerance'] * 100:5.1f} %, curves {s['curves_within_tolerance'] * 100:5.1f} %")
 
 
 _worker: dict = {}

@@ -8,20 +8,27 @@ lifted polylines in x-y of the robot base frame, the table's plane), the
 measure of CUTTING.md's Conditioning. A scene whose truth masks the planner
 itself rejects says nothing about the model: it is counted apart, not in the rate.
 
-The control ``truth ±1 px``: the same comparison for the truth masks
-eroded, and dilated, by one pixel (3×3 cross), i.e. a segmenter whose only
-error is one pixel of boundary everywhere. The key points are extremes of
-regions and the notch is the minimum of a width profile, so a pixel can move
-them by centimetres; the control's success rate is about the best that the
-criterion lets any segmenter reach on these scenes.
+Counted one by one as well (the paper's "98.4 % of cutting curves located"
+counts curves): the share of key points, and of curves, within the tolerance
+over all plans; a refused plan (the planner's or the confidence gate's)
+locates nothing.
+
+Two controls, the truth masks moved and compared in the same way, the
+criterion's own limit on these scenes: ``truth_noise``, the spec's noise
+model (edge.segment.mask_noise: smooth boundary noise of 0.7 px on all three
+masks, seeded by the scene's seed), the limit CUTTING.md's Conditioning
+states for the planner; and ``truth ±1 px``, the truth masks eroded and
+dilated by one pixel (3×3 cross), a segmenter whose only error is one pixel
+of boundary everywhere.
 """
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from edge.errors import PlanError
+from edge.planner.types import CURVES, KEYPOINTS
+from edge.segment import mask_noise
 
 TOLERANCE_MM = 10.0
 CURVE_AXES = 2  # curves are compared in x-y: the saw's path on the table, not the depth camera's noise at an edge
@@ -56,11 +63,6 @@ def _worst(errors: dict[str, float], truth) -> tuple[float, float]:
     return max(errors[k] for k in truth.keypoints_mm), max(errors[k] for k in truth.curves_mm)
 
 
-def compare_plans(pred, truth) -> tuple[float, float]:
-    """(worst key-point error, worst curve Hausdorff), mm."""
-    return _worst(plan_errors(pred, truth), truth)
-
-
 def _verdict(kp: float, cv: float) -> dict:
     return {"success": kp <= TOLERANCE_MM and cv <= TOLERANCE_MM, "keypoint_mm": round(kp, 2), "curve_mm": round(cv, 2)}
 
@@ -82,36 +84,27 @@ def score(seed: int, masks: dict[str, np.ndarray], truth: dict[str, np.ndarray],
         row.update(planned=False, truth_error=exc.code)
         return row
     row["planned"] = True
-    try:
-        got = plan_fn(masks)
-    except PlanError as exc:
-        row.update(success=False, error=exc.code)
-        return row
-    errors = plan_errors(got, ref)
-    row.update(**_verdict(*_worst(errors, ref)), errors_mm={k: round(v, 2) for k, v in errors.items()})
-    row["one_px"] = [_one_px(truth, op, ref, plan_fn) for op in (cv2.erode, cv2.dilate)]
+    # the controls depend on the truth alone: measured whatever the model's masks give
+    row["truth_noise"] = _compared(mask_noise.PERTURBATIONS["noise"](truth, np.random.default_rng(seed)), ref, plan_fn)
+    row["one_px"] = [_compared({k: op(v) for k, v in truth.items()}, ref, plan_fn)
+                     for op in (mask_noise.erode, mask_noise.dilate)]
+    row.update(_compared(masks, ref, plan_fn))
     return row
 
 
-_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
-
-
-def _one_px(truth: dict[str, np.ndarray], op, ref, plan_fn) -> dict:
-    """The control: the truth masks moved by one pixel of boundary, compared like the model's."""
-    masks = {k: op(v.astype(np.uint8), _CROSS).astype(bool) for k, v in truth.items()}
+def _compared(masks: dict[str, np.ndarray], ref, plan_fn) -> dict:
+    """The plan from these masks against the truth plan: verdict and per-name errors, or the refusal."""
     try:
-        return _verdict(*compare_plans(plan_fn(masks), ref))
+        errors = plan_errors(plan_fn(masks), ref)
     except PlanError as exc:
         return {"success": False, "error": exc.code}
+    return {**_verdict(*_worst(errors, ref)), "errors_mm": {k: round(v, 2) for k, v in errors.items()}}
 
 
 def summarise(rows: list[dict]) -> dict:
     planned = [r for r in rows if r.get("planned")]
     ok = sum(1 for r in planned if r["success"])
-    errors: dict[str, int] = {}
-    for r in planned:
-        if "error" in r:
-            errors[r["error"]] = errors.get(r["error"], 0) + 1
+    errors = _count(r.get("error") for r in planned)
     kp = [r["keypoint_mm"] for r in planned if "keypoint_mm" in r]
     cv = [r["curve_mm"] for r in planned if "curve_mm" in r]
 
@@ -135,20 +128,53 @@ def summarise(rows: list[dict]) -> dict:
         "curve_mm_p99": float(np.percentile(cv, 99)) if cv else None,
         "tolerance_mm": TOLERANCE_MM,
         "truth_one_px": _control(planned),
-        # the paper's "cutting curves located" counts curves one by one, not whole plans
-        "located_rate": _located(planned),
+        # what the cell would cut from the model's masks (a plan the gate refuses cuts nothing)
+        **_within([{} if r.get("unsure") else r for r in planned]),
+        "truth_noise": _noise_control(planned),
     }
 
 
-def _located(planned: list[dict]) -> dict[str, float] | None:
-    """Per key point and curve: the share of plans (refused plans count as misses) within the tolerance."""
-    if not planned:
+def _located(entries: list[dict]) -> dict[str, float] | None:
+    """Per key point and curve, and pooled over the key points and over the curves: the share of
+    plans whose point or curve lies within the tolerance (a refused plan misses them all)."""
+    if not entries:
         return None
-    names = sorted({k for r in planned for k in r.get("errors_mm", {})}, key=lambda k: (k[0] != "P", k))
-    out = {k: sum(r.get("errors_mm", {}).get(k, np.inf) <= TOLERANCE_MM for r in planned) / len(planned) for k in names}
-    curves = [k for k in names if k.startswith("G")]
-    if curves:
-        out["curves"] = float(np.mean([out[k] for k in curves]))
+    out = {k: sum(e.get("errors_mm", {}).get(k, np.inf) <= TOLERANCE_MM for e in entries) / len(entries)
+           for k in KEYPOINTS + CURVES}
+    out["keypoints"] = float(np.mean([out[k] for k in KEYPOINTS]))
+    out["curves"] = float(np.mean([out[k] for k in CURVES]))
+    return out
+
+
+def _within(entries: list[dict]) -> dict:
+    """The three shares within the tolerance (whole plans, key points and curves one by one) and the per-name rates."""
+    loc = _located(entries)
+    return {
+        "plans_within_tolerance": sum(bool(e.get("success")) for e in entries) / len(entries) if entries else 0.0,
+        "keypoints_within_tolerance": loc["keypoints"] if loc else 0.0,
+        # the paper's "cutting curves located" counts curves one by one, not whole plans
+        "curves_within_tolerance": loc["curves"] if loc else 0.0,
+        "located_rate": loc,
+    }
+
+
+def _noise_control(planned: list[dict]) -> dict | None:
+    """The truth masks under the spec's noise model, in the same figures as the model's."""
+    runs = [r["truth_noise"] for r in planned if "truth_noise" in r]
+    if not runs:
+        return None
+    kp = [c["keypoint_mm"] for c in runs if "keypoint_mm" in c]
+    cv = [c["curve_mm"] for c in runs if "curve_mm" in c]
+    return {**_within(runs), "plans": len(runs), "plan_errors": _count(c.get("error") for c in runs),
+            "keypoint_mm_median": float(np.median(kp)) if kp else None,
+            "curve_mm_median": float(np.median(cv)) if cv else None}
+
+
+def _count(codes) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for c in codes:
+        if c:
+            out[c] = out.get(c, 0) + 1
     return out
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from edge.cli import main
+from edge.segment import eval_cmd
 
 
 def test_eval_model_writes_the_summary(tmp_path, capsys):
@@ -16,7 +17,17 @@ def test_eval_model_writes_the_summary(tmp_path, capsys):
     assert all(0.0 <= v <= 1.0 for v in doc["iou"].values())
     assert 0.0 <= doc["success_rate"] <= 1.0
     assert len(doc["per_scene"]) == 2
-    assert "full-pipeline success" in capsys.readouterr().out
+    for key in ("plans_within_tolerance", "keypoints_within_tolerance", "curves_within_tolerance"):
+        assert 0.0 <= doc[key] <= 1.0 and 0.0 <= doc["truth_noise"][key] <= 1.0, key
+    assert doc["plans_within_tolerance"] == doc["success_rate"]
+    assert doc["truth_noise"]["plans"] == doc["planned_from_truth"]
+    assert all("truth_noise" in r for r in doc["per_scene"] if r["planned"])
+    out = capsys.readouterr().out
+    assert "whole plans" in out and "truth + 0.7 px noise" in out
+    # every key of the summary is documented in the command's docstring
+    missing = [k for k in doc if k != "per_scene" and k not in eval_cmd.__doc__]
+    missing += [k for k in doc["truth_noise"] if k not in eval_cmd.__doc__]
+    assert not missing, missing
 
 
 def test_training_seeds_are_refused(capsys):
