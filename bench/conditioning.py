@@ -8,6 +8,13 @@ robot base frame of the plan from the unmoved masks. Side by side: the
 product planner (edge.planner) and, as the baseline in the same run, the
 frozen v1 rules (bench/v1_planner.py) on the very same moved masks.
 
+Each plan is lifted twice: with the scene's depth (the spec's measure) and
+with a flat depth, one plane at the body's median depth. On the outline a
+moved mask reads the table's depth a pixel away (the outline stands a
+median 11 mm, up to 40 mm, above it), which moves a key point on the
+outline (P7) in 3-D and an outline curve's end in x-y by parallax, whatever
+the rules do; the flat column is the rules alone.
+
 Scenes come from edge.synth at seeds seed .. seed + count - 1; a share of
 them (--damaged-share, spread evenly, the first scene included) is drawn
 with a damaged spine and the rest intact. Nothing is cached.
