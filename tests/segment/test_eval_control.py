@@ -65,7 +65,7 @@ def _rows() -> list[dict]:
         {"planned": True, "success": False, "errors_mm": {**near, "P2": 40.0, "G2": 12.0},
          "truth_noise": {"success": False, "errors_mm": {**near, "G4": 11.0}}},
         # a refused plan misses everything, its control still counts
-        {"planned": True, "success": False, "error": "notch_not_found", "truth_noise": {"success": False, "error": "no_notch"}},
+        {"planned": True, "success": False, "error": "no_notch", "truth_noise": {"success": False, "error": "no_notch"}},
         # refused by the confidence gate: nothing is cut, nothing is located
         {"planned": True, "success": False, "unsure": True, "errors_mm": near, "truth_noise": {"success": True, "errors_mm": near}},
         {"planned": False, "truth_error": "region_missing"},  # not counted at all
