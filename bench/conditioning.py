@@ -110,6 +110,10 @@ def _share(rows: list[dict], depth: str, planner: str, name: str) -> float:
     return 100.0 * sum(holds(e) for e in runs) / len(runs) if runs else float("nan")
 
 
+def _pct(moves: list[float]) -> float:
+    return 100.0 * sum(m <= TOLERANCE_MM for m in moves) / len(moves)
+
+
 def report(rows: list[dict], args, wall_s: float) -> str:
     n_dmg = sum(r["damaged"] for r in rows)
     damaged = [r for r in rows if r["damaged"]]
@@ -143,16 +147,21 @@ def report(rows: list[dict], args, wall_s: float) -> str:
         if refused:
             lines.append(f"{LABELS[planner]}, plans refused on moved masks (count as not holding): {refused}")
     for name in PERTURBATIONS:
-        lines += ["", f"move under {name}, mm, scene depth p50 / p95 / max, flat depth max (plans made)"]
-        head = f"{'':<4}" + "".join(f"| {LABELS[p]:<13}{'p50':>6}{'p95':>7}{'max':>7}{'flat':>7} " for p in PLANNERS)
+        lines += ["", f"move under {name}, mm, of the plans made: scene depth p50 / p95 / max and share within "
+                      f"{TOLERANCE_MM:.0f} mm; flat depth max and share within"]
+        head = f"{'':<4}" + "".join(f"| {LABELS[p]:<13}{'p50':>6}{'p95':>7}{'max':>7}{'in':>5}{'flat':>7}{'in':>5} "
+                                    for p in PLANNERS)
         lines += [head, "-" * len(head)]
         for k in NAMES:
             line = f"{k:<4}"
             for planner in PLANNERS:
                 v = [e[k] for e in _runs(rows, "scene", planner, name) if isinstance(e, dict)]
                 f = [e[k] for e in _runs(rows, "flat", planner, name) if isinstance(e, dict)]
-                p50, p95, mx = (np.percentile(v, 50), np.percentile(v, 95), max(v)) if v else (np.nan,) * 3
-                line += f"| {'':<13}{p50:>6.1f}{p95:>7.1f}{mx:>7.1f}{max(f) if f else np.nan:>7.1f} "
+                if not v:
+                    line += f"| {'':<13}{'-':>6}{'-':>7}{'-':>7}{'-':>5}{'-':>7}{'-':>5} "
+                    continue
+                line += (f"| {'':<13}{np.percentile(v, 50):>6.1f}{np.percentile(v, 95):>7.1f}{max(v):>7.1f}"
+                         f"{_pct(v):>4.0f}%{max(f):>7.1f}{_pct(f):>4.0f}% ")
             lines.append(line)
     lines.append(f"\n{wall_s:.0f} s wall for {len(rows)} scenes")
     return "\n".join(lines)
