@@ -1,4 +1,4 @@
-"""Properties of the planner over randomly posed carcasses (hypothesis)."""
+"""Properties of the v2 planner over randomly posed carcasses (hypothesis)."""
 
 from __future__ import annotations
 
@@ -34,17 +34,65 @@ def _unflip(pts, fv, fh):
     return p
 
 
+def _broken(m: dict[str, np.ndarray], gap_at: float | None) -> dict[str, np.ndarray]:
+    """The spine cut across by a 5 px gap at a share of its length (None: whole)."""
+    if gap_at is None:
+        return m
+    cols = np.flatnonzero(m["spine"].any(axis=0))
+    u = int(cols[0] + gap_at * (cols[-1] - cols[0]))
+    spine = m["spine"].copy()
+    spine[:, u:u + 5] = False
+    return dict(m, spine=spine)
+
+
+def _flipped(m: dict[str, np.ndarray], fv: bool, fh: bool) -> dict[str, np.ndarray]:
+    return {k: np.ascontiguousarray(v[::-1 if fv else 1, ::-1 if fh else 1]) for k, v in m.items()}
+
+
 @SETTINGS
-@given(poses)
-def test_the_four_flips_give_the_same_points_mapped_back(pose):
-    ref = _plan(scenes.masks(**pose))
+@given(poses, st.one_of(st.none(), st.floats(0.05, 0.95)))
+def test_the_four_flips_give_the_same_points_mapped_back(pose, gap_at):
+    m = _broken(scenes.masks(**pose), gap_at)
+    ref = _plan(m)
     for fv, fh in ((True, False), (False, True), (True, True)):
-        p = _plan(scenes.masks(**pose, flip_v=fv, flip_h=fh))
+        p = _plan(_flipped(m, fv, fh))
         assert p.orientation.flip_vertical != ref.orientation.flip_vertical or not fv
         for k in ref.keypoints:
             assert np.allclose(_unflip(p.keypoints[k], fv, fh), ref.keypoints[k], atol=1e-9), k
         for k in ref.curves:
             assert np.allclose(_unflip(p.curves[k], fv, fh), ref.curves[k], atol=1e-9), k
+
+
+@SETTINGS
+@given(poses, st.integers(-40, 40), st.integers(-30, 30))
+def test_a_whole_pixel_shift_shifts_the_plan_by_the_same(pose, du, dv):
+    m = scenes.masks(**pose)
+    ref = _plan(m)
+    moved = _plan({k: np.roll(np.roll(v, dv, axis=0), du, axis=1) for k, v in m.items()})
+    for k in ref.keypoints:
+        assert np.allclose(np.subtract(moved.keypoints[k], ref.keypoints[k]), (du, dv), atol=1e-9), k
+    for k in ref.curves:
+        assert np.allclose(moved.curves[k] - ref.curves[k], (du, dv), atol=1e-9), k
+
+
+def _smooth_noise(mask: np.ndarray, rng: np.random.Generator, sd_px: float = 0.7) -> np.ndarray:
+    """The spec's noise model: signed distance plus white noise blurred (σ = 3 px) to sd_px, at 0."""
+    m = mask.astype(np.uint8)
+    signed = cv2.distanceTransform(m, cv2.DIST_L2, 5) - cv2.distanceTransform(1 - m, cv2.DIST_L2, 5)
+    noise = cv2.GaussianBlur(rng.standard_normal(mask.shape).astype(np.float32), (0, 0), 3.0)
+    return signed + noise * (sd_px / noise.std()) > 0
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(poses, st.integers(0, 2**32 - 1))
+def test_small_boundary_noise_moves_key_points_little(pose, seed):
+    # v1 moved P6 by hundreds of pixels under such noise; v2's points stay within a few.
+    m = scenes.masks(**pose)
+    ref = _plan(m)
+    rng = np.random.default_rng(seed)
+    noisy = _plan({k: _smooth_noise(v, rng) for k, v in m.items()})
+    for k in ref.keypoints:
+        assert np.hypot(*np.subtract(noisy.keypoints[k], ref.keypoints[k])) <= 6.0, k
 
 
 def _boundary(mask: np.ndarray) -> np.ndarray:
