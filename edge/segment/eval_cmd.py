@@ -32,7 +32,9 @@ The summary's keys (``--json`` adds ``per_scene``, one row per scene):
                                     keypoint_mm_median, curve_mm_median
     truth_one_px                    the control: the truth masks eroded and dilated by 1 px:
                                     success_rate, keypoint_mm_median, curve_mm_median
-    tolerance_mm, model, refine_edges, seeds, size, segment_ms_median, wall_s
+    tolerance_mm, model, refine_edges, use_depth, flips, seeds, size, segment_ms_median, wall_s
+                                    (--bundles: bundles, the folders, instead of seeds, size,
+                                    segment_ms_median and wall_s)
 """
 
 from __future__ import annotations
@@ -227,7 +229,7 @@ def _options(args: argparse.Namespace, seg) -> str:
 
 def _print_row(row: dict) -> None:
     status = "ok" if row.get("success") else row.get("error") or row.get("truth_error") or "off"
-    print(f"{'seed ' if isinstance(row['seed'], int) else ''}{row['seed']}: IoU carcass {row['iou']['carcass']:.4f} "
+    print(f"{row['name'] if 'name' in row else 'seed ' + str(row['seed'])}: IoU carcass {row['iou']['carcass']:.4f} "
           f"ribs {row['iou']['ribs']:.4f} spine {row['iou']['spine']:.4f}  plan {status} "
           f"{row.get('keypoint_mm', '')} {row.get('curve_mm', '')}", flush=True)
 

@@ -198,8 +198,11 @@ def score_bundles(folders, segment_fn, *, progress=None) -> list[dict]:
 
     ``segment_fn(bundle) -> masks`` is the segmenter under test (e.g.
     ``lambda b: seg.segment_bundle(b)``); ``progress(row)`` is called after each bundle.
-    The rows' ``seed`` is the folder's name; ``summarise`` gives the figures.
+    Each row has ``name`` (the folder's name), ``bundle`` (its path) and, as
+    its ``seed`` (the noise control's), the CRC-32 of the name, the same on
+    every run; ``summarise`` gives the figures.
     """
+    import zlib
     from pathlib import Path
 
     from edge.bundle import read_bundle
@@ -212,9 +215,10 @@ def score_bundles(folders, segment_fn, *, progress=None) -> list[dict]:
         if not all(k in truth for k in ("body", "ribs", "spine")):
             raise ValueError(f"{folder}: no truth/ body, ribs and spine masks")
         masks = segment_fn(bundle)
-        row = score(Path(folder).name, masks, {k: truth[k] for k in ("body", "ribs", "spine")},
+        name = Path(folder).name
+        row = score(zlib.crc32(name.encode()), masks, {k: truth[k] for k in ("body", "ribs", "spine")},
                     lambda m, b=bundle: plan_bundle(b, m))
-        row["bundle"] = str(folder)
+        row.update(name=name, bundle=str(folder))
         rows.append(row)
         if progress is not None:
             progress(row)

@@ -43,7 +43,7 @@ def test_eval_model_scores_labelled_bundles(tmp_path, capsys, sample_bundles):
         assert main(["eval-model", "--bundles", *map(str, sample_bundles[:2]), "--json", str(out), "--quiet", *flag]) == 0
         docs[bool(flag)] = json.loads(out.read_text())
     for doc in docs.values():
-        assert doc["scenes"] == 2 and [r["seed"] for r in doc["per_scene"]] == [p.name for p in sample_bundles[:2]]
+        assert doc["scenes"] == 2 and [r["name"] for r in doc["per_scene"]] == [p.name for p in sample_bundles[:2]]
         assert all(r["bundle"] for r in doc["per_scene"])
     assert docs[False]["use_depth"] and not docs[True]["use_depth"]
     assert docs[False]["iou"]["carcass"] > docs[True]["iou"]["carcass"]  # the height's outline is the better one
@@ -56,3 +56,10 @@ def test_eval_model_needs_scenes_or_bundles(capsys, sample_bundles):
     assert main(["eval-model", "--bundles", str(sample_bundles[0].parent / "no_such_bundle")]) == 2
     err = capsys.readouterr().err
     assert "--count and --seed are required" in err and "either --bundles" in err
+
+
+def test_bundle_summary_keys_are_documented(tmp_path, sample_bundles):
+    out = tmp_path / "b.json"
+    assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--json", str(out), "--quiet"]) == 0
+    doc = json.loads(out.read_text())
+    assert not [k for k in doc if k != "per_scene" and k not in eval_cmd.__doc__]
