@@ -58,8 +58,9 @@ class CameraSection:
 class SegmenterSection:
     source: str = _opt("model", "model = the ONNX segmenter; truth = the bundle's truth/ masks (tests, simulation)",
                        choices=("model", "truth"))
-    model_path: str = _opt("", "ONNX model file; empty = the shipped default model")
-    expected_sha256: str = _opt("", "refuse a model file whose SHA-256 differs; empty = the shipped model's own")
+    model_path: str = _opt("", "ONNX model file (e.g. one made by `edge finetune`); empty = the shipped default model")
+    expected_sha256: str = _opt("", "refuse a model_path whose SHA-256 differs; empty = the hash in <model_path>.sha256 "
+                                "beside it (a model without either is refused)")
     intra_op_threads: int = _opt(2, "onnxruntime intra-op threads", lo=1, hi=64)
     min_rib_confidence: float = _opt(0.95, "refuse masks whose ribs the model is less sure of (mean probability; "
                                      "0 = no gate; the default is set for the shipped model)", lo=0.0, hi=1.0)
@@ -292,6 +293,32 @@ def _cross_checks(cfg: CellConfig) -> None:
             seen[addr] = f.name
     if cfg.modbus.heartbeat_timeout_s <= 2 * cfg.modbus.heartbeat_period_s:
         bad("modbus.heartbeat_timeout_s", "must be more than twice modbus.heartbeat_period_s")
+    _check_model(cfg.segmenter, bad)
+
+
+def _check_model(seg: SegmenterSection, bad) -> None:
+    """A configured model file must exist and be the file its hash names (the key or the sidecar)."""
+    if seg.expected_sha256 and not seg.model_path:
+        bad("segmenter.expected_sha256", "is only for segmenter.model_path (the shipped model's hash is built in)")
+    if seg.source != "model" or not seg.model_path:
+        return
+    from edge.segment.errors import SegmentError
+    from edge.segment.model_file import read_verified
+
+    try:
+        read_verified(seg.model_path, expected_model_sha256(seg))
+    except SegmentError as exc:
+        explicit = seg.expected_sha256 and exc.code == "model_hash_mismatch"
+        bad("segmenter.expected_sha256" if explicit else "segmenter.model_path", exc.message)
+
+
+def expected_model_sha256(seg: SegmenterSection) -> str | None:
+    """The SHA-256 the configured model must have (None: the shipped model, which carries its own)."""
+    if not seg.model_path:
+        return None
+    from edge.segment.model_file import read_sidecar
+
+    return seg.expected_sha256 or read_sidecar(seg.model_path)
 
 
 def config_from_dict(data: dict[str, Any]) -> CellConfig:

@@ -148,7 +148,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--val-every", type=int, default=500)
     p.add_argument("--time-limit-s", type=float, default=0, help="stop (checkpointed, resumable) after this long; 0 = none")
     p.add_argument("--time-budget-s", type=float, default=0,
-                   help="comparisons only: the schedule runs on wall-clock time and training stops after this long")
+                   help="the schedule runs on wall-clock time and training stops after this long (comparisons, "
+                        "edge finetune); --steps is then only an upper bound")
     p.add_argument("--resume", action="store_true")
     p.add_argument("--bn-batches", type=int, default=40, help="batches for re-estimating the EMA's BatchNorm statistics")
     p.add_argument("--finalise-only", action="store_true", help="skip training: pick and export the final weights from last.pt")
@@ -157,7 +158,11 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse(argv)
+    return run(parse(argv))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Train (or with --finalise-only pick the final weights) as ``args`` (from ``parse``) say; the exit status."""
     args.out.mkdir(parents=True, exist_ok=True)
     logf = open(args.out / "train.log", "a", buffering=1)
 
@@ -243,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
         if step % 25 == 0 or step == args.steps:
             el = time.monotonic() - t0
             rate = (step - seen0) * args.batch / el
-            eta = (args.steps - step) * args.batch / max(rate, 1e-9)
+            eta = (args.time_budget_s - el if args.time_budget_s else (args.steps - step) * args.batch / max(rate, 1e-9))
             log(f"step {step}/{args.steps} loss {run_loss:.4f} lr {opt.param_groups[0]['lr']:.2e} {rate:.1f} img/s eta {eta / 60:.1f} min")
         if step % args.ckpt_every == 0:
             checkpoint()

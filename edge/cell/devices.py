@@ -23,7 +23,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from edge.bundle import FrameBundle, write_bundle
-from edge.config import CameraSection, SegmenterSection
+from edge.config import CameraSection, SegmenterSection, expected_model_sha256
 from edge.errors import EdgeError
 
 
@@ -69,7 +69,8 @@ class MaskSource:
                 opts = {"intra_op_threads": cfg.intra_op_threads, "refine_edges": cfg.refine_edges,
                         "min_confidence": {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}}
                 if cfg.model_path:
-                    self._segmenter = seg.Segmenter(cfg.model_path, expected_sha256=cfg.expected_sha256 or None, **opts)
+                    # checked again on the bytes loaded: the file may have changed since the config was read
+                    self._segmenter = seg.Segmenter(cfg.model_path, expected_sha256=expected_model_sha256(cfg), **opts)
                 else:
                     self._segmenter = seg.load_default(**opts)
             except EdgeError:

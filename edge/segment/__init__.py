@@ -6,6 +6,7 @@ The runtime never imports torch: onnxruntime runs the shipped model from
 Fault codes (SegmentError.code):
   model_missing        the model file does not exist or cannot be read
   model_hash_mismatch  the file's SHA-256 is not the expected one (changed or truncated): refused, never run
+  model_hash_missing   a configured model file has no expected SHA-256 (no segmenter.expected_sha256, no <model>.sha256)
   model_invalid        the file is not a loadable ONNX model with the expected input and output
   image_invalid        the colour image is not an HxWx3 uint8 array of a supported size
   inference_failed     onnxruntime raised while running the model

@@ -1,10 +1,15 @@
-"""`edge eval-model`: the model's IoU and full-pipeline success on fresh synthetic scenes.
+"""`edge eval-model`: the model's IoU and full-pipeline success on fresh synthetic scenes or labelled bundles.
 
     edge eval-model --count 500 --seed 5000000 [--json FILE] [--model ONNX] [--size 1280x720] [--no-refine]
+    edge eval-model --bundles DIR... [--json FILE] [--model ONNX] [--no-refine]
 
 Seeds are ``seed .. seed + count - 1``; ranges the model trained or validated
-on (edge.segment.seeds) are refused. Exit 0 after a completed evaluation
-(whatever the numbers), 2 for a bad command line or model.
+on (edge.segment.seeds) are refused. ``--bundles``: frame bundles with
+``truth/`` masks (a plant's labelled captures, the spec samples), planned with
+their own depth, intrinsics and hand-eye; ``evaluate_bundles`` is the same
+evaluation for other code (``edge finetune``'s before/after figures). Exit 0
+after a completed evaluation (whatever the numbers), 2 for a bad command line,
+model or bundle.
 """
 
 from __future__ import annotations
@@ -12,14 +17,16 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 from edge.files import write_json_atomic
 from edge.errors import EdgeError
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--count", type=int, required=True, help="number of scenes")
-    p.add_argument("--seed", type=int, required=True, help="first scene seed (outside the training ranges)")
+    p.add_argument("--count", type=int, help="number of synthetic scenes")
+    p.add_argument("--seed", type=int, help="first scene seed (outside the training ranges)")
+    p.add_argument("--bundles", nargs="+", metavar="DIR", help="labelled frame bundles (truth/) instead of synthetic scenes")
     p.add_argument("--json", metavar="FILE", help="write the summary (and per-scene rows) here")
     p.add_argument("--model", metavar="ONNX", help="model file (default: the shipped one, hash-checked)")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads")
@@ -113,10 +120,79 @@ def _eval_seed(seed: int) -> dict:
     return gate(row, _worker["seg"].last_confidence)
 
 
+def _eval_bundle(folder) -> dict:
+    from edge.bundle import read_bundle
+    from edge.planner import plan_bundle
+    from edge.segment.evaluate import score
+
+    bundle = read_bundle(folder)
+    if not bundle.truth:
+        raise ValueError(f"{folder}: no truth/ masks to evaluate against")
+    t = time.perf_counter()
+    masks = _worker["seg"].segment(bundle.color_bgr)
+    seg_ms = (time.perf_counter() - t) * 1e3
+    truth = {k: bundle.truth[k] for k in ("body", "ribs", "spine")}
+    row = score(Path(folder).name, masks, truth, lambda m: plan_bundle(bundle, m))
+    row.update(bundle=str(folder), segment_ms=round(seg_ms, 2))
+    return gate(row, _worker["seg"].last_confidence)
+
+
+def evaluate_bundles(model: str | None, folders, *, threads: int = 2, refine_edges: bool = True,
+                     progress=None) -> tuple[list[dict], dict]:
+    """Rows and summary (edge.segment.evaluate.summarise) of a model on labelled bundles.
+
+    ``model``: an ONNX file (its SHA-256 reported, not checked), None for the shipped one (checked).
+    Raises ValueError / EdgeError for a bundle without truth or a model that does not load.
+    """
+    from edge.segment.evaluate import summarise
+
+    _init_worker(model, threads, (0, 0), refine_edges)
+    rows = []
+    for folder in folders:
+        rows.append(_eval_bundle(folder))
+        if progress is not None:
+            progress(_progress_line(rows[-1]))
+    seg = _worker["seg"]
+    summary = summarise(rows)
+    summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges,
+                   bundles=[str(f) for f in folders])
+    return rows, summary
+
+
+def _progress_line(row: dict) -> str:
+    status = "ok" if row.get("success") else row.get("error") or row.get("truth_error") or "off"
+    return (f"{'seed' if isinstance(row['seed'], int) else 'bundle'} {row['seed']}: IoU carcass {row['iou']['carcass']:.4f} "
+            f"ribs {row['iou']['ribs']:.4f} spine {row['iou']['spine']:.4f}  plan {status} {row.get('keypoint_mm', '')} "
+            f"{row.get('curve_mm', '')}")
+
+
+def _run_bundles(args: argparse.Namespace) -> int:
+    try:
+        rows, summary = evaluate_bundles(args.model, args.bundles, threads=args.threads, refine_edges=args.refine_edges,
+                                         progress=None if args.quiet else lambda line: print(line, flush=True))
+    except (ValueError, EdgeError) as exc:
+        print(f"edge eval-model: {exc}", file=sys.stderr)
+        return 2
+    print(f"\n{len(rows)} bundles, model {Path(summary['model']['file']).name} ({summary['model']['sha256'][:12]}), "
+          f"edge refinement {'on' if summary['refine_edges'] else 'off'}")
+    print(table(summary))
+    if args.json:
+        write_json_atomic(args.json, {**summary, "per_scene": rows})
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from edge.segment.evaluate import summarise
     from edge.segment.seeds import overlaps_reserved
 
+    if args.bundles:
+        if args.count is not None or args.seed is not None:
+            print("edge eval-model: give either --bundles or --count/--seed, not both", file=sys.stderr)
+            return 2
+        return _run_bundles(args)
+    if args.count is None or args.seed is None:
+        print("edge eval-model: --count and --seed are required (or --bundles)", file=sys.stderr)
+        return 2
     if args.count < 1 or args.workers < 1:
         print("edge eval-model: --count and --workers must be at least 1", file=sys.stderr)
         return 2
@@ -147,10 +223,7 @@ def run(args: argparse.Namespace) -> int:
         for row in results:
             rows.append(row)
             if not args.quiet:
-                status = "ok" if row.get("success") else row.get("error") or row.get("truth_error") or "off"
-                print(f"seed {row['seed']}: IoU carcass {row['iou']['carcass']:.4f} ribs {row['iou']['ribs']:.4f} "
-                      f"spine {row['iou']['spine']:.4f}  plan {status} {row.get('keypoint_mm', '')} {row.get('curve_mm', '')}",
-                      flush=True)
+                print(_progress_line(row), flush=True)
     finally:
         if pool is not None:
             pool.close()

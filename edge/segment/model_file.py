@@ -36,3 +36,30 @@ def read_verified(path: str | Path, expected_sha256: str | None) -> tuple[bytes,
                 f"{p} has SHA-256 {digest} ({len(data)} bytes), expected {want}: changed or truncated, refused",
             )
     return data, digest
+
+
+def sidecar_path(model: str | Path) -> Path:
+    """Where a model's expected SHA-256 lives: ``<model>.sha256`` beside it (``sha256sum`` format)."""
+    p = Path(model)
+    return p.with_name(p.name + ".sha256")
+
+
+def write_sidecar(model: str | Path) -> str:
+    """Hash the model file and write its sidecar; the digest."""
+    digest = sha256_of_file(model)
+    sidecar_path(model).write_text(f"{digest}  {Path(model).name}\n")
+    return digest
+
+
+def read_sidecar(model: str | Path) -> str:
+    """The SHA-256 recorded beside the model; SegmentError('model_hash_missing') when absent or not a hash."""
+    side = sidecar_path(model)
+    try:
+        words = side.read_text(encoding="ascii").split()
+    except (OSError, UnicodeDecodeError) as exc:
+        why = "no such file" if isinstance(exc, FileNotFoundError) else str(exc)
+        raise SegmentError("model_hash_missing", f"no expected SHA-256 for {model}: cannot read {side} ({why})") from None
+    digest = words[0].lower() if words else ""
+    if len(digest) != 64 or any(c not in "0123456789abcdef" for c in digest):
+        raise SegmentError("model_hash_missing", f"{side} does not start with a SHA-256 (64 hex digits)")
+    return digest
