@@ -15,7 +15,8 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("edge.plan_cmd", "plan the five cuts of one frame bundle"),
     "synth": ("edge.synth.cmd", "write synthetic half-carcass frame bundles"),
-    "eval-model": ("edge.segment.eval_cmd", "evaluate the segmentation model on fresh synthetic scenes"),
+    "eval-model": ("edge.segment.eval_cmd", "evaluate the segmentation model on fresh synthetic scenes or labelled bundles"),
+    "finetune": ("edge.segment.finetune_cmd", "adapt the segmentation model to a plant from its labelled bundles (needs torch)"),
     "run": ("edge.cell.run_cmd", "run the cell daemon"),
     "simulate": ("edge.cell.simulate_cmd", "run the simulated cell end to end"),
     "calibrate": ("edge.calib.calibrate_cmd", "hand-eye calibration by point registration"),

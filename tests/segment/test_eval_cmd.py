@@ -22,3 +22,25 @@ def test_eval_model_writes_the_summary(tmp_path, capsys):
 def test_training_seeds_are_refused(capsys):
     assert main(["eval-model", "--count", "10", "--seed", "1000005"]) == 2
     assert "overlap" in capsys.readouterr().err
+
+
+def test_eval_model_on_labelled_bundles(tmp_path, capsys, sample_bundles):
+    out = tmp_path / "eval.json"
+    assert main(["eval-model", "--bundles", *map(str, sample_bundles[:2]), "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["scenes"] == 2 and doc["planned_from_truth"] == 2
+    assert [r["seed"] for r in doc["per_scene"]] == [p.name for p in sample_bundles[:2]]
+    assert doc["iou"]["carcass"] > 0.8  # the shipped model finds the carcass on the other generator's scenes
+    assert "curves" in doc["located_rate"]
+    assert f"bundle {sample_bundles[0].name}:" in capsys.readouterr().out
+
+
+def test_eval_model_refuses_a_bundle_without_truth_and_mixed_sources(tmp_path, capsys, sample_bundles):
+    import shutil
+
+    bare = tmp_path / "bare"
+    shutil.copytree(sample_bundles[0], bare, ignore=shutil.ignore_patterns("truth"))
+    assert main(["eval-model", "--bundles", str(bare)]) == 2
+    assert "no truth" in capsys.readouterr().err
+    assert main(["eval-model", "--bundles", str(bare), "--count", "2"]) == 2
+    assert main(["eval-model", "--count", "2"]) == 2

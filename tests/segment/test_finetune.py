@@ -39,3 +39,70 @@ def test_finetune_from_shipped_weights_on_a_labelled_capture(tmp_path, sample_bu
     metrics = json.loads((out / "val_metrics.json").read_text())
     # Starting from the shipped weights, two tiny steps keep the carcass found.
     assert metrics["carcass"] > 0.8
+
+
+def test_split_holds_out_a_spread_quarter_whatever_the_order():
+    from pathlib import Path
+
+    from training.finetune import split
+
+    names = [Path("site") / f"site_{i:02d}" for i in range(1, 21)]
+    rest, held = split(list(reversed(names)))
+    assert [p.name for p in held] == ["site_03", "site_07", "site_11", "site_15", "site_19"]
+    assert sorted(rest + held) == names and len(rest) == 15
+    assert split(names[:2]) == ([names[0]], [names[1]])  # at least one held out
+    with pytest.raises(ValueError, match="at least 2"):
+        split(names[:1])
+
+
+@pytest.fixture(scope="module")
+def tiny_plant(tmp_path_factory):
+    """Three labelled bundles of the project's generator (seeds outside its training ranges)."""
+    from edge.bundle import write_bundle
+    from edge.synth import generate_scene
+
+    root = tmp_path_factory.mktemp("plant")
+    return [write_bundle(generate_scene(930_000 + i), root / f"cap_{i:02d}") for i in range(3)]
+
+
+def test_edge_finetune_end_to_end_on_a_tiny_budget(tmp_path, tiny_plant, capsys):
+    from edge.cli import main
+    from edge.config import config_from_dict
+    from edge.segment import Segmenter
+    from edge.segment.model_file import read_sidecar, sha256_of_file
+
+    out = tmp_path / "site"
+    rc = main(["finetune", *map(str, tiny_plant), "--out", str(out), "--minutes", "0.02", "--batch", "2",
+               "--bn-batches", "1", "--note", "three synthetic captures"])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "holding out 1: cap_01" in printed and "| before (base) | after (fine-tuned) |" in printed
+    digest = sha256_of_file(out / "model.onnx")
+    assert read_sidecar(out / "model.onnx") == digest
+    facts = json.loads((out / "finetune.json").read_text())
+    assert facts["held_out"] == [str(tiny_plant[1])] and facts["steps"] >= 1
+    assert facts["model"]["sha256"] == digest
+    assert facts["after"]["held_out"]["summary"]["scenes"] == 1
+    card = (out / "card.md").read_text()
+    assert digest in card and facts["base"]["sha256"] in card and "three synthetic captures" in card
+    assert "`" + str(tiny_plant[1]) + "`" in card.split("held out by")[1].splitlines()[0]
+    # the cell takes it through [segmenter] model_path, checked against the sidecar
+    cfg = config_from_dict({"segmenter": {"model_path": str(out / "model.onnx")}})
+    seg = Segmenter(cfg.segmenter.model_path, expected_sha256=digest, min_confidence={})
+    from edge.bundle import read_bundle
+
+    assert seg.segment(read_bundle(tiny_plant[1]).color_bgr)["body"].any()
+
+
+def test_edge_finetune_refuses_bad_input_before_training(tmp_path, tiny_plant, capsys):
+    from edge.cli import main
+
+    out = tmp_path / "x"
+    assert main(["finetune", str(tiny_plant[0]), "--out", str(out)]) == 2
+    assert "at least 2" in capsys.readouterr().err
+    bare = tmp_path / "bare"
+    shutil.copytree(tiny_plant[0], bare, ignore=shutil.ignore_patterns("truth"))
+    assert main(["finetune", str(bare), str(tiny_plant[1]), "--out", str(out)]) == 2
+    assert "no truth" in capsys.readouterr().err
+    assert main(["finetune", *map(str, tiny_plant[:2]), "--test", str(tiny_plant[0]), "--out", str(out)]) == 2
+    assert not out.exists()

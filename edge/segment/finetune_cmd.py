@@ -1,0 +1,60 @@
+"""`edge finetune BUNDLE_DIR... --out DIR [--base MODEL] [--minutes N]`: adapt the model to a plant.
+
+The work is ``training.finetune`` (torch, the ``train`` extra); this module
+only checks that it can be imported, so the runtime never imports torch.
+Exit 0 when the model was written, 1 when training failed, 2 for a bad
+command line, bad bundles, or no torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_BASE = REPO / "models" / "segment_sepunet.pt"  # the shipped model's weights
+
+
+def _finetune_module():
+    """training.finetune, or None with the reason printed."""
+    if importlib.util.find_spec("torch") is None:
+        print("edge finetune: needs torch, the `train` extra: pip install '.[train]' (torch 2.13.0, CPU is enough)",
+              file=sys.stderr)
+        return None
+    if importlib.util.find_spec("training") is None and (REPO / "training" / "finetune.py").is_file():
+        sys.path.insert(0, str(REPO))  # the checkout's training/ is not an installed package
+    try:
+        return importlib.import_module("training.finetune")
+    except ModuleNotFoundError as exc:
+        print(f"edge finetune: cannot import the training code ({exc}); run it from a checkout with the train extra",
+              file=sys.stderr)
+        return None
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.add_argument("bundles", nargs="+", type=Path, metavar="BUNDLE_DIR", help="labelled bundles (truth/) from the plant")
+    p.add_argument("--out", type=Path, required=True, help="folder for model.onnx, model.onnx.sha256, card.md")
+    p.add_argument("--base", type=Path, default=DEFAULT_BASE, help="starting weights (.pt; default: the shipped model's)")
+    p.add_argument("--minutes", type=float, default=15.0, help="wall-clock budget of the training loop (the schedule follows it)")
+    p.add_argument("--test", nargs="*", type=Path, default=[], metavar="DIR",
+                   help="more labelled bundles from the plant, never trained on, also scored before/after")
+    p.add_argument("--note", default="", help="where the data came from, for the card")
+    p.add_argument("--work", type=Path, help="keep checkpoints and the cache here (default: a temporary folder)")
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--warmup", type=int, default=20)
+    p.add_argument("--ema", type=float, default=0.99, help="EMA decay (shorter than the recipe's: a short run)")
+    p.add_argument("--bn-batches", type=int, default=20,
+                   help="batches for re-estimating BatchNorm (20 x 8 samples: enough for a few dozen bundles)")
+    p.add_argument("--seed", type=int, default=20261218)
+    p.add_argument("--threads", type=int, default=2)
+
+
+def run(args: argparse.Namespace) -> int:
+    ft = _finetune_module()
+    if ft is None:
+        return 2
+    return int(ft.run(args))

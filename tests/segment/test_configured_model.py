@@ -1,0 +1,89 @@
+"""A configured model (`[segmenter] model_path`) is checked by hash, the key or its sidecar, like the shipped one."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+from edge.cell.devices import MaskSource
+from edge.config import ConfigError, config_from_dict
+from edge.segment import SegmentError, default_model_path
+from edge.segment.model_file import read_sidecar, sidecar_path, write_sidecar
+from edge.segment.shipped import MODEL_SHA256
+
+
+@pytest.fixture
+def site_model(tmp_path):
+    """A copy of the shipped model elsewhere, with its sidecar, as `edge finetune` leaves one."""
+    model = tmp_path / "site" / "model.onnx"
+    model.parent.mkdir()
+    shutil.copyfile(default_model_path(), model)
+    assert write_sidecar(model) == MODEL_SHA256
+    return model
+
+
+def refused(seg: dict) -> ConfigError:
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"segmenter": seg})
+    assert e.value.code == "config_invalid"
+    return e.value
+
+
+def test_sidecar_round_trip_in_sha256sum_format(site_model):
+    assert sidecar_path(site_model).read_text() == f"{MODEL_SHA256}  model.onnx\n"
+    assert read_sidecar(site_model) == MODEL_SHA256
+
+
+def test_a_model_with_its_sidecar_is_accepted_and_loaded_checked(site_model):
+    cfg = config_from_dict({"segmenter": {"model_path": str(site_model)}})
+    src = MaskSource(cfg.segmenter)
+    assert src.model == {"file": str(site_model), "sha256": MODEL_SHA256}
+
+
+def test_an_explicit_hash_is_accepted_without_a_sidecar(site_model):
+    sidecar_path(site_model).unlink()
+    cfg = config_from_dict({"segmenter": {"model_path": str(site_model), "expected_sha256": MODEL_SHA256.upper()}})
+    assert MaskSource(cfg.segmenter).model["sha256"] == MODEL_SHA256
+
+
+def test_a_model_without_any_hash_is_refused_naming_the_key(site_model):
+    sidecar_path(site_model).unlink()
+    e = refused({"model_path": str(site_model)})
+    assert e.message.startswith("segmenter.model_path") and "model.onnx.sha256" in e.message
+
+
+def test_a_sidecar_that_is_not_a_hash_is_refused(site_model):
+    sidecar_path(site_model).write_text("not a hash  model.onnx\n")
+    assert refused({"model_path": str(site_model)}).message.startswith("segmenter.model_path")
+
+
+def test_a_changed_model_is_refused_against_its_sidecar(site_model):
+    data = bytearray(site_model.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    site_model.write_bytes(bytes(data))
+    e = refused({"model_path": str(site_model)})
+    assert e.message.startswith("segmenter.model_path") and MODEL_SHA256 in e.message
+
+
+def test_a_mismatching_explicit_hash_is_refused_naming_it(site_model):
+    e = refused({"model_path": str(site_model), "expected_sha256": "0" * 64})
+    assert e.message.startswith("segmenter.expected_sha256")
+    assert refused({"model_path": str(site_model), "expected_sha256": "abc"}).message.startswith("segmenter.expected_sha256")
+
+
+def test_a_missing_model_file_and_a_stray_hash_are_refused(tmp_path):
+    assert refused({"model_path": str(tmp_path / "absent.onnx")}).message.startswith("segmenter.model_path")
+    assert refused({"expected_sha256": MODEL_SHA256}).message.startswith("segmenter.expected_sha256")
+
+
+def test_the_truth_source_does_not_need_the_model(tmp_path):
+    config_from_dict({"segmenter": {"source": "truth", "model_path": str(tmp_path / "absent.onnx")}})
+
+
+def test_a_model_swapped_after_the_config_was_read_is_refused_at_load(site_model):
+    cfg = config_from_dict({"segmenter": {"model_path": str(site_model)}})
+    site_model.write_bytes(site_model.read_bytes()[:-10])
+    with pytest.raises(SegmentError) as e:
+        MaskSource(cfg.segmenter)
+    assert e.value.code == "model_hash_mismatch"

@@ -1,0 +1,228 @@
+"""Adapt a model to a plant from its labelled bundles (`edge finetune`), with the recipe's own loop.
+
+Holds out a share of the bundles (``split``), trains on the rest with
+``training.train`` (the project's augmentation, loss, EMA, BatchNorm
+re-estimation and final pick, the schedule on a wall-clock budget), exports
+one ONNX file, records its SHA-256 beside it and writes a model card with the
+before/after figures on the held-out bundles (and on any ``--test`` bundles),
+computed by ``edge.segment.eval_cmd.evaluate_bundles``.
+
+The output folder gets ``model.onnx``, ``model.onnx.sha256`` (``sha256sum``
+format, what ``[segmenter] model_path`` is checked against), ``card.md`` and
+``finetune.json`` (the figures and per-bundle rows). Checkpoints and the
+training cache go to ``--work`` (a temporary folder by default).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import json
+import shlex
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from edge.segment import eval_cmd
+from edge.segment.finetune_cmd import DEFAULT_BASE
+from edge.segment.evaluate import CLASSES, TOLERANCE_MM
+from edge.segment.infer import default_model_path
+from edge.segment.model_file import sha256_of_file, write_sidecar
+from training import export, train
+
+REPO = train.REPO
+HOLD_OUT_SHARE = 0.25
+RESERVE_STEPS = 100_000  # --steps upper bound; the wall-clock budget ends the run
+
+
+def split(bundles: list[Path], share: float = HOLD_OUT_SHARE) -> tuple[list[Path], list[Path]]:
+    """(training, held out): sorted by folder name, ``round(share * n)`` (at least 1) held out, evenly spread
+    through the order (captures are usually named in time order, so the held-out ones span the session)."""
+    ordered = sorted(bundles, key=lambda p: (p.name, str(p)))
+    n = len(ordered)
+    k = max(1, round(share * n))
+    if n - k < 1:
+        raise ValueError(f"{n} bundle(s): need at least 2 (one to train on, one held out)")
+    held = {int((i + 0.5) * n / k) for i in range(k)}
+    return [b for i, b in enumerate(ordered) if i not in held], [b for i, b in enumerate(ordered) if i in held]
+
+
+def _pct(v: float | None) -> str:
+    return "–" if v is None else f"{v * 100:.1f} %"
+
+
+def figures_table(columns: dict[str, dict]) -> str:
+    """Markdown table: one column per (name -> summary), IoU and the plan figures as rows."""
+    names = list(columns)
+    rows = [(f"{c} IoU (mean)", [s["iou"][c] for s in columns.values()]) for c in CLASSES]
+    rows.append((f"whole plans within {TOLERANCE_MM:.0f} mm", [s["success_rate"] for s in columns.values()]))
+    loc = [s.get("located_rate") or {} for s in columns.values()]
+    rows.append((f"curves within {TOLERANCE_MM:.0f} mm (one by one)", [l.get("curves") for l in loc]))
+    keys = sorted({k for l in loc for k in l if k != "curves"}, key=lambda k: (k[0] != "G", k))
+    rows += [(f"  {k}", [l.get(k) for l in loc]) for k in keys]
+    out = ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    out.append("| bundles planned from truth | " + " | ".join(str(s["planned_from_truth"]) for s in columns.values()) + " |")
+    out += [f"| {label} | " + " | ".join(_pct(v) for v in vals) + " |" for label, vals in rows]
+    refused = [s.get("refused_unsure", 0) for s in columns.values()]
+    if any(refused):
+        out.append("| refused by the confidence gate | " + " | ".join(map(str, refused)) + " |")
+    return "\n".join(out)
+
+
+def _check_bundles(folders: list[Path]) -> None:
+    from edge.bundle import read_bundle
+
+    for f in folders:
+        b = read_bundle(f)  # BundleError names the file
+        if not b.truth or not all(k in b.truth for k in ("body", "ribs", "spine")):
+            raise ValueError(f"{f}: no truth/body.png, ribs.png, spine.png to train or score on")
+
+
+def _base_onnx(base: Path, work: Path) -> tuple[str | None, str]:
+    """The ONNX file that stands for the base weights in the 'before' figures, and a label for it."""
+    if base.resolve() == DEFAULT_BASE.resolve():
+        return None, f"the shipped model ({default_model_path().name})"  # None: load_default, hash-checked
+    net, _ = export.load_checkpoint(base)
+    path = work / "base.onnx"
+    export.export(net, path)
+    return str(path), f"{base} (exported)"
+
+
+def run(args: argparse.Namespace) -> int:
+    t_start = time.monotonic()
+    if args.minutes <= 0:
+        print("edge finetune: --minutes must be positive", file=sys.stderr)
+        return 2
+    bundles = [Path(b) for b in args.bundles]
+    tests = [Path(b) for b in args.test]
+    try:
+        if len({b.resolve() for b in bundles} | {t.resolve() for t in tests}) != len(bundles) + len(tests):
+            raise ValueError("a bundle is given twice (or is both a training and a --test bundle)")
+        train_set, held = split(bundles)
+        _check_bundles(bundles + tests)
+        if not args.base.is_file():
+            raise ValueError(f"--base {args.base}: no such weights file")
+    except Exception as exc:  # noqa: BLE001 - any bad input is a usage error with its message
+        print(f"edge finetune: {exc}", file=sys.stderr)
+        return 2
+    print(f"training on {len(train_set)} bundles, holding out {len(held)}: {', '.join(b.name for b in held)}", flush=True)
+    tmp = None
+    if args.work is None:
+        tmp = tempfile.TemporaryDirectory(prefix="edge-finetune-")
+        work = Path(tmp.name)
+    else:
+        work = args.work
+        work.mkdir(parents=True, exist_ok=True)
+    try:
+        return _finetune(args, train_set, held, tests, work, t_start)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+
+
+def _evaluate(model: str | None, groups: dict[str, list[Path]], threads: int) -> dict[str, tuple[list, dict]]:
+    out = {}
+    for name, folders in groups.items():
+        if folders:
+            out[name] = eval_cmd.evaluate_bundles(model, folders, threads=threads)
+    return out
+
+
+def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path], tests: list[Path], work: Path, t_start: float) -> int:
+    groups = {"held_out": held, "test": tests}
+    base_model, base_label = _base_onnx(args.base, work)
+    before = _evaluate(base_model, groups, args.threads)
+    targv = ["--out", str(work / "run"), "--cache-root", str(work / "cache"), "--no-synth",
+             "--bundles", *map(str, train_set), "--init", str(args.base),
+             "--steps", str(RESERVE_STEPS), "--time-budget-s", str(args.minutes * 60), "--batch", str(args.batch),
+             "--lr", str(args.lr), "--warmup", str(args.warmup), "--ema", str(args.ema), "--low-res-frac", "0",
+             "--seed", str(args.seed), "--threads", str(args.threads), "--val-every", str(RESERVE_STEPS),
+             "--bn-batches", str(args.bn_batches),
+             "--export", str(work / "model.onnx")]
+    t_train = time.monotonic()
+    rc = train.run(train.parse(targv))
+    train_s = time.monotonic() - t_train
+    if rc != 0:
+        print(f"edge finetune: training failed (exit {rc}); log in {work / 'run' / 'train.log'}", file=sys.stderr)
+        return 1
+    final = torch.load(work / "run" / "final.pt", map_location="cpu", weights_only=False)
+    args.out.mkdir(parents=True, exist_ok=True)
+    model = args.out / "model.onnx"
+    shutil.copyfile(work / "model.onnx", model)
+    digest = write_sidecar(model)
+    after = _evaluate(str(model), groups, args.threads)
+
+    sections = {"held_out": f"Held-out bundles ({len(held)}: {', '.join(b.name for b in held)})",
+                "test": f"Test bundles ({len(tests)}: {', '.join(b.name for b in tests)}), never trained on"}
+    tables = {}
+    for g in before:
+        tables[g] = figures_table({"before (base)": before[g][1], "after (fine-tuned)": after[g][1]})
+    if tests:
+        from edge.segment.evaluate import summarise
+
+        tables["all"] = figures_table({
+            "before (base)": summarise(before["held_out"][0] + before["test"][0]),
+            "after (fine-tuned)": summarise(after["held_out"][0] + after["test"][0])})
+        sections["all"] = f"All unseen bundles of the plant ({len(held) + len(tests)}: held-out and test together)"
+    for g, text in tables.items():
+        print(f"\n{sections[g]}\n{text}", flush=True)
+
+    facts = {
+        "command": "edge finetune " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else "",
+        "trained_on": [str(b) for b in train_set], "held_out": [str(b) for b in held], "test": [str(b) for b in tests],
+        "base": {"file": str(args.base), "sha256": sha256_of_file(args.base), "before_model": base_label},
+        "model": {"file": model.name, "sha256": digest},
+        "minutes_budget": args.minutes, "train_s": round(train_s, 1), "total_s": round(time.monotonic() - t_start, 1),
+        "steps": int(final["step"]), "samples": int(final["step"]) * args.batch, "final_pick": final.get("chosen"),
+        "lr": args.lr, "batch": args.batch, "warmup": args.warmup, "ema": args.ema, "seed": args.seed,
+        "note": args.note,
+        "before": {g: {"summary": s, "rows": r} for g, (r, s) in before.items()},
+        "after": {g: {"summary": s, "rows": r} for g, (r, s) in after.items()},
+    }
+    (args.out / "finetune.json").write_text(json.dumps(facts, indent=1, default=float))
+    (args.out / "card.md").write_text(card(facts, sections, tables))
+    print(f"\nwrote {model} (sha256 {digest}), {model}.sha256, card.md; "
+          f"{facts['steps']} steps in {train_s / 60:.1f} min, {facts['total_s'] / 60:.1f} min in all", flush=True)
+    return 0
+
+
+def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
+    lines = [
+        "# Model card: a site-adapted segmenter (`edge finetune`)", "",
+        "| | |", "|---|---|",
+        f"| file | `{f['model']['file']}` |",
+        f"| SHA-256 | `{f['model']['sha256']}` (also in `{f['model']['file']}.sha256`) |",
+        f"| base weights | `{f['base']['file']}`, SHA-256 `{f['base']['sha256']}`; 'before' figures: {f['base']['before_model']} |",
+        f"| training | {f['steps']} steps of {f['batch']} ({f['samples']} augmented samples) in {f['train_s'] / 60:.1f} min "
+        f"(budget {f['minutes_budget']:g} min, the schedule on the clock); {f['total_s'] / 60:.1f} min for the whole command |",
+        f"| recipe | `training.train` on the bundles only: AdamW peak lr {f['lr']:g}, warm-up {f['warmup']}, cosine on the "
+        f"wall clock, EMA {f['ema']}, final pick `{f['final_pick']}` (live vs EMA with BatchNorm re-estimated, on the "
+        f"training bundles), seed {f['seed']}, full resolution (512×288), the project's augmentation (`training/augment.py`) |",
+    ]
+    if f["command"]:
+        lines.append(f"| command | `{f['command']}` |")
+    lines += ["", "## Data", ""]
+    if f["note"]:
+        lines += [f["note"], ""]
+    lines += [f"- trained on ({len(f['trained_on'])}): " + ", ".join(f"`{b}`" for b in f["trained_on"]),
+              f"- held out by `edge finetune` itself ({len(f['held_out'])}; every fourth in name order): "
+              + ", ".join(f"`{b}`" for b in f["held_out"])]
+    if f["test"]:
+        lines.append(f"- test bundles, never trained on ({len(f['test'])}): " + ", ".join(f"`{b}`" for b in f["test"]))
+    lines += ["", "## Figures", "",
+              f"The plans from the model's masks against the plans from the truth masks on the same bundle "
+              f"(`edge.segment.evaluate`): a plan is within {TOLERANCE_MM:.0f} mm when all key points and curves are; "
+              "curves and key points are also counted one by one. Edge refinement on, as the cell runs it; "
+              "no confidence gate in the scoring (its verdict is counted apart when it would refuse).", ""]
+    for g, text in tables.items():
+        lines += [f"**{sections[g]}**", "", text, ""]
+    lines += ["## Using it", "",
+              "In `cell.toml`: `[segmenter] model_path = \".../model.onnx\"`; the cell refuses to start unless the file's "
+              "SHA-256 is the one in `model.onnx.sha256` (or `expected_sha256`). The confidence gate's defaults "
+              "(`min_rib_confidence`, `min_spine_confidence`) were set for the shipped model; check them on the "
+              "plant's captures. Re-score with `edge eval-model --model model.onnx --bundles DIR...`.", ""]
+    return "\n".join(lines)
