@@ -173,11 +173,16 @@ def _run_bundles(args: argparse.Namespace) -> int:
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
         return 2
-    print(f"\n{len(rows)} bundles, model {Path(summary['model']['file']).name} ({summary['model']['sha256'][:12]}), "
+    return _report(f"{len(rows)} bundles", summary, rows, args.json)
+
+
+def _report(what: str, summary: dict, rows: list[dict], json_path: str | None) -> int:
+    model = summary["model"]
+    print(f"\n{what}, model {Path(model['file']).name} ({model['sha256'][:12]}), "
           f"edge refinement {'on' if summary['refine_edges'] else 'off'}")
     print(table(summary))
-    if args.json:
-        write_json_atomic(args.json, {**summary, "per_scene": rows})
+    if json_path:
+        write_json_atomic(json_path, {**summary, "per_scene": rows})
     return 0
 
 
@@ -232,9 +237,5 @@ def run(args: argparse.Namespace) -> int:
     seg_ms = sorted(r["segment_ms"] for r in rows)
     summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges, seeds=[args.seed, args.seed + args.count - 1],
                    size=list(size), segment_ms_median=seg_ms[len(seg_ms) // 2], wall_s=round(time.monotonic() - t0, 1))
-    print(f"\n{args.count} scenes, seeds {args.seed}..{args.seed + args.count - 1}, {size[0]}x{size[1]}, "
-          f"model {seg.path.name} ({seg.sha256[:12]}), edge refinement {'on' if seg.refine_edges else 'off'}")
-    print(table(summary))
-    if args.json:
-        write_json_atomic(args.json, {**summary, "per_scene": rows})
-    return 0
+    return _report(f"{args.count} scenes, seeds {args.seed}..{args.seed + args.count - 1}, {size[0]}x{size[1]}",
+                   summary, rows, args.json)
