@@ -156,21 +156,6 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
     digest = write_sidecar(model)
     after = _evaluate(str(model), groups, args.threads)
 
-    sections = {"held_out": f"Held-out bundles ({len(held)}: {', '.join(b.name for b in held)})",
-                "test": f"Test bundles ({len(tests)}: {', '.join(b.name for b in tests)}), never trained on"}
-    tables = {}
-    for g in before:
-        tables[g] = figures_table({"before (base)": before[g][1], "after (fine-tuned)": after[g][1]})
-    if tests:
-        from edge.segment.evaluate import summarise
-
-        tables["all"] = figures_table({
-            "before (base)": summarise(before["held_out"][0] + before["test"][0]),
-            "after (fine-tuned)": summarise(after["held_out"][0] + after["test"][0])})
-        sections["all"] = f"All unseen bundles of the plant ({len(held) + len(tests)}: held-out and test together)"
-    for g, text in tables.items():
-        print(f"\n{sections[g]}\n{text}", flush=True)
-
     facts = {
         "command": "edge finetune " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else "",
         "trained_on": [str(b) for b in train_set], "held_out": [str(b) for b in held], "test": [str(b) for b in tests],
@@ -180,13 +165,48 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
         "steps": int(final["step"]), "samples": int(final["step"]) * args.batch, "final_pick": final.get("chosen"),
         "lr": args.lr, "batch": args.batch, "warmup": args.warmup, "ema": args.ema, "seed": args.seed,
         "note": args.note,
-        "before": {g: {"summary": s, "rows": r} for g, (r, s) in before.items()},
-        "after": {g: {"summary": s, "rows": r} for g, (r, s) in after.items()},
     }
-    (args.out / "finetune.json").write_text(json.dumps(facts, indent=1, default=float))
-    (args.out / "card.md").write_text(card(facts, sections, tables))
+    _write_results(args.out, facts, before, after)
     print(f"\nwrote {model} (sha256 {digest}), {model}.sha256, card.md; "
           f"{facts['steps']} steps in {train_s / 60:.1f} min, {facts['total_s'] / 60:.1f} min in all", flush=True)
+    return 0
+
+
+def _write_results(out: Path, facts: dict, before: dict, after: dict) -> None:
+    """Print the before/after tables; write finetune.json and card.md."""
+    from edge.segment.evaluate import summarise
+
+    held, tests = facts["held_out"], facts["test"]
+    sections = {"held_out": f"Held-out bundles ({len(held)}: {', '.join(Path(b).name for b in held)})",
+                "test": f"Test bundles ({len(tests)}: {', '.join(Path(b).name for b in tests)}), never trained on"}
+    tables = {g: figures_table({"before (base)": before[g][1], "after (fine-tuned)": after[g][1]}) for g in before}
+    if tests:
+        tables["all"] = figures_table({"before (base)": summarise(before["held_out"][0] + before["test"][0]),
+                                       "after (fine-tuned)": summarise(after["held_out"][0] + after["test"][0])})
+        sections["all"] = f"All unseen bundles of the plant ({len(held) + len(tests)}: held-out and test together)"
+    for g, text in tables.items():
+        print(f"\n{sections[g]}\n{text}", flush=True)
+    facts = {**facts, "before": {g: {"summary": s, "rows": r} for g, (r, s) in before.items()},
+             "after": {g: {"summary": s, "rows": r} for g, (r, s) in after.items()}}
+    (out / "finetune.json").write_text(json.dumps(facts, indent=1, default=float))
+    (out / "card.md").write_text(card(facts, sections, tables))
+
+
+def rescore(out: Path, threads: int = 2) -> int:
+    """Score a finished fine-tune again (the same bundles, the base and the model; e.g. after a planner change)
+    and rewrite its tables, finetune.json and card.md. Run from where the fine-tune ran (its paths are as given)."""
+    facts = json.loads((out / "finetune.json").read_text())
+    for key in ("before", "after"):
+        facts.pop(key, None)
+    model = out / facts["model"]["file"]
+    if sha256_of_file(model) != facts["model"]["sha256"]:
+        print(f"{model} is not the model finetune.json records", file=sys.stderr)
+        return 2
+    groups = {"held_out": [Path(b) for b in facts["held_out"]], "test": [Path(b) for b in facts["test"]]}
+    with tempfile.TemporaryDirectory(prefix="edge-rescore-") as tmp:
+        base_model = _base_onnx(Path(facts["base"]["file"]), Path(tmp))[0]
+        before = _evaluate(base_model, groups, threads)
+    _write_results(out, facts, before, _evaluate(str(model), groups, threads))
     return 0
 
 
@@ -226,3 +246,9 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
               "(`min_rib_confidence`, `min_spine_confidence`) were set for the shipped model; check them on the "
               "plant's captures. Re-score with `edge eval-model --model model.onnx --bundles DIR...`.", ""]
     return "\n".join(lines)
+
+
+if __name__ == "__main__":  # python -m training.finetune --rescore DIR
+    p = argparse.ArgumentParser(description="re-score a fine-tuned model (edge finetune's output folder)")
+    p.add_argument("--rescore", type=Path, required=True, metavar="DIR")
+    sys.exit(rescore(p.parse_args().rescore))
