@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 
 import json
+import os
 import shlex
 import shutil
 import sys
@@ -71,6 +72,14 @@ def figures_table(columns: dict[str, dict]) -> str:
     if any(refused):
         out.append("| refused by the confidence gate | " + " | ".join(map(str, refused)) + " |")
     return "\n".join(out)
+
+
+def _shown(path: Path) -> str:
+    """A path as the card shows it: relative to the checkout when inside it."""
+    try:
+        return str(path.resolve().relative_to(REPO))
+    except ValueError:
+        return str(path)
 
 
 def _check_bundles(folders: list[Path]) -> None:
@@ -159,12 +168,12 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
     facts = {
         "command": "edge finetune " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else "",
         "trained_on": [str(b) for b in train_set], "held_out": [str(b) for b in held], "test": [str(b) for b in tests],
-        "base": {"file": str(args.base), "sha256": sha256_of_file(args.base), "before_model": base_label},
+        "base": {"file": _shown(args.base), "sha256": sha256_of_file(args.base), "before_model": base_label},
         "model": {"file": model.name, "sha256": digest},
         "minutes_budget": args.minutes, "train_s": round(train_s, 1), "total_s": round(time.monotonic() - t_start, 1),
         "steps": int(final["step"]), "samples": int(final["step"]) * args.batch, "final_pick": final.get("chosen"),
         "lr": args.lr, "batch": args.batch, "warmup": args.warmup, "ema": args.ema, "seed": args.seed,
-        "note": args.note,
+        "note": args.note, "load_average": round(os.getloadavg()[0], 1),
     }
     _write_results(args.out, facts, before, after)
     print(f"\nwrote {model} (sha256 {digest}), {model}.sha256, card.md; "
@@ -217,8 +226,10 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
         f"| file | `{f['model']['file']}` |",
         f"| SHA-256 | `{f['model']['sha256']}` (also in `{f['model']['file']}.sha256`) |",
         f"| base weights | `{f['base']['file']}`, SHA-256 `{f['base']['sha256']}`; 'before' figures: {f['base']['before_model']} |",
-        f"| training | {f['steps']} steps of {f['batch']} ({f['samples']} augmented samples) in {f['train_s'] / 60:.1f} min "
-        f"(budget {f['minutes_budget']:g} min, the schedule on the clock); {f['total_s'] / 60:.1f} min for the whole command |",
+        f"| training | {f['steps']} steps of {f['batch']} ({f['samples']} augmented samples) in the {f['minutes_budget']:g} min "
+        f"budget (the schedule on the clock; {f['samples'] / (60 * f['minutes_budget']):.1f} samples/s), "
+        f"{f['train_s'] / 60:.1f} min with the final pick and export, {f['total_s'] / 60:.1f} min for the whole command"
+        + (f"; load average {f['load_average']} on this 2-core machine" if "load_average" in f else "") + " |",
         f"| recipe | `training.train` on the bundles only: AdamW peak lr {f['lr']:g}, warm-up {f['warmup']}, cosine on the "
         f"wall clock, EMA {f['ema']}, final pick `{f['final_pick']}` (live vs EMA with BatchNorm re-estimated, on the "
         f"training bundles), seed {f['seed']}, full resolution (512×288), the project's augmentation (`training/augment.py`) |",
@@ -236,8 +247,9 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
     lines += ["", "## Figures", "",
               f"The plans from the model's masks against the plans from the truth masks on the same bundle "
               f"(`edge.segment.evaluate`): a plan is within {TOLERANCE_MM:.0f} mm when all key points and curves are; "
-              "curves and key points are also counted one by one. Edge refinement on, as the cell runs it; "
-              "no confidence gate in the scoring (its verdict is counted apart when it would refuse).", ""]
+              "curves and key points are also counted one by one; a bundle whose truth masks the planner itself refuses "
+              "is not counted. Edge refinement on, as the cell runs it; a bundle that the cell's confidence gate "
+              "would refuse counts as a miss (nothing would be cut).", ""]
     for g, text in tables.items():
         lines += [f"**{sections[g]}**", "", text, ""]
     lines += ["## Using it", "",

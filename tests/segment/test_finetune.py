@@ -92,6 +92,15 @@ def test_edge_finetune_end_to_end_on_a_tiny_budget(tmp_path, tiny_plant, capsys)
     from edge.bundle import read_bundle
 
     assert seg.segment(read_bundle(tiny_plant[1]).color_bgr)["body"].any()
+    # scoring again (after a planner change) gives the same figures for the same planner
+    from training.finetune import rescore
+
+    (out / "card.md").unlink()
+    assert rescore(out) == 0
+    again = json.loads((out / "finetune.json").read_text())
+    for when in ("before", "after"):
+        assert again[when]["held_out"]["summary"] == facts[when]["held_out"]["summary"]
+    assert (out / "card.md").read_text() == card
 
 
 def test_edge_finetune_refuses_bad_input_before_training(tmp_path, tiny_plant, capsys):
