@@ -68,6 +68,8 @@ def figures_table(columns: dict[str, dict]) -> str:
     out = ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     out.append("| bundles planned from truth | " + " | ".join(str(s["planned_from_truth"]) for s in columns.values()) + " |")
     out += [f"| {label} | " + " | ".join(_pct(v) for v in vals) + " |" for label, vals in rows]
+    ctl = [(s.get("truth_one_px") or {}).get("success_rate") for s in columns.values()]
+    out.append("| control: truth masks ±1 px, whole plans within 10 mm | " + " | ".join(_pct(v) for v in ctl) + " |")
     refused = [s.get("refused_unsure", 0) for s in columns.values()]
     if any(refused):
         out.append("| refused by the confidence gate | " + " | ".join(map(str, refused)) + " |")
@@ -249,7 +251,9 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
               f"(`edge.segment.evaluate`): a plan is within {TOLERANCE_MM:.0f} mm when all key points and curves are; "
               "curves and key points are also counted one by one; a bundle whose truth masks the planner itself refuses "
               "is not counted. Edge refinement on, as the cell runs it; a bundle that the cell's confidence gate "
-              "would refuse counts as a miss (nothing would be cut).", ""]
+              "would refuse counts as a miss (nothing would be cut). The control plans the truth masks eroded, and "
+              "dilated, by one pixel and compares them the same way: about the best that the criterion lets any "
+              "segmenter reach on these bundles.", ""]
     for g, text in tables.items():
         lines += [f"**{sections[g]}**", "", text, ""]
     lines += ["## Using it", "",
