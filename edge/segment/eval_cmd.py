@@ -120,39 +120,28 @@ def _eval_seed(seed: int) -> dict:
     return gate(row, _worker["seg"].last_confidence)
 
 
-def _eval_bundle(folder) -> dict:
-    from edge.bundle import read_bundle
-    from edge.planner import plan_bundle
-    from edge.segment.evaluate import score
-
-    bundle = read_bundle(folder)
-    if not bundle.truth:
-        raise ValueError(f"{folder}: no truth/ masks to evaluate against")
-    t = time.perf_counter()
-    masks = _worker["seg"].segment(bundle.color_bgr)
-    seg_ms = (time.perf_counter() - t) * 1e3
-    truth = {k: bundle.truth[k] for k in ("body", "ribs", "spine")}
-    row = score(Path(folder).name, masks, truth, lambda m: plan_bundle(bundle, m))
-    row.update(bundle=str(folder), segment_ms=round(seg_ms, 2))
-    return gate(row, _worker["seg"].last_confidence)
-
-
 def evaluate_bundles(model: str | None, folders, *, threads: int = 2, refine_edges: bool = True,
                      progress=None) -> tuple[list[dict], dict]:
-    """Rows and summary (edge.segment.evaluate.summarise) of a model on labelled bundles.
+    """Rows and summary (edge.segment.evaluate.summarise) of a model on labelled bundles, segmented as the
+    cell does and scored by ``score_bundles``, with the confidence gate's verdict beside each row.
 
     ``model``: an ONNX file (its SHA-256 reported, not checked), None for the shipped one (checked).
-    Raises ValueError / EdgeError for a bundle without truth or a model that does not load.
+    ``progress(line)`` after each bundle. Raises ValueError / EdgeError for a bundle without truth or a
+    model that does not load.
     """
-    from edge.segment.evaluate import summarise
+    from edge.segment.evaluate import score_bundles, summarise
 
     _init_worker(model, threads, (0, 0), refine_edges)
-    rows = []
-    for folder in folders:
-        rows.append(_eval_bundle(folder))
-        if progress is not None:
-            progress(_progress_line(rows[-1]))
     seg = _worker["seg"]
+    confidence = []
+
+    def segment_fn(bundle):
+        masks = seg.segment(bundle.color_bgr)
+        confidence.append(seg.last_confidence)
+        return masks
+
+    rows = score_bundles(folders, segment_fn, progress=None if progress is None else lambda r: progress(_progress_line(r)))
+    rows = [gate(r, c) for r, c in zip(rows, confidence)]
     summary = summarise(rows)
     summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges,
                    bundles=[str(f) for f in folders])

@@ -161,3 +161,32 @@ def _control(planned: list[dict]) -> dict | None:
         "keypoint_mm_median": float(np.median(kp)) if kp else None,
         "curve_mm_median": float(np.median(cv)) if cv else None,
     }
+
+
+def score_bundles(folders, segment_fn, *, progress=None) -> list[dict]:
+    """One ``score`` row per labelled bundle folder (``truth/{body,ribs,spine}.png``), planned with the
+    project's planner from the bundle's own depth, camera and hand-eye.
+
+    ``segment_fn(bundle) -> masks`` is the segmenter under test (e.g.
+    ``lambda b: seg.segment_bundle(b)``); ``progress(row)`` is called after each bundle.
+    The rows' ``seed`` is the folder's name; ``summarise`` gives the figures.
+    """
+    from pathlib import Path
+
+    from edge.bundle import read_bundle
+    from edge.planner import plan_bundle
+
+    rows = []
+    for folder in folders:
+        bundle = read_bundle(folder, with_truth=True)
+        truth = bundle.truth or {}
+        if not all(k in truth for k in ("body", "ribs", "spine")):
+            raise ValueError(f"{folder}: no truth/ body, ribs and spine masks")
+        masks = segment_fn(bundle)
+        row = score(Path(folder).name, masks, {k: truth[k] for k in ("body", "ribs", "spine")},
+                    lambda m, b=bundle: plan_bundle(b, m))
+        row["bundle"] = str(folder)
+        rows.append(row)
+        if progress is not None:
+            progress(row)
+    return rows
