@@ -77,11 +77,11 @@ def figures_table(columns: dict[str, dict]) -> str:
 
 
 def _shown(path: Path) -> str:
-    """A path as the card shows it: relative to the checkout when inside it."""
+    """A path as the card shows it: relative to the checkout when inside it, else absolute."""
     try:
         return str(path.resolve().relative_to(REPO))
     except ValueError:
-        return str(path)
+        return str(path.resolve())
 
 
 def _check_bundles(folders: list[Path]) -> None:
@@ -158,7 +158,8 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
     rc = train.run(train.parse(targv))
     train_s = time.monotonic() - t_train
     if rc != 0:
-        print(f"edge finetune: training failed (exit {rc}); log in {work / 'run' / 'train.log'}", file=sys.stderr)
+        keep = "" if args.work else " (give --work DIR to keep it)"
+        print(f"edge finetune: training failed (exit {rc}); its log: {work / 'run' / 'train.log'}{keep}", file=sys.stderr)
         return 1
     final = torch.load(work / "run" / "final.pt", map_location="cpu", weights_only=False)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -215,7 +216,8 @@ def rescore(out: Path, threads: int = 2) -> int:
         return 2
     groups = {"held_out": [Path(b) for b in facts["held_out"]], "test": [Path(b) for b in facts["test"]]}
     with tempfile.TemporaryDirectory(prefix="edge-rescore-") as tmp:
-        base_model = _base_onnx(Path(facts["base"]["file"]), Path(tmp))[0]
+        base = Path(facts["base"]["file"])
+        base_model = _base_onnx(base if base.is_absolute() else REPO / base, Path(tmp))[0]  # as _shown wrote it
         before = _evaluate(base_model, groups, threads)
     _write_results(out, facts, before, _evaluate(str(model), groups, threads))
     return 0
