@@ -198,10 +198,21 @@ def _write_results(out: Path, facts: dict, before: dict, after: dict) -> None:
         sections["all"] = f"All unseen bundles of the plant ({len(held) + len(tests)}: held-out and test together)"
     for g, text in tables.items():
         print(f"\n{sections[g]}\n{text}", flush=True)
-    facts = {**facts, "before": {g: {"summary": s, "rows": r} for g, (r, s) in before.items()},
+    facts = {**facts, "scored": f"{time.strftime('%Y-%m-%d', time.gmtime())}, {_standard()}",
+             "before": {g: {"summary": s, "rows": r} for g, (r, s) in before.items()},
              "after": {g: {"summary": s, "rows": r} for g, (r, s) in after.items()}}
     (out / "finetune.json").write_text(json.dumps(facts, indent=1, default=float))
     (out / "card.md").write_text(card(facts, sections, tables))
+
+
+def _standard() -> str:
+    """Which cutting standard the planner of this checkout follows (the spec's title line)."""
+    spec = REPO / "docs" / "spec" / "CUTTING.md"
+    try:
+        title = spec.read_text(encoding="utf-8").splitlines()[0].lstrip("# ").strip()
+    except (OSError, IndexError):
+        return "the planner of this checkout"
+    return f"the planner of this checkout ({title})"
 
 
 def rescore(out: Path, threads: int = 2) -> int:
@@ -255,7 +266,7 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
               "is not counted. Edge refinement on, as the cell runs it; a bundle that the cell's confidence gate "
               "would refuse counts as a miss (nothing would be cut). The control plans the truth masks eroded, and "
               "dilated, by one pixel and compares them the same way: about the best that the criterion lets any "
-              "segmenter reach on these bundles.", ""]
+              "segmenter reach on these bundles." + (f" Scored {f['scored']}." if "scored" in f else ""), ""]
     for g, text in tables.items():
         lines += [f"**{sections[g]}**", "", text, ""]
     lines += ["## Using it", "",
