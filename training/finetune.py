@@ -30,6 +30,7 @@ import torch
 
 from edge.segment import eval_cmd
 from edge.segment.finetune_cmd import DEFAULT_BASE
+from edge.planner.types import CURVES, KEYPOINTS
 from edge.segment.evaluate import CLASSES, TOLERANCE_MM
 from edge.segment.infer import default_model_path
 from edge.segment.model_file import sha256_of_file, write_sidecar
@@ -57,22 +58,28 @@ def _pct(v: float | None) -> str:
 
 
 def figures_table(columns: dict[str, dict]) -> str:
-    """Markdown table: one column per (name -> summary), IoU and the plan figures as rows."""
-    names = list(columns)
-    rows = [(f"{c} IoU (mean)", [s["iou"][c] for s in columns.values()]) for c in CLASSES]
-    rows.append((f"whole plans within {TOLERANCE_MM:.0f} mm", [s["success_rate"] for s in columns.values()]))
-    loc = [s.get("located_rate") or {} for s in columns.values()]
-    rows.append((f"curves within {TOLERANCE_MM:.0f} mm (one by one)", [l.get("curves") for l in loc]))
-    keys = sorted({k for l in loc for k in l if k != "curves"}, key=lambda k: (k[0] != "G", k))
-    rows += [(f"  {k}", [l.get(k) for l in loc]) for k in keys]
-    out = ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    out.append("| bundles planned from truth | " + " | ".join(str(s["planned_from_truth"]) for s in columns.values()) + " |")
-    out += [f"| {label} | " + " | ".join(_pct(v) for v in vals) + " |" for label, vals in rows]
-    ctl = [(s.get("truth_one_px") or {}).get("success_rate") for s in columns.values()]
-    out.append("| control: truth masks ±1 px, whole plans within 10 mm | " + " | ".join(_pct(v) for v in ctl) + " |")
-    refused = [s.get("refused_unsure", 0) for s in columns.values()]
+    """Markdown table: one column per (name -> summarise()'s summary), IoU and the plan figures as rows."""
+    names, sums = list(columns), list(columns.values())
+    tol = f"{TOLERANCE_MM:.0f} mm"
+
+    def row(label: str, values, fmt=_pct) -> str:
+        return f"| {label} | " + " | ".join(fmt(v) for v in values) + " |"
+
+    out = ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names),
+           row("bundles planned from truth", [s["planned_from_truth"] for s in sums], str)]
+    out += [row(f"{c} IoU (mean)", [s["iou"][c] for s in sums]) for c in CLASSES]
+    out += [row(f"whole plans within {tol}", [s["plans_within_tolerance"] for s in sums]),
+            row(f"key points within {tol} (one by one)", [s["keypoints_within_tolerance"] for s in sums]),
+            row(f"curves within {tol} (one by one)", [s["curves_within_tolerance"] for s in sums])]
+    loc = [s.get("located_rate") or {} for s in sums]
+    out += [row(f"  {k}", [l.get(k) for l in loc]) for k in CURVES + KEYPOINTS]
+    noise = [s.get("truth_noise") or {} for s in sums]
+    out += [row("control: truth + the spec's 0.7 px noise, whole plans", [n.get("plans_within_tolerance") for n in noise]),
+            row("control: truth + the spec's 0.7 px noise, curves", [n.get("curves_within_tolerance") for n in noise]),
+            row("control: truth masks ±1 px, whole plans", [(s.get("truth_one_px") or {}).get("success_rate") for s in sums])]
+    refused = [s.get("refused_unsure", 0) for s in sums]
     if any(refused):
-        out.append("| refused by the confidence gate | " + " | ".join(map(str, refused)) + " |")
+        out.append(row("refused by the confidence gate", refused, str))
     return "\n".join(out)
 
 
@@ -264,9 +271,11 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
               f"(`edge.segment.evaluate`): a plan is within {TOLERANCE_MM:.0f} mm when all key points and curves are; "
               "curves and key points are also counted one by one; a bundle whose truth masks the planner itself refuses "
               "is not counted. Edge refinement on, as the cell runs it; a bundle that the cell's confidence gate "
-              "would refuse counts as a miss (nothing would be cut). The control plans the truth masks eroded, and "
-              "dilated, by one pixel and compares them the same way: about the best that the criterion lets any "
-              "segmenter reach on these bundles." + (f" Scored {f['scored']}." if "scored" in f else ""), ""]
+              "would refuse counts as a miss (nothing would be cut). Curves are compared in x-y of the robot base "
+              "frame, key points in 3-D (CUTTING.md's Conditioning). The controls plan the truth masks eroded, and "
+              "dilated, by one pixel and compare them the same way: about the best that the criterion lets any "
+              "segmenter reach on these bundles; so does the spec's noise model (0.7 px of smooth boundary noise, "
+              "`edge.segment.mask_noise`), the limit CUTTING.md states for the planner." + (f" Scored {f['scored']}." if "scored" in f else ""), ""]
     for g, text in tables.items():
         lines += [f"**{sections[g]}**", "", text, ""]
     lines += ["## Using it", "",
