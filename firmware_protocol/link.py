@@ -412,7 +412,7 @@ class McuLink:
                 self._on_ack(msg.next_seq, msg.free, now)
             elif isinstance(msg, c.Nak):
                 self.counters["naks"] += 1
-                self._on_ack(msg.expected, None, now, nak=True)
+                self._on_ack(msg.expected, msg.free, now, nak=True)
             elif isinstance(msg, c.Boot):
                 self._check_boot(msg.boot_id)
 
