@@ -1,6 +1,7 @@
-"""Link benchmark: five-curve job transfer time vs the line's physical limit, status round trip.
+"""Link benchmark: five-curve job transfer time vs the line's physical limit, noisy-line cycles
+at the demo's settings against the clean line, status round trip.
 
-    .venv/bin/python bench/link.py [--repeats 3] [--queries 200]
+    .venv/bin/python bench/link.py [--repeats 3] [--queries 200] [--cycles 2] [--seeds 1 2 3]
 
 Runs the simulated MCU on a real pty. A pty is not rate limited, so the
 simulator models the UART explicitly: both directions paced at 115200 baud,
@@ -11,6 +12,13 @@ by default (latency timer), set it to 1 ms for control work.
 
 Baseline (same run): the raw byte time of the job's frames, each sent once,
 at 115200 baud. Target: transfer <= 1.3x the raw byte time.
+
+Noisy line: the same job, ``--cycles`` times per seed, at 115200 baud and the
+demo's time scale (4), where the MCU's queue is full for most of a job, with
+1 % of bytes corrupted and 1 % of frames dropped in both directions; the clean
+line at the same settings is the baseline. Target: every cycle completes and
+every segment is executed exactly once, in order (the simulated MCU's
+execution log).
 """
 
 from __future__ import annotations
@@ -19,6 +27,7 @@ import argparse
 import json
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -28,10 +37,12 @@ sys.path.insert(0, str(REPO))
 from firmware_protocol.codec import Query, Status, encode  # noqa: E402
 from firmware_protocol.job import job_from_curves, job_messages  # noqa: E402
 from firmware_protocol.link import McuLink  # noqa: E402
-from firmware_protocol.sim import SimProcess  # noqa: E402
+from firmware_protocol.errors import McuError  # noqa: E402
+from firmware_protocol.sim import SimProcess, read_exec_log  # noqa: E402
 from firmware_protocol.axes import DEFAULT_AXES  # noqa: E402
 
 BAUD = 115200
+DEMO_TIME_SCALE = 4.0      # `make demo`'s (cell.toml's [simulate] time_scale default)
 SAMPLE = REPO.parent / "shared" / "samples" / "sample_1" / "expected.json"
 
 
@@ -63,10 +74,43 @@ def transfer(url: str, job) -> tuple[float, dict]:
     return elapsed, counters
 
 
+def noisy_cycles(job, cycles: int, seed: int | None, exec_log: Path) -> dict:
+    """``cycles`` jobs at the demo's time scale; a faulted job is cleared and the next one sent."""
+    noise = [] if seed is None else ["--seed", str(seed), "--corrupt", "0.01", "--drop", "0.01"]
+    completed, times = 0, []
+    with SimProcess(["--time-scale", str(DEMO_TIME_SCALE), "--baud", str(BAUD), *noise],
+                    exec_log=exec_log) as sim:
+        link = McuLink(sim.path, BAUD)
+        link.open()
+        link.clear_fault()
+        for k in range(cycles):
+            cycle = type(job)(k + 1, job.curves)
+            t0 = time.monotonic()
+            try:
+                link.start_job(cycle)
+                while not link.poll(0.01).job_done:
+                    if time.monotonic() - t0 > 600:
+                        raise RuntimeError("cycle did not finish")
+                completed += 1
+                times.append(time.monotonic() - t0)
+            except McuError:
+                link.clear_fault()
+        counters = dict(link.counters)
+        link.close()
+    order = [(c.curve, i) for c in job.curves for i in range(len(c.segments))]
+    log = read_exec_log(exec_log)
+    exactly_once = sum([(r["curve"], r["segment"]) for r in log if r["job_id"] == k + 1] == order
+                       for k in range(cycles))
+    return {"completed": completed, "exactly_once": exactly_once,
+            "time_s": statistics.median(times) if times else float("nan"), **counters}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--queries", type=int, default=200)
+    ap.add_argument("--cycles", type=int, default=2, help="noisy-line jobs per seed")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3], help="noise seeds")
     args = ap.parse_args()
 
     job, source = five_curve_job()
@@ -96,6 +140,26 @@ def main() -> int:
               f"{counters.get('frames_resent', 0):7d}")
     ratio = rows[0][1] / raw_s
     print(f"target: clean-line transfer <= 1.30x raw: {'met' if ratio <= 1.3 else 'NOT met'} ({ratio:.2f}x)\n")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = [("clean (baseline)", noisy_cycles(job, args.cycles, None, Path(tmp) / "clean.jsonl"))]
+        runs += [(f"seed {seed}", noisy_cycles(job, args.cycles, seed, Path(tmp) / f"s{seed}.jsonl"))
+                 for seed in args.seeds]
+    print(f"noisy line: {args.cycles} cycles of the job at {BAUD} baud, time scale {DEMO_TIME_SCALE:g}, "
+          "1% bytes corrupted + 1% frames dropped, both ways")
+    print(f"{'':24s}" + "".join(f"{name:>18s}" for name, _ in runs))
+    rows_out = [("cycles completed", lambda r: f"{r['completed']}/{args.cycles}"),
+                ("segments exactly once", lambda r: f"{r['exactly_once']}/{args.cycles} cycles"),
+                ("frames resent", lambda r: str(r.get("frames_resent", 0))),
+                ("NAKs received", lambda r: str(r.get("naks", 0))),
+                ("ACK time-outs", lambda r: str(r.get("ack_timeouts", 0))),
+                ("bytes sent / cycle", lambda r: str(r.get("bytes_sent", 0) // max(1, args.cycles))),
+                ("median cycle s", lambda r: f"{r['time_s']:.2f}")]
+    for label, fmt in rows_out:
+        print(f"{label:24s}" + "".join(f"{fmt(r):>18s}" for _, r in runs))
+    ok = all(r["completed"] == r["exactly_once"] == args.cycles for _, r in runs)
+    print(f"target: every cycle completes, every segment exactly once, in order: "
+          f"{'met' if ok else 'NOT met'}\n")
 
     with SimProcess(["--baud", str(BAUD)]) as sim:
         link = McuLink(sim.path, BAUD)

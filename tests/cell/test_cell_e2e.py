@@ -144,17 +144,6 @@ def test_mcu_reset_during_G2(tmp_path):
     assert rows[1]["outcome"] == "completed"
 
 
-def test_one_percent_serial_corruption(tmp_path):
-    # 1 % of bytes is about a third of the frames: slow (retransmits), so one cycle
-    sim, obs, s = run(tmp_path, 1, "serial-corrupt=0.01")
-    assert (s["cycles_completed"], s["cycles_faulted"]) == (1, 0)
-    assert s["segments_executed"] == s["segments_sent"] and s["segments_duplicated"] == 0
-    for job_id in (1,):  # every segment exactly once, in order
-        segs = [(r["curve"], r["segment"]) for r in executed(sim) if r["job_id"] == job_id]
-        assert segs == sorted(segs) and len(set(segs)) == len(segs)
-    check_journal_complete(sim)
-
-
 def test_camera_failure(tmp_path):
     sim, obs, s = run(tmp_path, 2, "camera-fail@1")
     assert cycle_faults(s) == [(1, "camera_failed")]

@@ -71,6 +71,36 @@ def test_noisy_line_five_curve_job_exactly_once_in_order(sim_factory):
     assert "corrupted_bytes" in stderr and "dropped_frames" in stderr
 
 
+def short_cut_job(job_id, points=20, step_mm=2.0):
+    """Five curves in a row near home, short travel and plunge: at time scale 4 the machine
+    executes a 2 mm cut segment in 12.5 ms, slower than the line brings it, so the MCU's
+    queue is full most of the job and the window is bounded by its free slots."""
+    curves = {f"G{k + 1}": [(10 + step_mm * (points * k + i), 11.0 + k, 390.0) for i in range(points)]
+              for k in range(5)}
+    return job_from_curves(job_id, curves, clearance_mm=2.0, plunge_mm=2.0, plunge_feed_mm_s=40.0)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_noisy_line_at_line_speed_never_overflows_the_mcu(sim_factory, seed):
+    # 115200 baud and the demo's time scale: resends while the queue is full. A NAK that
+    # advances `expected` (a gap filled) must shrink the window to its `free`.
+    sim = sim_factory("--time-scale", "4", "--corrupt", "0.01", "--drop", "0.01", "--seed", str(seed))
+    link, _ = open_cleared(sim.path, baudrate=115200)
+    jobs = [short_cut_job(job_id) for job_id in (1, 2)]
+    for job in jobs:
+        link.start_job(job)
+        st = run_until(link, lambda s: s.job_done or s.state == "fault", 20)
+        assert (st.state, st.fault_code, st.job_done) == ("idle", None, True), st
+        assert st.segments_executed == st.segments_acked == job.n_segments
+    link.close()
+    stderr = sim.stop()
+    log = read_exec_log(sim.exec_log)
+    for job in jobs:                                          # every segment once, in order
+        assert [(r["curve"], r["segment"]) for r in log if r["job_id"] == job.job_id] == expected_order(job)
+    assert link.counters["frames_resent"] > 0 and link.counters["naks"] > 0
+    assert "corrupted_bytes" in stderr and "dropped_frames" in stderr
+
+
 def test_host_checks_reject_bad_jobs_before_sending(sim_factory):
     sim = sim_factory()
     link, _ = open_cleared(sim.path)
