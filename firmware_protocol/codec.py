@@ -36,7 +36,8 @@ _CRC = re.compile(rb"[0-9A-F]{4}")
 
 
 class FrameError(ValueError):
-    """A line is not a valid frame. ``reason``: crc, syntax, length, type, field."""
+    """A line is not a valid frame. ``reason``: crc, syntax, length, type, field, range
+    (``range``: a canonical integer outside its field's range, in a line whose CRC is right)."""
 
     def __init__(self, reason: str, detail: str):
         super().__init__(f"{reason}: {detail}")
@@ -58,8 +59,10 @@ def seq_diff(a: int, b: int) -> int:
 
 
 # ---------------------------------------------------------------- messages
-# Field kinds: int (signed 32 bit), uint (0..2**31-1), bool (0/1), name,
-# optname (name or '-' for None), optuint (uint or '-'), hex8 (boot id).
+# Field kinds: int (signed 32 bit), uint (0..2**31-1), token (1..2**31-1: 0 is reserved
+# for "unsolicited" in STA), bool (0/1), name, optname (name or '-' for None), optuint
+# (uint or '-'), hex8 (boot id).
+_RANGE = {"int": (INT_MIN, INT_MAX), "uint": (0, INT_MAX), "optuint": (0, INT_MAX), "token": (1, INT_MAX)}
 
 class Message:
     TYPE: ClassVar[str]
@@ -86,7 +89,7 @@ class Hello(Message):
     version: int
     nonce: int        # echoed in INFO: the answer to the latest HELLO, none older
 
-@_message("Q", HOST, "uint")
+@_message("Q", HOST, "token")
 class Query(Message):
     token: int
 
@@ -219,11 +222,11 @@ def _encode_field(kind: str, value) -> bytes:
         if not isinstance(value, bool):
             raise ValueError(f"bool field got {value!r}")
         return b"1" if value else b"0"
-    if kind in ("int", "uint", "optuint"):
+    if kind in _RANGE:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ValueError(f"integer field got {value!r}")
-        lo = INT_MIN if kind == "int" else 0
-        if not lo <= value <= INT_MAX:
+        lo, hi = _RANGE[kind]
+        if not lo <= value <= hi:
             raise ValueError(f"integer {value} out of range")
         return str(value).encode()
     raw = str(value).encode("ascii", "replace")
@@ -264,12 +267,12 @@ def _decode_field(kind: str, raw: bytes):
         if raw not in (b"0", b"1"):
             raise FrameError("field", f"bool {raw!r}")
         return raw == b"1"
-    if kind in ("int", "uint", "optuint"):
-        if not (_INT if kind == "int" else _UINT).fullmatch(raw) or raw == b"-0":
+    if kind in _RANGE:
+        if not _INT.fullmatch(raw) or raw == b"-0":
             raise FrameError("field", f"integer {raw!r}")
-        value = int(raw)
-        if not (INT_MIN if kind == "int" else 0) <= value <= INT_MAX:
-            raise FrameError("field", f"integer {raw!r} out of range")
+        value, (lo, hi) = int(raw), _RANGE[kind]
+        if not lo <= value <= hi:     # well formed, right CRC: a host bug, not noise
+            raise FrameError("range", f"integer {raw.decode()} outside {lo}..{hi}")
         return value
     if not (_HEX8 if kind == "hex8" else _NAME).fullmatch(raw):
         raise FrameError("field", f"{kind} {raw!r}")
@@ -309,7 +312,9 @@ def decode(line: bytes) -> Frame:
 
 
 class LineSplitter:
-    """Cuts a byte stream into lines; drops overlong runs (noise) whole."""
+    """Cuts a byte stream into lines. A run of more than ``max_line`` bytes is kept only up to
+    ``max_line + 1`` bytes and returned as such when its newline comes, so ``decode`` refuses
+    it (``length``) and the receiver can answer it once; the rest of it is dropped."""
 
     def __init__(self, max_line: int = MAX_LINE):
         self._buf = bytearray()
@@ -318,7 +323,7 @@ class LineSplitter:
 
     def feed(self, data: bytes) -> list[bytes]:
         *complete, tail = data.split(b"\n")
-        lines = [line for chunk in complete if (line := self._finish(chunk)) is not None]
+        lines = [self._finish(chunk) for chunk in complete]
         self._append(tail)
         return lines
 
@@ -327,15 +332,15 @@ class LineSplitter:
             return
         self._buf += data
         if len(self._buf) > self._max:
-            self._buf.clear()
+            del self._buf[self._max + 1:]
             self._overlong = True
 
-    def _finish(self, chunk: bytes) -> bytes | None:
+    def _finish(self, chunk: bytes) -> bytes:
         self._append(chunk)
-        line, overlong = bytes(self._buf), self._overlong
+        line = bytes(self._buf)
         self._buf.clear()
         self._overlong = False
-        return None if overlong else line
+        return line
 
     def reset(self) -> None:
         self._buf.clear()

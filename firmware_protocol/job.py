@@ -59,18 +59,23 @@ def validate_job(job: MotionJob, axes: Axes) -> None:
     if not job.curves:
         raise _reject("job has no curves")
     seen: set[str] = set()
-    for curve in job.curves:
+    for k, curve in enumerate(job.curves):
         if curve.curve not in CURVE_NAMES:
             raise _reject(f"unknown curve {curve.curve!r} (expected one of {', '.join(CURVE_NAMES)})")
         if curve.curve in seen:
             raise _reject(f"curve {curve.curve} appears twice")
         seen.add(curve.curve)
+        if curve.curve != CURVE_NAMES[k]:         # k < 5: the names are known and distinct
+            raise _reject(f"curve {curve.curve} where {CURVE_NAMES[k]} is due: the MCU takes "
+                          "G1..G5 in cutting order")
         if not curve.segments:
             raise _reject(f"curve {curve.curve} has no segments")
         if len(curve.segments) > MAX_SEGMENTS_PER_CURVE:
             raise _reject(f"curve {curve.curve} has {len(curve.segments)} segments")
         for i, seg in enumerate(curve.segments):
             _check_segment(f"{curve.curve} segment {i}", seg, axes)
+    if len(job.curves) != len(CURVE_NAMES):
+        raise _reject(f"job has {len(job.curves)} curves; the MCU takes exactly G1..G5")
 
 
 def _check_segment(where: str, seg: Segment, axes: Axes) -> None:

@@ -21,9 +21,12 @@ from typing import Callable, Optional
 
 from .. import codec as c
 from ..axes import DEFAULT_AXES, Axes
+from ..job import CURVE_NAMES
 from .motion import JUNCTION_DEVIATION_MM, Line, Profile, brake_pieces, plan_chain
 
 IDLE, RUNNING, STOPPED, FAULT = "idle", "running", "stopped", "fault"
+# NAK reason of a bad line, by the codec's FrameError reason; anything else is noise ("crc")
+NAK_REASON = {"length": "too_long", "range": "range"}
 
 
 @dataclass
@@ -140,12 +143,12 @@ class McuCore:
             return
         try:
             frame = c.decode(line)
-        except c.FrameError:
+        except c.FrameError as err:       # every bad line counts towards the storm
             self.bad_streak += 1
             if self.bad_streak >= self.cfg.storm_lines:
                 self._latch(now, "checksum_storm")
             if self.session:
-                self._nak(now, "crc")
+                self._nak(now, NAK_REASON.get(err.reason, "crc"))
             return
         if frame.msg.DIR != c.HOST:
             self.bad_streak += 1          # our own frames echoed back: a wiring fault
@@ -167,7 +170,9 @@ class McuCore:
         if isinstance(msg, c.Hello):
             if self.state == RUNNING:
                 self._latch(now, "session")
-            self.session, self.expected = True, 1
+            # any HELLO ends the session; only one of our version opens the next (INFO tells
+            # the host which version we speak, so it can refuse us)
+            self.session, self.expected = msg.version == c.PROTOCOL_VERSION, 1
             self.rx_job = None
             self.ooo.clear()
             self.nak_last = (None, -1e9)
@@ -178,6 +183,7 @@ class McuCore:
             self._stop(now)
             self._status(now)
         elif isinstance(msg, c.Clear):
+            # refused (answered by the unchanged status) while the axes still brake
             if self.at_rest and self.state in (FAULT, STOPPED):
                 self.state, self.fault = IDLE, None
                 self.queue.clear()
@@ -215,12 +221,11 @@ class McuCore:
         if self.state == FAULT:
             return                        # latched: taken off the line, never executed
         if isinstance(msg, c.JobBegin):
-            if self.rx_job is not None or self.state == RUNNING:
+            if self.rx_job is not None or self.state == RUNNING or not self.at_rest:
                 return self._latch(now, "protocol")
-            if not self.at_rest:
+            if msg.job_id == 0 or msg.n_curves != len(CURVE_NAMES):   # 0 is STA's "no job"
                 return self._latch(now, "protocol")
-            self.rx_job = {"job_id": msg.job_id, "curves": msg.n_curves, "curve": None,
-                           "next": 0, "n": 0}
+            self.rx_job = {"job_id": msg.job_id, "curves": 0, "curve": None, "next": 0, "n": 0}
             self.state, self.job_id, self.executed, self.done = RUNNING, msg.job_id, 0, False
             self.seg_info = None
             return self._enqueue(msg, now, state_changed=True)
@@ -233,10 +238,11 @@ class McuCore:
 
     def _check(self, msg: c.Message) -> Optional[str]:
         job = self.rx_job
-        if isinstance(msg, c.CurveBegin):
-            if job["curve"] is not None or job["curves"] <= 0:
+        if isinstance(msg, c.CurveBegin):      # G1..G5, each once, in cutting order
+            if (job["curve"] is not None or job["curves"] >= len(CURVE_NAMES)
+                    or msg.curve != CURVE_NAMES[job["curves"]] or msg.n_segments == 0):
                 return "protocol"
-            job.update(curve=msg.curve, next=0, n=msg.n_segments, curves=job["curves"] - 1)
+            job.update(curve=msg.curve, next=0, n=msg.n_segments, curves=job["curves"] + 1)
         elif isinstance(msg, c.Seg):
             if msg.curve != job["curve"] or msg.index != job["next"] or msg.index >= job["n"]:
                 return "protocol"
@@ -251,7 +257,8 @@ class McuCore:
                 return "protocol"
             job["curve"] = None
         elif isinstance(msg, c.JobEnd):
-            if msg.job_id != job["job_id"] or job["curve"] is not None or job["curves"] != 0:
+            if (msg.job_id != job["job_id"] or job["curve"] is not None
+                    or job["curves"] != len(CURVE_NAMES)):
                 return "protocol"
             self.rx_job = None
         return None

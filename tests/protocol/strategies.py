@@ -13,6 +13,7 @@ uints = st.integers(0, c.INT_MAX)
 KIND = {
     "int": st.integers(c.INT_MIN, c.INT_MAX),
     "uint": uints,
+    "token": st.integers(1, c.INT_MAX),
     "bool": st.booleans(),
     "name": names,
     "optname": st.none() | names,

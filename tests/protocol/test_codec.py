@@ -109,10 +109,15 @@ def test_sequence_ring():
     assert c.seq_diff(65535, 1) == 65534
 
 
-def test_splitter_drops_overlong_noise_whole():
+def test_splitter_drops_overlong_noise_whole_and_reports_it_once():
     sp = c.LineSplitter()
     good = c.encode(0, c.Heartbeat())
     out = list(c.decode_stream(sp, b"x" * 500))
     out += list(c.decode_stream(sp, b"yyy" + good[:-1]))
+    assert out == []                                   # nothing until its newline
     out += list(c.decode_stream(sp, b"\n" + good))
-    assert out == [c.Frame(0, c.Heartbeat())]
+    (err, frame) = out
+    assert isinstance(err, c.FrameError) and err.reason == "length"
+    assert frame == c.Frame(0, c.Heartbeat())          # the good frame after it is intact
+    assert list(c.decode_stream(sp, b"z" * c.MAX_LINE + b"\n")) != []   # 200 bytes: not too long
+    assert [e.reason for e in c.decode_stream(sp, b"z" * c.MAX_LINE + b"\n")] == ["syntax"]

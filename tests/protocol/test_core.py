@@ -9,6 +9,8 @@ from firmware_protocol import codec as c
 from firmware_protocol.axes import DEFAULT_AXES as A
 from firmware_protocol.sim.core import McuCore, SimConfig
 
+from .jobs import five_curves
+
 VECTORS = json.loads((Path(c.__file__).parent / "vectors" / "frames.json").read_text())
 
 
@@ -74,7 +76,7 @@ def _job_frames(n_segs=3):
     x, y, z = A.to_counts((100.0, 100.0, 100.0))
     msgs = [c.JobBegin(5, 1), c.CurveBegin("G1", n_segs)]
     msgs += [c.Seg("G1", i, x + 200 * i, y, z, 40000, False) for i in range(n_segs)]
-    return msgs + [c.CurveEnd("G1"), c.JobEnd(5)]
+    return five_curves(msgs + [c.CurveEnd("G1"), c.JobEnd(5)])
 
 
 def test_gap_is_nakked_held_and_filled_in_order():
@@ -94,7 +96,8 @@ def test_gap_is_nakked_held_and_filled_in_order():
     assert isinstance(_out(core)[-1], c.Ack) and core.expected == len(msgs) + 1
     for t in range(1, 200):
         core.tick(t * 0.01)
-    assert [(r["curve"], r["segment"]) for r in log] == [("G1", 0), ("G1", 1), ("G1", 2)]
+    assert [(r["curve"], r["segment"]) for r in log] == [("G1", 0), ("G1", 1), ("G1", 2), ("G2", 0),
+                                                          ("G3", 0), ("G4", 0), ("G5", 0)]
     assert core.done and core.state == "idle"
 
 

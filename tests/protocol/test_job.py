@@ -14,6 +14,8 @@ from firmware_protocol.errors import McuError
 from firmware_protocol.job import (CurveJob, MotionJob, Segment, job_from_curves, job_messages,
                                    validate_job)
 
+from .jobs import five_curves
+
 A = DEFAULT_AXES
 
 
@@ -62,6 +64,10 @@ OK = Segment(100.0, 200.0, 50.0, 40.0, True)
     (MotionJob(1, (CurveJob("G1", (OK,)), CurveJob("G1", (OK,)))), "twice"),
     (_job(OK, job_id=0), "job_id"),
     (_job(OK, job_id=True), "job_id"),
+    (_job(OK), "exactly G1..G5"),
+    (MotionJob(1, tuple(CurveJob(n, (OK,)) for n in ("G1", "G2", "G3", "G4"))), "exactly G1..G5"),
+    (MotionJob(1, tuple(CurveJob(n, (OK,)) for n in ("G2", "G1", "G3", "G4", "G5"))), "G2 where G1 is due"),
+    (MotionJob(1, tuple(CurveJob(n, (OK,)) for n in ("G1", "G2", "G3", "G5", "G4"))), "G5 where G4 is due"),
 ])
 def test_bad_jobs_are_rejected_with_a_reason(job, words):
     with pytest.raises(McuError) as err:
@@ -71,11 +77,13 @@ def test_bad_jobs_are_rejected_with_a_reason(job, words):
 
 
 def test_job_messages_structure_and_units():
-    job = job_from_curves(7, {"G1": [(100, 200, 50), (110, 200, 50)], "G2": [(300, 300, 40)]})
+    job = five_curves(job_from_curves(7, {"G1": [(100, 200, 50), (110, 200, 50)], "G2": [(300, 300, 40)]}))
     validate_job(job, A)
     msgs = job_messages(job, A)
     assert [m.TYPE for m in msgs] == (["JOB"] + ["CRV"] + ["SEG"] * 5 + ["CEND"]
-                                      + ["CRV"] + ["SEG"] * 4 + ["CEND"] + ["JEND"])
+                                      + ["CRV"] + ["SEG"] * 4 + ["CEND"]
+                                      + ["CRV", "SEG", "CEND"] * 3 + ["JEND"])
+    assert msgs[0] == c.JobBegin(7, 5)
     first_cut = msgs[3]                                  # the plunge to the first point
     assert (first_cut.x, first_cut.y, first_cut.z) == (A.x.counts(100), A.y.counts(200), A.z.counts(35))
     assert first_cut.saw_on and not msgs[2].saw_on

@@ -11,6 +11,8 @@ from firmware_protocol.job import CurveJob, MotionJob, Segment, job_from_curves
 from firmware_protocol.link import McuLink
 from firmware_protocol.sim import SimProcess, read_exec_log
 
+from .jobs import five_curves
+
 
 def five_curve_job(job_id=7, points=40):
     curves = {f"G{k}": [(400 + 150 * k + 5 * i, 300 + 3 * i + 10 * k, 30 + (i % 7)) for i in range(points)]
@@ -116,7 +118,7 @@ def test_host_checks_reject_bad_jobs_before_sending(sim_factory):
 def slow_job(n=120):
     approach = Segment(100.0, 200.0, 50.0, 250.0, False)
     segs = [approach] + [Segment(100.0 + 2 * i, 200.0, 50.0, 20.0, True) for i in range(1, n)]
-    return MotionJob(3, (CurveJob("G1", tuple(segs)),))
+    return five_curves(MotionJob(3, (CurveJob("G1", tuple(segs)),)))
 
 
 def test_stop_overtakes_a_full_buffer(sim_factory):
@@ -136,11 +138,11 @@ def test_stop_overtakes_a_full_buffer(sim_factory):
     st = link.poll(0.4)
     assert st.position_mm == pos and st.state == "stopped"
     assert len(executed(sim.exec_log)) == n_done < st.segments_acked   # the queue was dropped
-    short = MotionJob(4, (CurveJob("G1", tuple(Segment(pos[0] + i, pos[1], pos[2], 100.0, False)
-                                              for i in range(3))),))
+    short = five_curves(MotionJob(4, (CurveJob("G1", tuple(Segment(pos[0] + i, pos[1], pos[2], 100.0, False)
+                                                          for i in range(3))),)))
     link.start_job(short)                                     # an explicit new start works
     assert run_until(link, lambda s: s.job_done, 5).job_done
-    assert executed(sim.exec_log)[n_done:] == [("G1", 0), ("G1", 1), ("G1", 2)]
+    assert executed(sim.exec_log)[n_done:] == expected_order(short)
     link.close()
 
 

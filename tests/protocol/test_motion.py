@@ -16,6 +16,8 @@ from firmware_protocol.sim.motion import (JUNCTION_DEVIATION_MM, Line, Profile, 
                                           chain_time_s, junction_speed, plan_chain)
 from firmware_protocol.sim.replay import rest_to_rest_s, run_job
 
+from .jobs import curve_of, five_curves
+
 ACC = 2000.0        # X and Y path acceleration of the default axes, mm/s^2
 
 
@@ -136,13 +138,14 @@ def _job(curves):
         for i, (p, feed, saw) in enumerate(segs):
             msgs.append(c.Seg(name, i, *A.to_counts(p), round(feed * 1000), saw))
         msgs.append(c.CurveEnd(name))
-    return msgs + [c.JobEnd(9)]
+    return five_curves(msgs + [c.JobEnd(9)])
 
 
 def test_the_core_runs_a_streamed_polyline_in_the_planned_time():
     pts = [(100.0 + 2.0 * i, 100.0, 50.0) for i in range(101)]
     segs = [(p, 120.0, False) for p in pts]            # the first one: to where it already is
     core, log, speeds, _ = _run(_job([("G1", segs)]), home_mm=pts[0])
+    log = curve_of(log)
     assert [r["segment"] for r in log] == list(range(101)) and core.done
     t = log[-1]["t"] - log[0]["t"]
     # the host keeps only 32 slots ahead, far more than the 3.6 mm needed to brake from 120 mm/s
@@ -158,6 +161,7 @@ def test_saw_changes_and_curve_ends_stop_the_machine():
     times = {}
     for name, msgs in (("saw", one_curve), ("curves", two_curves), ("through", through)):
         _, log, speeds, _ = _run(msgs, home_mm=a)
+        log = [r for r in log if r["curve"] in ("G1", "G2")]     # not the curves that complete the job
         times[name] = log[-1]["t"] - log[0]["t"]
         at_b = [v for info, _, v in speeds if info is not None and info != "stop" and info[1] == 1]
         if name == "through":
@@ -200,7 +204,7 @@ def test_replay_runs_a_job_in_process_and_rest_to_rest_is_the_sum_of_single_move
     pts = [(100.0 + 2.0 * i, 100.0, 50.0) for i in range(51)]
     job = MotionJob(4, (CurveJob("G1", tuple(Segment(*p, 120.0, False) for p in pts)),))
     core = McuCore(SimConfig(boot_id="C0FFEE01", home_mm=pts[0]), 0.0)
-    log = run_job(core, job, dt_s=0.0005)
+    log = curve_of(run_job(core, five_curves(job), dt_s=0.0005))
     assert [r["segment"] for r in log] == list(range(51)) and core.done
     assert log[-1]["t_s"] == pytest.approx(chain_time_s(polyline(pts, 120.0)), abs=0.002)
     # rest to rest: 50 triangles of 2 mm at 2000 mm/s^2 (never reaching 120 mm/s), 2*sqrt(d/a) each
