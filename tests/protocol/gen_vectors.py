@@ -4,6 +4,13 @@
 
 Review the diff by hand: the vectors pin the wire format, so a change here is
 a protocol change (bump PROTOCOL_VERSION).
+
+``valid`` and ``invalid`` are single frames (the codec). ``exchanges`` are
+host lines given to a freshly booted MCU (boot id C0FFEE01, default
+configuration, times in wall seconds from boot) with every line the MCU sends
+in answer, as the simulated MCU's core produces them: the MCU's rules that
+a frame's grammar cannot show (refused job structures, NAK reasons, the ACK
+of a faulting frame, CLEAR while braking, HELLO of another version).
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ from pathlib import Path
 
 from firmware_protocol import codec as c
 from firmware_protocol.axes import DEFAULT_AXES
+from firmware_protocol.sim.core import McuCore, SimConfig
 
 OUT = Path(__file__).resolve().parents[2] / "firmware_protocol" / "vectors" / "frames.json"
 
@@ -58,6 +66,11 @@ INVALID = [
     ("bool_is_2", None, "field"),
     ("seq_above_ring", None, "syntax"),
     ("non_ascii", None, "syntax"),
+    ("nonce_above_range", None, "range"),
+    ("token_zero", None, "range"),
+    ("negative_uint", None, "range"),
+    ("int_above_range", None, "range"),
+    ("too_long", None, "length"),
 ]
 
 BODIES = {
@@ -73,7 +86,88 @@ BODIES = {
     "bool_is_2": b">3 SEG G1 0 1 2 3 4 2",
     "seq_above_ring": b">65536 SEG G1 0 1 2 3 4 1",
     "non_ascii": b">0 Q 4\xc37",
+    "nonce_above_range": b">0 HELLO 1 2147483648",
+    "token_zero": b">0 Q 0",
+    "negative_uint": b">3 SEG G1 -1 1 2 3 4 1",
+    "int_above_range": b">3 SEG G1 0 2147483648 2 3 4 1",
+    "too_long": b">0 HB " + b"x" * 195,           # 201 bytes with its CRC
 }
+
+X, Y, Z = DEFAULT_AXES.to_counts((100.0, 100.0, 400.0))
+FAR = DEFAULT_AXES.x.max_counts + 1
+
+
+def _host(seq, msg) -> bytes:
+    return c.encode(seq, msg)[:-1]
+
+
+OPEN = [(0.0, _host(0, c.Hello(1, 1))), (0.0, _host(0, c.Clear()))]   # session, operator's reset
+JOB = _host(1, c.JobBegin(7, 5))
+
+
+def _curve_frames(seq: int, curve: str, x: int = X) -> list[bytes]:
+    return [_host(seq, c.CurveBegin(curve, 1)), _host(seq + 1, c.Seg(curve, 0, x, Y, Z, 100000, False)),
+            _host(seq + 2, c.CurveEnd(curve))]
+
+
+def _at0(lines):
+    return [(0.0, line) for line in lines]
+
+
+TICK = None   # a step without a host line: the MCU's clock runs to at_s
+
+EXCHANGES = [
+    ("curve_g6", "a curve that is not G1..G5: fault protocol; the frame is ACKed, never run",
+     OPEN + _at0([JOB, _host(2, c.CurveBegin("G6", 1))])),
+    ("curves_out_of_order", "G2 where G1 is due: fault protocol",
+     OPEN + _at0([JOB, _host(2, c.CurveBegin("G2", 1))])),
+    ("curve_repeated", "G1 twice: fault protocol at the second CRV",
+     OPEN + _at0([JOB, *_curve_frames(2, "G1"), _host(5, c.CurveBegin("G1", 1))])),
+    ("job_of_six_curves", "JOB with n_curves other than 5: fault protocol",
+     OPEN + _at0([_host(1, c.JobBegin(7, 6))])),
+    ("job_of_one_curve", "JOB with n_curves other than 5: fault protocol",
+     OPEN + _at0([_host(1, c.JobBegin(7, 1))])),
+    ("job_id_zero", "job id 0 is STA's 'no job': fault protocol",
+     OPEN + _at0([_host(1, c.JobBegin(0, 5))])),
+    ("curve_without_segments", "CRV with 0 segments: fault protocol",
+     OPEN + _at0([JOB, _host(2, c.CurveBegin("G1", 0))])),
+    ("limit_fault_frame_is_acked", "a target outside the soft limits: the STA with fault limit, "
+     "then the ACK that takes the frame off the line; later frames are ACKed and discarded",
+     OPEN + _at0([JOB, _host(2, c.CurveBegin("G1", 1)), _host(3, c.Seg("G1", 0, FAR, Y, Z, 100000, False)),
+                  _host(4, c.CurveEnd("G1"))])),
+    ("bad_segment_fault_frame_is_acked", "feed 0: fault bad_segment, the frame ACKed",
+     OPEN + _at0([JOB, _host(2, c.CurveBegin("G1", 1)), _host(3, c.Seg("G1", 0, X, Y, Z, 0, False))])),
+    ("field_out_of_range", "a field outside its range, right CRC: NAK range, nothing taken",
+     OPEN + _at0([JOB, b">2 CRV G1 2147483648*" + b"%04X" % c.crc16(b">2 CRV G1 2147483648")])),
+    ("query_token_zero", "Q 0 (0 is 'unsolicited' in STA): NAK range, no STA",
+     OPEN + _at0([b">0 Q 0*" + b"%04X" % c.crc16(b">0 Q 0")])),
+    ("line_too_long", "201 bytes before the newline: NAK too_long (and a bad line for the storm)",
+     OPEN + _at0([b">1 JOB 7 5 " + b"x" * 190])),
+    ("hello_other_version", "HELLO 2: INFO with the MCU's version 1 and the nonce, no session "
+     "(a sequenced frame then gets the STA of a frame outside a session)",
+     _at0([_host(0, c.Hello(2, 5)), JOB])),
+    ("clear_while_braking", "a fault while moving brakes; CLEAR before the axes are at rest is "
+     "refused (answered by the unchanged STA), CLEAR at rest unlocks",
+     OPEN + _at0([JOB, _host(2, c.CurveBegin("G1", 2)),
+                  _host(3, c.Seg("G1", 0, DEFAULT_AXES.x.counts(500.0), Y, Z, 100000, False))])
+     + [(0.2, TICK), (0.2, _host(4, c.Seg("G1", 1, FAR, Y, Z, 100000, False))), (0.2, _host(0, c.Clear())),
+        (0.4, TICK), (0.4, _host(0, c.Clear()))]),
+]
+
+
+def run_exchange(steps) -> list[dict]:
+    """The MCU's answer to each step, from boot (the first entry: what it sends at boot)."""
+    core = McuCore(SimConfig(boot_id="C0FFEE01"), 0.0)
+    out = [{"at_s": 0.0, "host": None, "mcu": [f.decode().rstrip("\n") for f in core.take_output()]}]
+    for at_s, line in steps:
+        if line is None:
+            core.tick(at_s)
+        else:
+            core.on_line(line, at_s)
+        out.append({"at_s": at_s, "host": None if line is None else line.decode("latin-1"),
+                    "mcu": [f.decode().rstrip("\n") for f in core.take_output()]})
+    return out
+
 
 
 def main() -> None:
@@ -93,9 +187,11 @@ def main() -> None:
         "crc_check": {"input": "123456789", "crc16_ccitt_false": "29B1"},
         "valid": valid,
         "invalid": invalid,
+        "exchanges": [{"name": name, "about": about, "steps": run_exchange(steps)}
+                      for name, about, steps in EXCHANGES],
     }
     OUT.write_text(json.dumps(doc, indent=1) + "\n")
-    print(f"wrote {OUT} ({len(valid)} valid, {len(invalid)} invalid)")
+    print(f"wrote {OUT} ({len(valid)} valid, {len(invalid)} invalid, {len(EXCHANGES)} exchanges)")
 
 
 if __name__ == "__main__":

@@ -90,6 +90,28 @@ def test_invalid_vectors(vec):
     assert err.value.reason == vec["reason"]
 
 
+# the NAK an MCU answers a bad line with, by the codec's reason (PROTOCOL.md §6)
+NAK_FOR = {"range": "range", "length": "too_long"}
+
+
+@pytest.mark.parametrize("ex", VECTORS["exchanges"], ids=lambda e: e["name"])
+def test_exchange_vectors_decode(ex):
+    """Every MCU line re-encodes to itself; a host line decodes, or fails for the NAK's reason."""
+    for step in ex["steps"]:
+        replies = [c.decode(m.encode()) for m in step["mcu"]]
+        for line, frame in zip(step["mcu"], replies):
+            assert frame.msg.DIR == c.MCU and c.encode(frame.seq, frame.msg) == line.encode() + b"\n"
+        if step["host"] is None:
+            continue
+        naks = [f.msg.reason for f in replies if isinstance(f.msg, c.Nak)]
+        try:
+            frame = c.decode(step["host"].encode("latin-1"))
+        except c.FrameError as err:
+            assert naks == [NAK_FOR.get(err.reason, "crc")], step
+        else:
+            assert c.encode(frame.seq, frame.msg)[:-1] == step["host"].encode() and not naks
+
+
 def test_encode_refuses_bad_messages():
     with pytest.raises(ValueError):
         c.encode(0, c.Seg("G1", 0, 1, 2, 3, 4, True))      # sequenced type needs seq >= 1
@@ -101,6 +123,10 @@ def test_encode_refuses_bad_messages():
         c.encode(1, c.Seg("G1", 0, 2**31, 2, 3, 4, True))
     with pytest.raises(ValueError):
         c.encode(1, c.Seg("G1", 0, 1.5, 2, 3, 4, True))
+    with pytest.raises(ValueError):
+        c.encode(0, c.Query(0))                             # token 0 means "unsolicited"
+    with pytest.raises(ValueError):
+        c.encode(0, c.Hello(1, c.INT_MAX + 1))
 
 
 def test_sequence_ring():

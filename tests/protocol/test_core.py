@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from firmware_protocol import codec as c
 from firmware_protocol.axes import DEFAULT_AXES as A
-from firmware_protocol.sim.core import McuCore, SimConfig
+from firmware_protocol.sim.core import NAK_REASON, McuCore, SimConfig
 
 from .jobs import five_curves
 
@@ -52,16 +54,42 @@ def test_host_vectors_are_taken_and_invalid_ones_counted_as_bad_lines():
         if v["line"].startswith(">") and v["type"] in ("HB", "Q"):
             core.on_line(v["line"].encode(), 0.0)
             assert core.bad_streak == 0
-    bad = [v["line"].encode("latin-1") for v in VECTORS["invalid"]]
-    for line in bad[:15]:
-        core.on_line(line, 0.0)
-    assert core.bad_streak == 15 and core.state == "idle"     # one short of a storm
-    _send(core, 0, c.Heartbeat())                             # a good frame ends the streak
-    for line in bad[15:]:
-        core.on_line(line, 0.0)
+    _out(core)
+    bad = VECTORS["invalid"]
+    assert 15 < len(bad) < 30
+    for k, v in enumerate(bad):
+        if k == 15:
+            assert core.bad_streak == 15 and core.state == "idle"   # one short of a storm
+            _send(core, 0, c.Heartbeat())                           # a good frame ends the streak
+        core.on_line(v["line"].encode("latin-1"), 0.0)
+        # one NAK per bad line; its reason tells a host bug (range, too_long) from noise (crc)
+        assert _out(core) == [c.Nak(1, 32, NAK_REASON.get(v["reason"], "crc"))], v["name"]
     assert core.bad_streak == len(bad) - 15 and core.state == "idle"
-    naks = [m for m in _out(core) if isinstance(m, c.Nak)]
-    assert naks and all(m.reason == "crc" and m.expected == 1 for m in naks)
+
+
+@pytest.mark.parametrize("ex", VECTORS["exchanges"], ids=lambda e: e["name"])
+def test_exchange_vectors(ex):
+    """From boot, every host line of the vector gets exactly the MCU lines it lists."""
+    core = McuCore(SimConfig(boot_id="C0FFEE01"), 0.0)
+    boot, *steps = ex["steps"]
+    assert [f.decode()[:-1] for f in core.take_output()] == boot["mcu"]
+    for step in steps:
+        if step["host"] is None:
+            core.tick(step["at_s"])
+        else:
+            core.on_line(step["host"].encode("latin-1"), step["at_s"])
+        assert [f.decode()[:-1] for f in core.take_output()] == step["mcu"], step
+
+
+def test_overlong_lines_count_towards_the_storm():
+    core, _ = _core()
+    _session(core)
+    for _ in range(15):
+        core.on_line(b">1 SEG " + b"9" * 300, 0.0)
+    assert core.state == "idle"
+    core.on_line(b"x" * 201, 0.0)
+    assert (core.state, core.fault) == ("fault", "checksum_storm")
+    assert [m.reason for m in _out(core) if isinstance(m, c.Nak)].count("too_long") == 16
 
 
 def test_checksum_storm_latches():
@@ -123,6 +151,17 @@ def test_out_of_limit_or_out_of_structure_frames_fault_before_moving():
     for seq, m in enumerate([msgs[0], msgs[1], msgs[3]], start=1):   # index 1 before 0
         _send(core, seq, m)
     assert (core.state, core.fault) == ("fault", "protocol")
+
+
+def test_a_hello_of_another_version_mid_job_latches_session_and_opens_none():
+    core, _ = _core()
+    _session(core)
+    _send(core, 1, _job_frames()[0])
+    _out(core)
+    _send(core, 0, c.Hello(2, 10))
+    info = [m for m in _out(core) if isinstance(m, c.Info)]
+    assert (core.state, core.fault, core.session) == ("fault", "session", False)
+    assert [(m.version, m.nonce) for m in info] == [(1, 10)]
 
 
 def test_clear_unlocks_and_a_hello_mid_job_latches_session():
