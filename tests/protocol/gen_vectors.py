@@ -170,7 +170,7 @@ def run_exchange(steps) -> list[dict]:
 
 
 
-def main() -> None:
+def build() -> dict:
     valid = []
     for name, seq, msg in VALID:
         valid.append({"name": name, "line": c.encode(seq, msg).decode().rstrip("\n"),
@@ -190,6 +190,12 @@ def main() -> None:
         "exchanges": [{"name": name, "about": about, "steps": run_exchange(steps)}
                       for name, about, steps in EXCHANGES],
     }
+    return doc
+
+
+def main() -> None:
+    doc = build()
+    valid, invalid = doc["valid"], doc["invalid"]
     OUT.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {OUT} ({len(valid)} valid, {len(invalid)} invalid, {len(EXCHANGES)} exchanges)")
 

@@ -70,6 +70,11 @@ def test_exhaustive_single_byte_corruption_of_vectors(name):
                 c.decode(line[:pos] + bytes([b]) + line[pos + 1:])
 
 
+def test_vectors_file_is_what_the_generator_writes():
+    from .gen_vectors import build
+    assert build() == VECTORS, "run tests/protocol/gen_vectors.py and review the diff"
+
+
 def test_crc_check_value():
     check = VECTORS["crc_check"]
     assert "%04X" % c.crc16(check["input"].encode()) == check["crc16_ccitt_false"]
