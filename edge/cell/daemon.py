@@ -35,15 +35,15 @@ from edge.errors import EdgeError
 from edge.logs import get_logger
 
 from . import devices
-from .faults import FAULTS, fault_number
+from .faults import FAULTS
 from .interlocks import Interlocks, IoState, Outputs
 from .jobtypes import job_to_json, segment_count
 from .journal import Journal
-from .machine import CURVES, WORKING, build_machine, cell_code, curve_of, packml_code, top_state
+from .machine import CURVES, WORKING, build_machine, curve_of, top_state
 from .mcu import Mcu
 from .motion import plan_motion
 from .notify import Notifier
-from .status_server import StatusServer, StatusSnapshot
+from .status_server import StatusServer, StatusSnapshot, line_codes
 
 log = get_logger("edge.cell")
 
@@ -482,10 +482,11 @@ class Cell:
             self.interlocks.connected, self.mcu.is_open)))
         curve = curve_of(self.state)
         if self.status_server:
+            packml, cell_state, fault_no = line_codes(self.state, self.last_fault, self.cycle_id)
             self.status_server.publish(StatusSnapshot(
-                packml_state=packml_code(self.state), cell_state=cell_code(self.state),
+                packml_state=packml, cell_state=cell_state,
                 curve=CURVES.index(curve) + 1 if curve else 0, cycles_completed=self.cycles_completed,
-                cycles_faulted=self.cycles_faulted, fault_number=fault_number(self.last_fault),
+                cycles_faulted=self.cycles_faulted, fault_number=fault_no,
                 heartbeat=self._heartbeat, interlock_bits=bits, cycle_id=self.cycle_id or 0))
         text = self._status_text()
         if force or text != self._status_line:

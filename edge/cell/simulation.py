@@ -50,8 +50,10 @@ from edge.errors import EdgeError
 from .journal import Journal
 from .machine import CURVES, STATES
 from .plant_sim import PlantIo
+from .status_server import CELL_AWAITING_RESET, CELL_STARTING
 
-STATE_BY_CODE = {code: name for name, _, code in STATES}
+STATE_BY_CODE = {code: name for name, _, code in STATES} | {CELL_AWAITING_RESET: "awaiting_reset",
+                                                          CELL_STARTING: "starting"}
 AT_STATE = ("estop", "guard", "modbus-restart", "kill", "rod-stuck")
 PLAIN_STATES = ("idle", "fixture_check", "capture", "plan", "push_out", *CURVES)
 MODBUS_DOWN_S = 1.0
@@ -210,7 +212,7 @@ class Simulation:
         self.config_path.write_text(render_example(self.cfg))
         self._start_daemon()
         self._status = ModbusTcpClient("127.0.0.1", port=self.cfg.modbus.status.port, timeout=0.5, retries=0)
-        self._wait(lambda s: s is not None, 60, "the daemon to come up")
+        self._wait(lambda s: s not in (None, "starting"), 60, "the daemon to come up")
 
     def stop(self) -> None:
         if self.daemon and self.daemon.poll() is None:
@@ -313,8 +315,8 @@ class Simulation:
         delay = sim.operator_delay_s / sim.time_scale
         self.start()
         try:
-            s = self._wait(lambda s: s in ("idle", "fault"), 30, "idle or fault", self._inject)
-            if s == "fault":  # e.g. an unfinished cycle from an earlier run
+            s = self._wait(lambda s: s in ("idle", "fault", "awaiting_reset"), 30, "idle or fault", self._inject)
+            if s != "idle":  # the MCU's boot latch, or e.g. an unfinished cycle from an earlier run
                 self._recover()
             for _ in range(cycles):
                 self.plant.clamp(False)

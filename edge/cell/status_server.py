@@ -4,25 +4,75 @@ Holding and input registers share one block (FC3 and FC4 read the same
 values). Every register is read-only: a write is answered with the Modbus
 exception ILLEGAL ADDRESS, so nothing on the network can start, reset or move
 the cell; commands come only from the wired buttons. The values are filled
-at read time from the latest snapshot the main loop published.
+at read time from the latest snapshot the main loop published; until the
+first one, the server answers "starting".
+
+pymodbus 3.16.1 answers a read it cannot decode (count 0 or above 125, a PDU
+of the wrong length) with function code 0x80 and exception 01; FC3 and FC4
+here decode any length and answer those with 0x83/0x84 and exception 03
+(ILLEGAL DATA VALUE), as the Modbus specification asks.
 """
 
 from __future__ import annotations
 
 import asyncio
+import struct
 import threading
 from dataclasses import dataclass
 
+from pymodbus.constants import ExcCodes
+from pymodbus.pdu import ExceptionResponse
+from pymodbus.pdu.register_message import ReadHoldingRegistersRequest, ReadInputRegistersRequest
 from pymodbus.server import ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
+from .faults import fault_number
+from .machine import PACKML, cell_code, packml_code
+
 REGISTER_COUNT = 16
+MAP_VERSION = 2
+# Register 1 beyond the state table's codes (docs/MODBUS.md)
+CELL_AWAITING_RESET = 8   # up, the MCU latched as it always boots: the operator's first reset
+CELL_STARTING = 9         # the daemon is bringing its devices up: no state yet
+BOOT_LATCH = "mcu_fault_reset"
+
+
+def line_codes(state: str, last_fault: str | None, cycle_id: int | None) -> tuple[int, int, int]:
+    """Registers 0, 1 and 6 (PackML state, cell state, fault number) for the cell's state.
+
+    The daemon starts in fault when the MCU is latched, and an MCU always boots latched
+    (``reset``): outside any cycle that is the wait for the operator's first reset, which the
+    line must not read as a fault. PackML Stopped is the state a machine powers up in and only
+    Reset leaves."""
+    if state == "fault" and last_fault == BOOT_LATCH and cycle_id is None:
+        return PACKML["stopped"], CELL_AWAITING_RESET, 0
+    return packml_code(state), cell_code(state), fault_number(last_fault)
+
+
+class _CheckedRead:
+    """FC3/FC4 that decode a PDU of any length and refuse a bad one with exception 03."""
+
+    def decode(self, data: bytes) -> None:
+        self.address, self.count = struct.unpack(">HH", data) if len(data) == 4 else (0, 0)
+
+    async def datastore_update(self, context, device_id: int):
+        if not 1 <= self.count <= self.MAX_COUNT:      # also a PDU of the wrong length
+            return ExceptionResponse(self.function_code, ExcCodes.ILLEGAL_VALUE)
+        return await super().datastore_update(context, device_id)
+
+
+class _ReadHolding(_CheckedRead, ReadHoldingRegistersRequest):
+    pass
+
+
+class _ReadInput(_CheckedRead, ReadInputRegistersRequest):
+    pass
 
 
 @dataclass(frozen=True)
 class StatusSnapshot:
-    packml_state: int = 0
-    cell_state: int = 0
+    packml_state: int = PACKML["stopped"]    # the defaults are "starting"
+    cell_state: int = CELL_STARTING
     curve: int = 0  # 1..5 while cutting G1..G5
     cycles_completed: int = 0
     cycles_faulted: int = 0
@@ -42,7 +92,7 @@ class StatusSnapshot:
         regs[7] = self.heartbeat & 0xFFFF
         regs[8] = self.interlock_bits
         regs[9], regs[10] = (self.cycle_id >> 16) & 0xFFFF, self.cycle_id & 0xFFFF
-        regs[15] = 1  # map version
+        regs[15] = MAP_VERSION
         return regs
 
 
@@ -68,7 +118,8 @@ class StatusServer:
         async def main():
             device = SimDevice(id=self.device_id, action=self._fill, simdata=[
                 SimData(0, count=REGISTER_COUNT, values=0, datatype=DataType.REGISTERS, readonly=True)])
-            self._server = ModbusTcpServer(device, address=(self.host, self.port))
+            self._server = ModbusTcpServer(device, address=(self.host, self.port),
+                                           custom_pdu=[_ReadHolding, _ReadInput])
             self._loop = asyncio.get_running_loop()
             await self._server.serve_forever(background=True)
             self._ready.set()

@@ -23,6 +23,9 @@ def test_one_percent_corruption_and_drops_at_line_speed(tmp_path):
     s = summarize(sim, 1)
     assert (s["cycles_completed"], s["cycles_faulted"]) == (1, 0), s["faults"]
     assert [f["code"] for f in s["faults"]] == ["mcu_fault_reset"]   # the boot latch, nothing else
+    # which the line reads as awaiting the first reset, never as a fault
+    states = [name for _, name in obs.states]
+    assert "awaiting_reset" in states and "fault" not in states, states
     assert s["segments_executed"] == s["segments_sent"] > 0 and s["segments_duplicated"] == 0
     rows = check_journal_complete(sim)
     curves = json.loads(rows[0]["job_json"])["curves"]

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import socket
+import struct
+
 import pytest
 
 from edge.cell.faults import FAULTS, fault_number
 from edge.cell.machine import packml_code
-from edge.cell.status_server import REGISTER_COUNT, StatusServer, StatusSnapshot
+from edge.cell.status_server import (CELL_AWAITING_RESET, CELL_STARTING, MAP_VERSION, REGISTER_COUNT,
+                                     StatusServer, StatusSnapshot, line_codes)
 
 from .helpers import free_port, wait_for
 
@@ -32,7 +36,7 @@ def test_independent_client_reads_the_documented_map(server):
     assert regs[1] == 5 and regs[2] == 3
     assert (regs[3] << 16) | regs[4] == 70000  # uint32, high word first
     assert regs[5] == 4 and regs[6] == FAULTS["estop"][0] and regs[7] == 4242
-    assert regs[8] == 0b1100011 and (regs[9] << 16) | regs[10] == 70005 and regs[15] == 1
+    assert regs[8] == 0b1100011 and (regs[9] << 16) | regs[10] == 70005 and regs[15] == MAP_VERSION == 2
     assert c.read_holding_registers(0, REGISTER_COUNT) == regs  # FC3 reads the same block
     server.publish(StatusSnapshot(packml_state=packml_code("fault"), heartbeat=4243))
     assert c.read_input_registers(0, 8)[0] == 9 and c.read_input_registers(7, 1) == [4243]
@@ -57,3 +61,54 @@ def test_fault_numbers_are_stable_and_never_zero():
     assert fault_number("mcu_fault_stall") == 60 and fault_number("camera_lost") == 20
     assert fault_number("depth_all_invalid") == 20 and fault_number("depth_invalid") == 46
     assert fault_number("something_new") == 99
+
+
+def test_starting_is_served_before_the_first_snapshot(server):
+    c = ModbusClient(host="127.0.0.1", port=server.port, unit_id=1, timeout=2.0)
+    regs = wait_for(lambda: c.read_input_registers(0, REGISTER_COUNT), what="input registers")
+    assert regs[0] == 2 and regs[1] == CELL_STARTING == 9     # PackML Stopped, cell "starting"
+    assert regs[2:15] == [0] * 13 and regs[15] == MAP_VERSION
+    c.close()
+
+
+@pytest.mark.parametrize("state, fault, cycle, codes", [
+    ("fault", "mcu_fault_reset", None, (2, CELL_AWAITING_RESET, 0)),   # the MCU's boot latch
+    ("fault", "mcu_fault_reset", 12, (9, 7, 60)),       # latched found at a cycle's start: a fault
+    ("fault", "mcu_reset", None, (9, 7, 61)),           # rebooted under the running cell
+    ("fault", "mcu_fault_watchdog", None, (9, 7, 60)),  # found latched in another fault
+    ("fault", "unfinished_cycle", None, (9, 7, 80)),
+    ("idle", None, None, (4, 1, 0)),
+    ("cut_G2", None, 3, (6, 5, 0)),
+])
+def test_waiting_for_the_first_reset_is_not_a_fault(state, fault, cycle, codes):
+    assert line_codes(state, fault, cycle) == codes
+
+
+def _raw(port, pdu, unit=1):
+    """One Modbus/TCP request as bytes on a socket: the reply's PDU (no client library in between)."""
+    with socket.create_connection(("127.0.0.1", port), timeout=2.0) as s:
+        s.sendall(struct.pack(">HHHB", 7, 0, len(pdu) + 1, unit) + pdu)
+        head = s.recv(7)
+        tid, _, length, _ = struct.unpack(">HHHB", head)
+        body = b""
+        while len(body) < length - 1:
+            body += s.recv(length - 1 - len(body))
+        assert tid == 7
+        return body
+
+
+@pytest.mark.parametrize("name, pdu", [
+    ("count 0", b"\x00\x00\x00\x00"), ("count 2000", b"\x00\x00\x07\xd0"), ("count 126", b"\x00\x00\x00\x7e"),
+    ("truncated", b"\x00\x00"), ("nothing after the function code", b""), ("one byte too many", b"\x00\x00\x00\x01\x00"),
+])
+def test_bad_read_requests_get_illegal_data_value(server, name, pdu):
+    for fc in (3, 4):
+        assert _raw(server.port, bytes([fc]) + pdu) == bytes([fc | 0x80, 3]), (fc, name)
+    # and the server still answers a good request afterwards (on a new connection)
+    assert _raw(server.port, b"\x03\x00\x0f\x00\x01") == b"\x03\x02" + struct.pack(">H", MAP_VERSION)
+
+
+def test_reads_beyond_the_map_get_illegal_data_address(server):
+    assert _raw(server.port, b"\x03\x00\x0a\x00\x07") == b"\x83\x02"    # 10..16: one past the map
+    assert _raw(server.port, b"\x04\x00\x00\x00\x7d") == b"\x84\x02"
+    assert _raw(server.port, b"\x03\x00\x0a\x00\x06")[:2] == b"\x03\x0c"  # 10..15: 6 registers
