@@ -90,7 +90,7 @@ BODIES = {
     "token_zero": b">0 Q 0",
     "negative_uint": b">3 SEG G1 -1 1 2 3 4 1",
     "int_above_range": b">3 SEG G1 0 2147483648 2 3 4 1",
-    "too_long": b">0 HB " + b"x" * 195,           # 201 bytes with its CRC
+    "too_long": b">0 HB " + b"x" * 190,           # 201 bytes with its CRC
 }
 
 X, Y, Z = DEFAULT_AXES.to_counts((100.0, 100.0, 400.0))
