@@ -43,7 +43,7 @@ from firmware_protocol.axes import DEFAULT_AXES  # noqa: E402
 
 BAUD = 115200
 DEMO_TIME_SCALE = 4.0      # `make demo`'s (cell.toml's [simulate] time_scale default)
-SAMPLE = REPO.parent / "shared" / "samples" / "sample_1" / "expected.json"
+SAMPLE = REPO / "docs" / "samples" / "sample_1" / "expected.json"
 
 
 def five_curve_job():
