@@ -77,9 +77,9 @@ def transfer(url: str, job) -> tuple[float, dict]:
 def noisy_cycles(job, cycles: int, seed: int | None, exec_log: Path) -> dict:
     """``cycles`` jobs at the demo's time scale; a faulted job is cleared and the next one sent."""
     noise = [] if seed is None else ["--seed", str(seed), "--corrupt", "0.01", "--drop", "0.01"]
-    completed, times = 0, []
-    with SimProcess(["--time-scale", str(DEMO_TIME_SCALE), "--baud", str(BAUD), *noise],
-                    exec_log=exec_log) as sim:
+    completed, times, faults = 0, [], []
+    sim = SimProcess(["--time-scale", str(DEMO_TIME_SCALE), "--baud", str(BAUD), *noise], exec_log=exec_log)
+    with sim:
         link = McuLink(sim.path, BAUD)
         link.open()
         link.clear_fault()
@@ -93,15 +93,23 @@ def noisy_cycles(job, cycles: int, seed: int | None, exec_log: Path) -> dict:
                         raise RuntimeError("cycle did not finish")
                 completed += 1
                 times.append(time.monotonic() - t0)
-            except McuError:
+            except McuError as err:           # what the cell would do: STOP, then the operator's reset
+                faults.append(err.code)
+                link.stop()
+                end = time.monotonic() + 5
+                while link.poll(0.05).state == "running" and time.monotonic() < end:
+                    pass
                 link.clear_fault()
         counters = dict(link.counters)
         link.close()
+    if faults:
+        print(f"seed {seed}: faults {faults}; simulated MCU's stderr (tail):\n{sim.stderr[-1500:]}",
+              file=sys.stderr)
     order = [(c.curve, i) for c in job.curves for i in range(len(c.segments))]
     log = read_exec_log(exec_log)
     exactly_once = sum([(r["curve"], r["segment"]) for r in log if r["job_id"] == k + 1] == order
                        for k in range(cycles))
-    return {"completed": completed, "exactly_once": exactly_once,
+    return {"completed": completed, "exactly_once": exactly_once, "faults": faults,
             "time_s": statistics.median(times) if times else float("nan"), **counters}
 
 
@@ -150,6 +158,7 @@ def main() -> int:
     print(f"{'':24s}" + "".join(f"{name:>18s}" for name, _ in runs))
     rows_out = [("cycles completed", lambda r: f"{r['completed']}/{args.cycles}"),
                 ("segments exactly once", lambda r: f"{r['exactly_once']}/{args.cycles} cycles"),
+                ("faults", lambda r: ",".join(r["faults"]) or "-"),
                 ("frames resent", lambda r: str(r.get("frames_resent", 0))),
                 ("NAKs received", lambda r: str(r.get("naks", 0))),
                 ("ACK time-outs", lambda r: str(r.get("ack_timeouts", 0))),

@@ -92,11 +92,16 @@ class PtyServer:
     def run(self) -> None:
         reboots = self.core.reboots
         state = None
+        last_t = time.monotonic()
         while self.running:
             if self.unplug:
                 self.unplug = False
                 self._replug()
             now = time.monotonic()
+            if now - last_t > 0.25:       # the machine running us is overloaded: say so, since the
+                # backlog is then paced from now and may trip the watchdog or the host's time-out
+                print(f"sim: loop stalled {1000 * (now - last_t):.0f} ms", file=sys.stderr, flush=True)
+            last_t = now
             wake = self.core.next_deadline(now)
             for w in (self.rx_wire, self.tx_wire):
                 t = w.next_t()

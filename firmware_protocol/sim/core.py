@@ -193,7 +193,10 @@ class McuCore:
         elif isinstance(msg, c.Query):
             self.token = msg.token
             self._status(now, token=msg.token)
-        # Heartbeat: feeding the watchdog (done above) is all it does
+        elif isinstance(msg, c.Heartbeat) and self.session:
+            # a short answer the host hears even while the queue is full and nothing else flows
+            # (a lone STA of ~70 bytes is lost half the time on a 1 %-per-byte line)
+            self.ack_pending = True
 
     def _sequenced(self, seq: int, msg: c.Message, now: float) -> None:
         ahead = c.seq_diff(seq, self.expected)

@@ -10,7 +10,8 @@ host lines given to a freshly booted MCU (boot id C0FFEE01, default
 configuration, times in wall seconds from boot) with every line the MCU sends
 in answer, as the simulated MCU's core produces them: the MCU's rules that
 a frame's grammar cannot show (refused job structures, NAK reasons, the ACK
-of a faulting frame, CLEAR while braking, HELLO of another version).
+of a faulting frame, the ACK of a heartbeat, CLEAR while braking, HELLO of
+another version).
 """
 
 from __future__ import annotations
@@ -143,6 +144,8 @@ EXCHANGES = [
      OPEN + _at0([b">0 Q 0*" + b"%04X" % c.crc16(b">0 Q 0")])),
     ("line_too_long", "201 bytes before the newline: NAK too_long (and a bad line for the storm)",
      OPEN + _at0([b">1 JOB 7 5 " + b"x" * 190])),
+    ("heartbeat_is_acked", "HB within a session: ACK expected free (none outside one)",
+     _at0([_host(0, c.Heartbeat())]) + OPEN + _at0([_host(0, c.Heartbeat()), JOB, _host(0, c.Heartbeat())])),
     ("hello_other_version", "HELLO 2: INFO with the MCU's version 1 and the nonce, no session "
      "(a sequenced frame then gets the STA of a frame outside a session)",
      _at0([_host(0, c.Hello(2, 5)), JOB])),

@@ -61,6 +61,7 @@ def test_host_vectors_are_taken_and_invalid_ones_counted_as_bad_lines():
         if k == 15:
             assert core.bad_streak == 15 and core.state == "idle"   # one short of a storm
             _send(core, 0, c.Heartbeat())                           # a good frame ends the streak
+            assert _out(core) == [c.Ack(1, 32)]                     # (HB is answered within a session)
         core.on_line(v["line"].encode("latin-1"), 0.0)
         # one NAK per bad line; its reason tells a host bug (range, too_long) from noise (crc)
         assert _out(core) == [c.Nak(1, 32, NAK_REASON.get(v["reason"], "crc"))], v["name"]
