@@ -35,6 +35,28 @@ def test_training_seeds_are_refused(capsys):
     assert "overlap" in capsys.readouterr().err
 
 
+def test_eval_model_on_labelled_bundles(tmp_path, capsys, sample_bundles):
+    out = tmp_path / "eval.json"
+    assert main(["eval-model", "--bundles", *map(str, sample_bundles[:2]), "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["scenes"] == 2 and doc["planned_from_truth"] == 2
+    assert [r["seed"] for r in doc["per_scene"]] == [p.name for p in sample_bundles[:2]]
+    assert doc["iou"]["carcass"] > 0.8  # the shipped model finds the carcass on the other generator's scenes
+    assert "curves" in doc["located_rate"]
+    assert f"bundle {sample_bundles[0].name}:" in capsys.readouterr().out
+
+
+def test_eval_model_refuses_a_bundle_without_truth_and_mixed_sources(tmp_path, capsys, sample_bundles):
+    import shutil
+
+    bare = tmp_path / "bare"
+    shutil.copytree(sample_bundles[0], bare, ignore=shutil.ignore_patterns("truth"))
+    assert main(["eval-model", "--bundles", str(bare)]) == 2
+    assert "no truth" in capsys.readouterr().err
+    assert main(["eval-model", "--bundles", str(bare), "--count", "2"]) == 2
+    assert main(["eval-model", "--count", "2"]) == 2
+
+
 def test_eval_model_scores_labelled_bundles(tmp_path, capsys, sample_bundles):
     """--bundles: the samples scored with and without the depth, through evaluate.score_bundles."""
     docs = {}
@@ -43,7 +65,7 @@ def test_eval_model_scores_labelled_bundles(tmp_path, capsys, sample_bundles):
         assert main(["eval-model", "--bundles", *map(str, sample_bundles[:2]), "--json", str(out), "--quiet", *flag]) == 0
         docs[bool(flag)] = json.loads(out.read_text())
     for doc in docs.values():
-        assert doc["scenes"] == 2 and [r["name"] for r in doc["per_scene"]] == [p.name for p in sample_bundles[:2]]
+        assert doc["scenes"] == 2 and [r["seed"] for r in doc["per_scene"]] == [p.name for p in sample_bundles[:2]]
         assert all(r["bundle"] for r in doc["per_scene"])
     assert docs[False]["use_depth"] and not docs[True]["use_depth"]
     assert docs[False]["iou"]["carcass"] > docs[True]["iou"]["carcass"]  # the height's outline is the better one
