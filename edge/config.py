@@ -42,6 +42,9 @@ class CellSection:
     state_dir: str = _opt("/var/lib/edge-cell", "where the journal and the bundles live (systemd StateDirectory)")
     tick_hz: float = _opt(50.0, "main loop rate: interlocks are polled at this rate (at least 50 Hz)", lo=50.0, hi=1000.0)
     startup_timeout_s: float = _opt(30.0, "how long to wait for the I/O and the MCU at start before exiting 1", lo=0.5, hi=600.0)
+    reset_timeout_s: float = _opt(5.0, "after reset is pressed: the MCU's handshake and fault clear must finish within this", lo=0.5, hi=60.0)
+    cut_deadline_factor: float = _opt(1.5, "a cut faults (cut_stalled) when it runs past this times the job's planned duration ...", lo=1.0, hi=10.0)
+    cut_deadline_margin_s: float = _opt(5.0, "... plus this", lo=0.0, hi=600.0)
     fixture_check_timeout_s: float = _opt(2.0, "after start: how long the fixture may take to report clamped", lo=0.0, hi=60.0)
     push_out_timeout_s: float = _opt(6.0, "push rod: time allowed to reach each limit switch", lo=0.1, hi=120.0)
     capture_plan_timeout_s: float = _opt(20.0, "capture + segmentation + planning must finish within this", lo=0.5, hi=600.0)
@@ -107,7 +110,6 @@ class McuSection:
     baudrate: int = _opt(115200, "serial baud rate", lo=1200, hi=4_000_000)
     heartbeat_s: float = _opt(0.2, "host heartbeat period (the MCU stops when it goes silent)", lo=0.01, hi=10.0)
     ack_timeout_s: float = _opt(0.1, "retransmit a frame not acknowledged within this", lo=0.005, hi=10.0)
-    poll_s: float = _opt(0.004, "time the main loop gives the link per tick", lo=0.0, hi=0.015)
 
 
 @dataclass(frozen=True)
@@ -164,6 +166,11 @@ class ModbusSection:
 @dataclass(frozen=True)
 class JournalSection:
     path: str = _opt("", "SQLite cycle journal; empty = <state_dir>/journal.sqlite")
+    keep_cycles: int = _opt(2000, "keep the bundles (images, overlay) of at most this many recent cycles; older ones are removed", lo=1)
+    max_bundle_mb: float = _opt(10000.0, "and at most this many MB of bundles in all (the oldest go first)", lo=1.0)
+    min_free_mb: float = _opt(1000.0, "fault disk_low at start and before a cycle when the state directory's volume has less free", lo=0.0)
+    write_reserve_mb: float = _opt(100.0, "journal writes are refused (journal_failed) below this much free space, "
+                                   "leaving the rest to the system", lo=0.0)
 
 
 @dataclass(frozen=True)
@@ -181,6 +188,8 @@ class SimulateSection:
     operator_delay_s: float = _opt(1.0, "simulated operator: pause before pressing a button", lo=0.0, hi=60.0)
     cycle_timeout_s: float = _opt(300.0, "give up on a simulated cycle after this (wall clock)", lo=1.0, hi=3600.0)
     mcu_baud: int = _opt(115200, "line rate the simulated MCU paces its serial line at (0 = unpaced)", lo=0, hi=4_000_000)
+    free_mb_file: str = _opt("", "the simulated cell's disk: read the state volume's free MB from this file "
+                             "(empty = the real file system; never set on a real cell)")
 
 
 @dataclass(frozen=True)
@@ -290,6 +299,8 @@ def _cross_checks(cfg: CellConfig) -> None:
             if addr in seen:
                 bad(f"modbus.{group}.{f.name}", f"address {addr} already used by modbus.{group}.{seen[addr]}")
             seen[addr] = f.name
+    if cfg.journal.write_reserve_mb > cfg.journal.min_free_mb:
+        bad("journal.write_reserve_mb", f"{cfg.journal.write_reserve_mb} is above journal.min_free_mb {cfg.journal.min_free_mb}")
     if cfg.modbus.heartbeat_timeout_s <= 2 * cfg.modbus.heartbeat_period_s:
         bad("modbus.heartbeat_timeout_s", "must be more than twice modbus.heartbeat_period_s")
 

@@ -10,8 +10,9 @@ Everything a device raises reaches the daemon as an ``EdgeError`` with a
 stable code: the device's own code when it has one, else ``camera_failed``,
 ``segment_failed`` or ``plan_failed``.
 
-Fault codes: ``camera_failed``, ``segment_failed``, ``truth_missing``,
-``plan_failed`` (plus the camera's, segmenter's and planner's own).
+Fault codes: ``camera_failed``, ``camera_sdk_missing``, ``camera_config_invalid``,
+``camera_open_failed``, ``segment_failed``, ``truth_missing``, ``plan_failed``
+(plus the camera's, segmenter's and planner's own).
 """
 
 from __future__ import annotations
@@ -41,8 +42,12 @@ def open_camera(cfg: CameraSection) -> Camera:
         return factory.open_camera(cfg.kind, **options)
     except EdgeError:
         raise
-    except (ImportError, TypeError, ValueError, OSError) as exc:
-        raise EdgeError("camera_failed", f"cannot open the {cfg.kind} camera: {exc}") from exc
+    except ImportError as exc:  # an install that lacks the camera's SDK
+        raise EdgeError("camera_sdk_missing", f"cannot open the {cfg.kind} camera: {exc}") from exc
+    except (TypeError, ValueError) as exc:  # camera.options that the camera does not take
+        raise EdgeError("camera_config_invalid", f"camera.options for {cfg.kind}: {exc}") from exc
+    except OSError as exc:
+        raise EdgeError("camera_open_failed", f"cannot open the {cfg.kind} camera: {exc}") from exc
 
 
 def capture(camera: Camera, bundle_dir: Path) -> FrameBundle:

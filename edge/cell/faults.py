@@ -55,15 +55,22 @@ FAULTS: dict[str, tuple[int, str]] = {
     "mcu_incomplete": (66, "the motion controller finished the job without executing every segment"),
     "mcu_busy": (67, "the motion controller is still busy"),
     "handshake_failed": (68, "no handshake with the motion controller"),
+    "mcu_running": (69, "the motion controller was found running a job the journal never sent (it got STOP)"),
+    "cut_stalled": (70, "the motion controller stopped short of the job's end, or the cut ran past its deadline"),
+    "reset_timeout": (71, "the motion controller did not finish the reset in time"),
     "unfinished_cycle": (80, "a cycle was interrupted while cutting (crash or power loss): check the table"),
     "capture_plan_timeout": (81, "capture and planning took too long"),
+    "journal_failed": (82, "the cycle journal cannot be written (disk full or failing): start refused"),
+    "disk_low": (83, "too little free space for the journal and the bundles"),
+    "state_dir_unwritable": (84, "the state directory cannot be written by the daemon's user"),
     "internal_error": (99, "internal error"),
 }
 # First match wins: "depth_all_invalid" (camera) before "depth_" (planner).
 FAMILIES = (("modbus_", 10), ("camera_", 20), ("capture_", 20), ("frame_", 20), ("depth_all", 20), ("color_", 20),
             ("bundle_", 20), ("handeye_", 20), ("replay_", 20), ("segment", 30), ("model_", 30), ("image_", 30),
             ("inference_", 30), ("region_", 40), ("plan", 40), ("depth_", 40), ("motion_", 50), ("mcu_", 60),
-            ("link_", 60), ("job_", 60), ("version_", 60), ("axis_", 60), ("clear_", 60), ("not_open", 60))
+            ("link_", 60), ("job_", 60), ("version_", 60), ("axis_", 60), ("clear_", 60), ("not_open", 60),
+            ("cut_", 70), ("journal_", 82), ("disk_", 83))
 
 
 def fault_number(code: str | None) -> int:

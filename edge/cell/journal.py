@@ -2,6 +2,8 @@
 
 WAL mode with ``synchronous=FULL``: every commit is on disk before the call
 returns, so ``kill -9`` or a power loss loses nothing that was committed.
+The daemon does not call these writes from its main loop: it hands them to
+``JournalWriter`` (edge/cell/journal_writer.py), one thread, in order.
 Each cycle row holds its bundle path, the plan result (JSON), the motion job
 (JSON), the outcome and the fault; ``events`` holds the timestamp of every
 state change, ``acks`` the MCU's acknowledgement progress per curve, and
@@ -69,12 +71,12 @@ class Interrupted:
 
 
 class Journal:
-    def __init__(self, path: str | Path, clock=time.time):
+    def __init__(self, path: str | Path, clock=time.time, busy_timeout_s: float = 5.0):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.clock = clock
         # autocommit mode: each statement below is its own durable transaction
-        self.db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
+        self.db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=busy_timeout_s)
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=FULL")
         self.db.execute("PRAGMA foreign_keys=ON")
@@ -96,10 +98,13 @@ class Journal:
 
     # ------------------------------------------------------------ writing
 
-    def begin_cycle(self, state: str) -> int:
+    def next_cycle_id(self) -> int:
+        return int(self.db.execute("SELECT COALESCE(MAX(id), 0) + 1 FROM cycles").fetchone()[0])
+
+    def begin_cycle(self, state: str, cycle_id: int | None = None) -> int:
         t = self.clock()
         with self._tx():
-            cur = self.db.execute("INSERT INTO cycles (started_at) VALUES (?)", (t,))
+            cur = self.db.execute("INSERT INTO cycles (id, started_at) VALUES (?, ?)", (cycle_id, t))
             cycle_id = int(cur.lastrowid)
             self.db.execute("INSERT INTO events VALUES (?, ?, ?)", (cycle_id, t, state))
         return cycle_id
@@ -152,6 +157,10 @@ class Journal:
             self.db.execute("UPDATE cycles SET outcome = 'interrupted', ended_at = ? WHERE id = ?", (self.clock(), cycle_id))
             out.append(Interrupted(cycle_id, cut_started is not None, last[0] if last else None))
         return out
+
+    def cut_job_ids(self) -> set[int]:
+        """Cycles whose job was journalled (sent or about to be): the only jobs an MCU may be running."""
+        return {r[0] for r in self.db.execute("SELECT id FROM cycles WHERE cut_started_at IS NOT NULL")}
 
     # ------------------------------------------------------------ reading (tests, simulate, bench)
 

@@ -4,7 +4,14 @@ A thin adapter: it opens ``firmware_protocol.link.McuLink`` with the config,
 turns the link's ``McuError`` (which must not import edge) into the cell's
 ``McuFault`` with the same code, and gives the axis soft limits of the
 handshake as ``((x_min, x_max), (y_min, y_max), (z_min, z_max))`` for the
-motion planner's check. ``stop()`` never raises.
+motion planner's check. ``stop()`` never raises. Every open sends STOP as soon
+as the port is up: whatever the MCU was doing, a new host stops it first
+(``status_at_open`` is what it reported before that STOP took effect).
+
+The operator's reset is timed steps of the cell's ``resetting`` state:
+``begin_reset()``, then ``reset_step()`` every tick until it returns True
+(the link reopened if needed, a fresh handshake, the fault cleared); a
+failure raises, the cell's deadline bounds the whole.
 
 Fault codes: the link's own (``mcu_reset``, ``mcu_fault_<code>``,
 ``link_lost``, ``link_timeout``, ``job_rejected``, ``mcu_busy``,
@@ -42,6 +49,8 @@ class Mcu:
         self._link = None
         self.info = None
         self.limits = None
+        self.status_at_open = None
+        self.reset_phase = ""
 
     @property
     def is_open(self) -> bool:
@@ -67,6 +76,8 @@ class Mcu:
         except OSError as exc:
             raise McuFault("mcu_open_failed", f"{self.cfg.port}: {exc}") from exc
         self._link = link
+        self.status_at_open = link.status
+        link.stop()
         self.limits = _limits_of(self.info)
 
     def _call(self, name: str, *args):
@@ -90,8 +101,17 @@ class Mcu:
     def poll(self, timeout_s: float):
         return self._call("poll", timeout_s)
 
-    def clear_fault(self) -> None:
+    def begin_reset(self) -> None:
+        self.reset_phase = "open" if self._link is None else "clear"
+
+    def reset_step(self) -> bool:
+        if self.reset_phase == "open":
+            self.open()
+            self.reset_phase = "clear"
+            return False
         self._call("clear_fault")
+        self.reset_phase = "done"
+        return True
 
     def stop(self) -> None:
         if self._link is None:

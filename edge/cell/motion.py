@@ -39,8 +39,7 @@ from edge.config import MotionSection
 from edge.errors import EdgeError
 
 from .jobtypes import CurveJob, MotionJob, Segment
-
-CURVES = ("G1", "G2", "G3", "G4", "G5")
+from .names import CURVES
 Z_EPS_MM = 1e-6
 Limits = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
 
@@ -119,6 +118,16 @@ def plan_motion(curves_mm: Mapping[str, np.ndarray], m: MotionSection, job_id: i
     job = MotionJob(job_id, tuple(jobs))
     check_job(job, m, mcu_limits, start_mm)
     return job
+
+
+def planned_duration_s(job: MotionJob) -> float:
+    """Each segment's length at its feed, from the first segment's end: the job's time without
+    accelerations or spin-up (the cut's deadline adds its own factor and margin for those)."""
+    pts = np.array([(s.x_mm, s.y_mm, s.z_mm) for c in job.curves for s in c.segments], dtype=np.float64)
+    feeds = np.array([s.feed_mm_s for c in job.curves for s in c.segments], dtype=np.float64)
+    if len(pts) < 2:
+        return 0.0
+    return float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1) / feeds[1:]))
 
 
 def _limits(m: MotionSection, mcu: Limits | None) -> Limits:

@@ -1,7 +1,8 @@
 """`edge run --config cell.toml`: the cell daemon (systemd runs it; see systemd/edge-cell.service).
 
 Exit status: 0 after SIGTERM/SIGINT, 1 when the devices did not come up
-(systemd restarts it), 78 for a bad configuration (systemd does not).
+(systemd restarts it), 78 for a bad configuration or another install-class
+error (edge/cell/startup.py, docs/FAULTS.md; systemd does not restart it).
 """
 
 from __future__ import annotations

@@ -8,6 +8,10 @@ cell through its read-only status map (as the line would), and injects the
 faults asked for. Each fault is healed the way an operator would (e-stop
 released, guard closed, I/O back) and followed by a reset.
 
+The daemon is restarted whenever it exits without being told to (as
+systemd would); each such exit counts in the summary's ``daemon_crashes``.
+The summary's ``tick_ms`` merges the ``loop_stats`` every daemon logged.
+
 Fault spec (``--faults``, comma separated; each fires once):
 
 =====================  ========================================================
@@ -15,8 +19,16 @@ Fault spec (``--faults``, comma separated; each fires once):
 ``guard@STATE``        guard opened when the cell enters STATE
 ``modbus-restart@STATE`` the I/O server killed at STATE, back after 1 s
 ``kill@STATE``         ``kill -9`` of the daemon at STATE, then restarted
+``sigterm@STATE``      SIGTERM to the daemon at STATE (a stop), then restarted
+``journal-fail@STATE`` the journal locked by another writer at STATE for 2 s
+                       (its writes fail: SQLite "database is locked")
+``disk-full@STATE``    the state volume reads 0 MB free at STATE, until the
+                       operator frees space (before pressing reset)
 ``rod-stuck@STATE``    the push rod jams at STATE (freed by the operator)
 ``mcu-reset@Gk``       the MCU reboots in the middle of curve Gk
+``mcu-idle@Gk``        the MCU drops its job and reports idle mid-Gk
+``mcu-silent@Gk``      the MCU's transmitter goes quiet mid-Gk for 3 s (it
+                       still hears the host and keeps moving)
 ``camera-fail@N``      the N-th capture fails
 ``implausible@N``      the N-th capture shows a carcass without ribs
 ``serial-corrupt=P``   each serial byte corrupted with probability P
@@ -51,10 +63,14 @@ from .journal import Journal
 from .machine import CURVES, STATES
 from .plant_sim import PlantIo
 
-STATE_BY_CODE = {code: name for name, _, code in STATES}
-AT_STATE = ("estop", "guard", "modbus-restart", "kill", "rod-stuck")
+STATE_BY_CODE = {s.code: s.name for s in STATES}
+AT_STATE = ("estop", "guard", "modbus-restart", "kill", "sigterm", "journal-fail", "disk-full", "rod-stuck")
+AT_CURVE = ("mcu-reset", "mcu-idle", "mcu-silent")
 PLAIN_STATES = ("idle", "fixture_check", "capture", "plan", "push_out", *CURVES)
 MODBUS_DOWN_S = 1.0
+JOURNAL_LOCKED_S = 2.0
+MCU_SILENT_S = 3.0
+FREE_MB_PLENTY = 1e6
 
 
 class SpecError(EdgeError):
@@ -64,7 +80,7 @@ class SpecError(EdgeError):
 @dataclass
 class FaultSpec:
     at_state: dict[str, str] = field(default_factory=dict)  # fault -> cell state name (cut_G3, push_out, ...)
-    mcu_reset_curve: str | None = None
+    at_curve: dict[str, str] = field(default_factory=dict)  # mcu fault -> curve
     camera_fail: list[int] = field(default_factory=list)
     implausible: list[int] = field(default_factory=list)
     serial_corrupt: float = 0.0
@@ -89,10 +105,10 @@ class FaultSpec:
                 if arg not in PLAIN_STATES:
                     raise SpecError("fault_spec_invalid", f"{item!r}: state must be one of {', '.join(PLAIN_STATES)}")
                 spec.at_state[name] = f"cut_{arg}" if arg in CURVES else arg
-            elif name == "mcu-reset":
+            elif name in AT_CURVE:
                 if arg not in CURVES:
-                    raise SpecError("fault_spec_invalid", f"{item!r}: mcu-reset@G1..G5")
-                spec.mcu_reset_curve = arg
+                    raise SpecError("fault_spec_invalid", f"{item!r}: {name}@G1..G5")
+                spec.at_curve[name] = arg
             elif name in ("camera-fail", "implausible"):
                 if not arg.isdigit() or int(arg) < 1:
                     raise SpecError("fault_spec_invalid", f"{item!r}: expected {name}@N, N >= 1 (the N-th capture)")
@@ -112,6 +128,7 @@ class Observation:
     resets: list[float] = field(default_factory=list)
     starts_in_fault: list[float] = field(default_factory=list)
     kills: list[float] = field(default_factory=list)
+    crashes: list[tuple[float, int]] = field(default_factory=list)  # (t, exit status) of unasked exits
     stuck: str | None = None
 
 
@@ -141,6 +158,8 @@ class Simulation:
             raise SpecError("no_sources", "no bundles to serve: pass --sources or provide ../shared/samples")
         sim = base.simulate
         self.exec_log = self.out / "mcu_exec.jsonl"
+        self.free_mb_file = self.out / "free_mb"
+        self.free_mb_file.write_text(f"{FREE_MB_PLENTY}\n")
         self.daemon_log = self.out / "daemon.log"
         io_port, status_port = free_port(), free_port()
         modbus = dataclasses.replace(base.modbus, host="127.0.0.1", port=io_port, timeout_s=0.2,
@@ -152,6 +171,7 @@ class Simulation:
                                                                      "fail_at": self.faults.camera_fail,
                                                                      "implausible_at": self.faults.implausible}},
                                   segmenter={"source": segmenter},
+                                  simulate={"free_mb_file": str(self.free_mb_file)},
                                   logging={"format": "json"})
         self.config_path = self.out / "cell.toml"
         self.config_path.write_text(render_example(self.cfg))
@@ -172,8 +192,12 @@ class Simulation:
             args += ["--corrupt", str(self.faults.serial_corrupt)]
         if self.faults.serial_drop:
             args += ["--drop", str(self.faults.serial_drop)]
-        if self.faults.mcu_reset_curve:
-            args += ["--reset-at-segment", str(self._segment_in(self.faults.mcu_reset_curve))]
+        for fault, flag in (("mcu-reset", "--reset-at-segment"), ("mcu-idle", "--idle-at-segment"),
+                            ("mcu-silent", "--mute-at-segment")):
+            if fault in self.faults.at_curve:
+                args += [flag, str(self._segment_in(self.faults.at_curve[fault]))]
+        if "mcu-silent" in self.faults.at_curve:
+            args += ["--mute-s", str(MCU_SILENT_S)]
         return args
 
     def _segment_in(self, curve: str) -> int:
@@ -216,10 +240,12 @@ class Simulation:
         if self.daemon and self.daemon.poll() is None:
             self.daemon.send_signal(signal.SIGTERM)
             try:
-                self.daemon.wait(10)
+                rc = self.daemon.wait(20)
             except subprocess.TimeoutExpired:
                 self.daemon.kill()
-                self.daemon.wait()
+                rc = self.daemon.wait()
+            if rc != 0:  # the final shutdown must be clean too
+                self.obs.crashes.append((time.time(), rc))
         if self._status:
             self._status.close()
         if self.mcu:
@@ -254,8 +280,11 @@ class Simulation:
                     on_state(s)
             if pred(s):
                 return s
-            if self.daemon and self.daemon.poll() is not None:
-                raise RuntimeError(f"the daemon exited ({self.daemon.returncode}); see {self.daemon_log}")
+            if self.daemon and self.daemon.poll() is not None:  # as systemd would: count it, start it again
+                self.obs.crashes.append((time.time(), self.daemon.returncode))
+                if len(self.obs.crashes) > 3:
+                    raise RuntimeError(f"the daemon keeps exiting ({self.daemon.returncode}); see {self.daemon_log}")
+                self._start_daemon()
             time.sleep(0.01)
         self.obs.stuck = f"timed out waiting for {what} (state {last})"
         raise TimeoutError(self.obs.stuck)
@@ -277,12 +306,29 @@ class Simulation:
                 threading.Timer(MODBUS_DOWN_S, self.plant.restart_server).start()
             elif fault == "rod-stuck":
                 self.plant.set(rod_stuck=True)
-            elif fault == "kill":
+            elif fault in ("kill", "sigterm"):
                 self.obs.kills.append(time.time())
-                self.daemon.send_signal(signal.SIGKILL)
-                self.daemon.wait()
+                self.daemon.send_signal(signal.SIGKILL if fault == "kill" else signal.SIGTERM)
+                rc = self.daemon.wait()
+                if fault == "sigterm" and rc != 0:
+                    self.obs.crashes.append((time.time(), rc))
                 time.sleep(0.2)
                 self._start_daemon()
+            elif fault == "journal-fail":
+                threading.Thread(target=self._lock_journal, daemon=True).start()
+            elif fault == "disk-full":
+                self.free_mb_file.write_text("0\n")
+
+    def _lock_journal(self) -> None:
+        """Another writer holds the journal's write lock: the daemon's writes fail until it lets go."""
+        import sqlite3
+        db = sqlite3.connect(self.cfg.journal_path, isolation_level=None, timeout=5.0)
+        try:
+            db.execute("BEGIN EXCLUSIVE")
+            time.sleep(JOURNAL_LOCKED_S)
+            db.execute("COMMIT")
+        finally:
+            db.close()
 
     def _recover(self) -> None:
         """What an operator does at a faulted cell: make it safe, (optionally press start), press reset."""
@@ -293,6 +339,7 @@ class Simulation:
             time.sleep(max(0.5, delay))
             self._wait(lambda s: s is not None, 1.0, "state")
         self.plant.set(estop_ok=True, guard_closed=True, rod_stuck=False)
+        self.free_mb_file.write_text(f"{FREE_MB_PLENTY}\n")  # the operator frees space
         time.sleep(max(MODBUS_DOWN_S + 0.3, delay) if self.obs.injected and
                    self.obs.injected[-1][1] == "modbus-restart" else delay)
         end = time.monotonic() + 15
@@ -381,9 +428,32 @@ def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
             "segments_sent": sent,
             "segments_executed": executed,
             "segments_duplicated": duplicated,
+            "tick_ms": tick_ms(sim.daemon_log),
+            "daemon_crashes": len(sim.obs.crashes),
         }
     finally:
         j.close()
+
+
+def tick_ms(daemon_log: Path) -> dict[str, float]:
+    """Every daemon's last ``loop_stats`` (they are cumulative), merged: p50, p99, max over all ticks."""
+    import json
+
+    from .loop import TickStats
+    last: dict[int, dict] = {}
+    if daemon_log.exists():
+        for line in daemon_log.read_text(errors="replace").splitlines():
+            if '"loop_stats"' not in line:
+                continue
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue
+            last[rec.get("pid", 0)] = rec
+    stats = TickStats()
+    for rec in last.values():
+        stats.merge(rec["bins"], rec["max_ms"])
+    return stats.summary()
 
 
 def vision_ms(sim: Simulation) -> list[float]:

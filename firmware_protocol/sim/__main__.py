@@ -40,6 +40,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--delay-ms", type=float, default=0.0, help="extra line latency each way")
     p.add_argument("--reset-at-segment", type=int, help="reboot the MCU when job segment K (0-based) starts; once")
     p.add_argument("--stall-at-segment", type=int, help="an axis stalls halfway through job segment K; once")
+    p.add_argument("--idle-at-segment", type=int, help="drop the job and report idle when job segment K starts; once")
+    p.add_argument("--mute-at-segment", type=int, help="transmit nothing for --mute-s once job segment K starts; once")
+    p.add_argument("--mute-s", type=float, default=3.0, help="how long --mute-at-segment stays silent (wall s)")
     p.add_argument("--baud", type=int, default=115200, help="modelled line rate (0: unpaced)")
     p.add_argument("--buffer", type=int, default=32, help="queue slots advertised to the host")
     p.add_argument("--watchdog-ms", type=float, default=1000.0)
@@ -160,6 +163,8 @@ def main(argv: list[str] | None = None) -> int:
                     saw_spinup_s=args.spinup_ms / 1000, boot_id=args.boot_id,
                     junction_deviation_mm=args.junction_deviation_mm,
                     reset_at_segment=args.reset_at_segment, stall_at_segment=args.stall_at_segment,
+                    idle_at_segment=args.idle_at_segment, mute_at_segment=args.mute_at_segment,
+                    mute_s=args.mute_s,
                     seed=args.seed)
     seed = args.seed
     try:

@@ -40,6 +40,9 @@ class SimConfig:
     boot_id: Optional[str] = None
     reset_at_segment: Optional[int] = None   # one-shot: reboot when job segment K starts
     stall_at_segment: Optional[int] = None   # one-shot: axis stalls halfway through segment K
+    idle_at_segment: Optional[int] = None    # one-shot: drop the job and report idle when segment K starts
+    mute_at_segment: Optional[int] = None    # one-shot: transmit nothing for mute_s once segment K starts
+    mute_s: float = 3.0
     home_mm: tuple[float, float, float] = (0.0, 0.0, 400.0)
     seed: Optional[int] = None
 
@@ -55,6 +58,9 @@ class McuCore:
         self.reboots = 0
         self._reset_armed = config.reset_at_segment is not None
         self._stall_armed = config.stall_at_segment is not None
+        self._idle_armed = config.idle_at_segment is not None
+        self._mute_armed = config.mute_at_segment is not None
+        self.mute_until = -1.0
         self._out: list[bytes] = []
         self._tx_seq = 0
         self._boot(now, config.boot_id)
@@ -132,7 +138,7 @@ class McuCore:
 
     def take_output(self) -> list[bytes]:
         out, self._out = self._out, []
-        return out
+        return [] if self.last_now < self.mute_until else out   # a dead transmitter: frames go nowhere
 
     # ------------------------------------------------------------ input
     def on_line(self, line: bytes, now: float) -> None:
@@ -411,6 +417,14 @@ class McuCore:
                 self._reset_armed = False
                 self.reboots += 1
                 return self._boot(now)
+            if self._idle_armed and self.executed == self.cfg.idle_at_segment:
+                self._idle_armed = False      # a firmware that loses its queue and says nothing of it
+                self._halt_motion(freeze=True)
+                self.rx_job, self.state, self.done = None, IDLE, False
+                return self._status(now)
+            if self._mute_armed and self.executed == self.cfg.mute_at_segment:
+                self._mute_armed = False
+                self.mute_until = now + self.cfg.mute_s
             if msg.saw_on and not self.saw_on:
                 self.dwell_left = self.cfg.saw_spinup_s
             self.saw_on = msg.saw_on

@@ -1,0 +1,176 @@
+"""Bringing the cell up: install checks first, then the journal, the status map and the devices.
+
+Order, so that nothing is written before the daemon knows it can run:
+
+1. install checks (nothing written): the state directory can be written by
+   this user, the segmentation model loads and matches its hash, the camera's
+   configuration is accepted. A failure is an ``install``-class error: the
+   daemon exits 78 and systemd does not restart it (``INSTALL_CODES``,
+   listed in docs/FAULTS.md);
+2. the journal (crash recovery), the status server, the I/O link and the MCU
+   link (retried until ``cell.startup_timeout_s``, then exit 1 and systemd
+   retries). The MCU gets STOP the moment its port is open;
+3. the first state: fault when a cycle was cut into and never finished
+   (``unfinished_cycle``), when the MCU was found running a job this journal
+   did not send (``mcu_running``), when the MCU is latched (every MCU boots
+   latched: ``mcu_fault_reset``) or the disk is low (``disk_low``); else idle.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Callable
+
+from edge.config import CellConfig
+from edge.errors import EdgeError
+from edge.logs import get_logger
+
+from . import devices
+from .cell import Cell, Devices
+from .interlocks import Interlocks
+from .journal import Journal
+from .journal_writer import JournalWriter
+from .mcu import Mcu
+from .notify import Notifier
+from .status import StatusPublisher
+from .status_server import StatusServer
+from .vision import VisionWorker
+from .volume import open_volume
+
+log = get_logger("edge.cell")
+
+EXIT_OK, EXIT_STARTUP, EXIT_INSTALL = 0, 1, 78
+# Errors no restart can mend: a person must fix the install or the configuration.
+INSTALL_CODES = frozenset({
+    "config_invalid", "config_unreadable", "state_dir_unwritable",
+    "model_missing", "model_hash_mismatch", "model_invalid",
+    "camera_config_invalid", "camera_sdk_missing", "handeye_invalid",
+})
+
+
+class InstallError(EdgeError):
+    """Exit 78: not restarted."""
+
+
+def check_state_dir(cfg: CellConfig) -> None:
+    """The state directory and the journal's folder exist or can be made, by this user (nothing written)."""
+    for wanted in (Path(cfg.cell.state_dir), cfg.journal_path.parent):
+        p = wanted
+        while not p.exists() and p != p.parent:
+            p = p.parent
+        if not p.is_dir() or not os.access(p, os.W_OK | os.X_OK):
+            raise InstallError("state_dir_unwritable", f"{wanted}: {p} is not a folder this user "
+                               f"(uid {os.getuid()}) can write (cell.state_dir, journal.path)")
+
+
+def check_install(cfg: CellConfig):
+    """Step 1: the camera and the mask source, or an InstallError."""
+    check_state_dir(cfg)
+    try:
+        masks = devices.MaskSource(cfg.segmenter)
+        camera = devices.open_camera(cfg.camera)
+    except EdgeError as exc:
+        if exc.code in INSTALL_CODES:
+            raise InstallError(exc.code, exc.message) from exc
+        raise
+    return camera, masks
+
+
+class Started:
+    """What start-up opened, closed at exit in reverse order (saw off first)."""
+
+    def __init__(self):
+        self.notifier: Notifier | None = None
+        self.mcu: Mcu | None = None
+        self.interlocks: Interlocks | None = None
+        self.camera = None
+        self.server: StatusServer | None = None
+        self.writer: JournalWriter | None = None
+        self.journal: Journal | None = None
+
+    def shutdown(self) -> None:
+        """Saw off, outputs safe, then everything else; never raises. A cycle running now stays
+        'running' in the journal, so the next start is in fault as after a crash."""
+        if self.notifier:
+            self.notifier.stopping()
+        for step in (lambda: self.mcu.stop(), lambda: self.interlocks.safe_off(), lambda: self.mcu.close(),
+                     lambda: self.interlocks.close(), lambda: getattr(self.camera, "close", lambda: None)(),
+                     lambda: self.server.stop(), lambda: self.writer.close(), lambda: self.journal.close()):
+            try:
+                step()
+            except AttributeError:
+                pass  # not opened
+            except Exception as exc:  # noqa: BLE001 - at exit
+                log.warning("shutdown_step_failed", error=f"{type(exc).__name__}: {exc}")
+
+
+def retry_until(deadline: float, fn: Callable[[], None], what: str, stop: threading.Event,
+                clock=time.monotonic) -> None:
+    while True:
+        try:
+            fn()
+            return
+        except EdgeError as exc:
+            if clock() >= deadline or stop.is_set():
+                raise
+            log.warning("device_retry", device=what, code=exc.code, message=exc.message)
+            stop.wait(0.5)
+
+
+def startup_fault(interrupted, mcu_status, cut_jobs: set[int], low_disk: str | None):
+    """(cycle_id, code, message) of the fault to start in, or None."""
+    cut = [c for c in interrupted if c.had_cut]
+    if cut:
+        c = cut[-1]
+        return c.cycle_id, "unfinished_cycle", (f"cycle {c.cycle_id} was interrupted in {c.last_state} after "
+                                                "cutting began; check the table, then press reset")
+    st = mcu_status
+    if st is not None and (st.state == "running" or (st.state == "stopped" and st.job_id
+                                                     and st.job_id not in cut_jobs)):
+        return None, "mcu_running", (f"the MCU was {st.state} with job {st.job_id}, which this journal did "
+                                     "not send; it got STOP: check the machine, then press reset")
+    if st is not None and st.state == "fault":
+        # An MCU boots latched (power-on, reset, watchdog): only the operator's reset unlocks it.
+        return None, f"mcu_fault_{st.fault_code}", f"the MCU is latched in fault {st.fault_code}: press reset"
+    if low_disk:
+        return None, "disk_low", low_disk
+    return None
+
+
+def open_cell(cfg: CellConfig, notifier: Notifier, stop: threading.Event, started: Started) -> Cell:
+    started.notifier = notifier
+    camera, masks = check_install(cfg)                              # 1: nothing written yet
+    started.camera = camera
+    journal = started.journal = Journal(cfg.journal_path, busy_timeout_s=0.5)   # 2
+    interrupted = journal.recover()
+    for c in interrupted:
+        log.warning("cycle_interrupted", cycle=c.cycle_id, had_cut=c.had_cut, last_state=c.last_state)
+    counts, next_id, cut_jobs = journal.counts(), journal.next_cycle_id(), journal.cut_job_ids()
+    volume = open_volume(cfg.cell.state_dir, cfg.simulate.free_mb_file)
+    writer = started.writer = JournalWriter(journal, volume=volume, reserve_mb=cfg.journal.write_reserve_mb)
+    server = None
+    if cfg.modbus.status.enabled:
+        st = cfg.modbus.status
+        server = started.server = StatusServer(st.host, st.port, st.device_id)
+        server.start()
+    interlocks = started.interlocks = Interlocks(cfg.modbus)
+    mcu = started.mcu = Mcu(cfg.mcu)
+    deadline = time.monotonic() + cfg.cell.startup_timeout_s
+    retry_until(deadline, interlocks.connect, "interlocks", stop)
+    retry_until(deadline, mcu.open, "mcu", stop)                  # STOP sent as it opens
+    cfg.bundle_root.mkdir(parents=True, exist_ok=True)
+    dev = Devices(interlocks, mcu, VisionWorker(cfg, camera, masks), writer, volume,
+                  StatusPublisher(server, notifier))
+    free = volume.free_mb()
+    low = (f"{free:.0f} MB free in {cfg.cell.state_dir}, below journal.min_free_mb {cfg.journal.min_free_mb:g}"
+           if free < cfg.journal.min_free_mb else None)
+    first = startup_fault(interrupted, mcu.status_at_open, cut_jobs, low)
+    cell = Cell(cfg, dev, initial="fault" if first else "idle", next_cycle_id=next_id, counts=counts)
+    if first:
+        cell.fault_at_start(*first)
+    cell.prune_later()
+    cell.publish(force=True)
+    return cell

@@ -1,0 +1,42 @@
+"""What the cell shows the line: the Modbus status map (edge/cell/status_server.py) and systemd's STATUS= line."""
+
+from __future__ import annotations
+
+from .faults import fault_number
+from .machine import CURVES, cell_code, curve_of, packml_code
+from .status_server import StatusSnapshot
+
+
+def status_text(cell) -> str:
+    text = f"{cell.state} cycles={cell.cycles_completed}"
+    if cell.state in ("fault", "resetting"):
+        text += f" fault={cell.last_fault}"
+    if cell.cycle_id is not None:
+        text += f" cycle={cell.cycle_id}"
+    return text
+
+
+class StatusPublisher:
+    def __init__(self, server, notifier):
+        self.server = server
+        self.notifier = notifier
+        self._heartbeat = 0
+        self._line = ""
+
+    def publish(self, cell, force: bool = False) -> None:
+        self._heartbeat = (self._heartbeat + 1) & 0xFFFF
+        io = cell.io
+        bits = sum(int(v) << i for i, v in enumerate((
+            io.estop_ok, io.guard_closed, io.fixture_clamped, io.push_rod_retracted, io.push_rod_extended,
+            cell.interlocks.connected, cell.mcu.is_open)))
+        curve = curve_of(cell.state)
+        if self.server is not None:
+            self.server.publish(StatusSnapshot(
+                packml_state=packml_code(cell.state), cell_state=cell_code(cell.state),
+                curve=CURVES.index(curve) + 1 if curve else 0, cycles_completed=cell.cycles_completed,
+                cycles_faulted=cell.cycles_faulted, fault_number=fault_number(cell.last_fault),
+                heartbeat=self._heartbeat, interlock_bits=bits, cycle_id=cell.cycle_id or 0))
+        text = status_text(cell)
+        if force or text != self._line:
+            self._line = text
+            self.notifier.status(text)

@@ -1,0 +1,113 @@
+"""The vision worker: capture, then masks, plan and motion job, off the main loop.
+
+Each task runs in its own daemon thread (a hung camera cannot block the next
+cycle's worker); the main loop asks ``done()`` each tick and takes
+``result()`` once. ``cancel()`` forgets the running task: its result is
+dropped when it arrives (the cycle faulted meanwhile). The plan step
+serialises the plan and the job to JSON here, so the main loop only hands
+them to the journal.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from concurrent.futures import Future
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from edge.config import CellConfig
+from edge.errors import EdgeError
+from edge.files import write_bytes_atomic
+
+from . import devices
+from .jobtypes import job_to_json
+from .motion import plan_motion
+
+
+def in_thread(fn: Callable, *args, name: str = "cell-work") -> Future:
+    """``fn(*args)`` in a new daemon thread; its result or exception in the future."""
+    fut: Future = Future()
+
+    def run():
+        fut.set_running_or_notify_cancel()
+        try:
+            fut.set_result(fn(*args))
+        except BaseException as exc:  # noqa: BLE001 - handed to the main loop
+            fut.set_exception(exc)
+
+    threading.Thread(target=run, name=name, daemon=True).start()
+    return fut
+
+
+@dataclass
+class Vision:
+    """What the plan step hands to the cut."""
+    bundle: Any
+    plan: Any
+    plan_text: str
+    job: Any
+    job_text: str
+    timing_ms: dict
+
+
+class VisionWorker:
+    def __init__(self, cfg: CellConfig, camera, masks: devices.MaskSource):
+        self.cfg = cfg
+        self.camera = camera
+        self.masks = masks
+        self._work: Future | None = None
+
+    def start_capture(self, cycle_id: int) -> None:
+        self._work = in_thread(devices.capture, self.camera, self.cfg.bundle_root / f"cycle_{cycle_id:06d}")
+
+    def start_plan(self, bundle, cycle_id: int, mcu_limits) -> None:
+        self._work = in_thread(self._plan, bundle, cycle_id, mcu_limits)
+
+    def done(self) -> bool:
+        if self._work is None:
+            raise EdgeError("internal_error", "no vision task running")
+        return self._work.done()
+
+    def result(self):
+        work, self._work = self._work, None
+        return work.result()
+
+    def cancel(self) -> None:
+        self._work = None
+
+    def _plan(self, bundle, cycle_id: int, mcu_limits) -> Vision:
+        from edge.result import error_to_json, plan_to_json
+        t0 = time.perf_counter()
+        timing: dict[str, float] = {}
+        model = self.masks.model
+        try:
+            masks = self.masks.masks_for(bundle)
+            t1 = time.perf_counter()
+            plan = devices.plan(bundle, masks)
+            t2 = time.perf_counter()
+            job = plan_motion(plan.curves_mm, self.cfg.motion, cycle_id, mcu_limits=mcu_limits)
+            t3 = time.perf_counter()
+        except EdgeError as exc:
+            timing["total"] = round((time.perf_counter() - t0) * 1000, 2)
+            exc.plan_json = error_to_json(exc, str(bundle.path), timing, model)  # journalled by the main loop
+            raise
+        timing.update(segment=round((t1 - t0) * 1000, 2), plan=round((t2 - t1) * 1000, 2),
+                      motion=round((t3 - t2) * 1000, 2))
+        return Vision(bundle, plan, json.dumps(plan_to_json(plan, str(bundle.path), timing, model)),
+                      job, json.dumps(job_to_json(job)), timing)
+
+    def write_overlay(self, vision: Vision, cycle_id: int) -> None:
+        in_thread(self._write_overlay, vision, self.cfg.bundle_root / f"cycle_{cycle_id:06d}_overlay.png",
+                  name="cell-overlay")
+
+    @staticmethod
+    def _write_overlay(vision: Vision, path: Path) -> None:
+        import cv2
+
+        from edge.overlay import draw_plan
+        ok, png = cv2.imencode(".png", draw_plan(vision.bundle.color_bgr, vision.plan.pixel))
+        if ok:
+            write_bytes_atomic(path, png.tobytes())
