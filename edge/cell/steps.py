@@ -113,10 +113,11 @@ def tick_cut(cell) -> None:
     if st.state == "fault":
         raise CellFault(st.fault_code or "mcu_failed", f"the MCU reported fault {st.fault_code}")
     ours = st.job_id == cell.job.job_id
-    if ours and st.state in ("idle", "stopped") and not st.job_done:
+    done = ours and st.job_done
+    if ours and st.state in ("idle", "stopped") and not done:
         raise CellFault("cut_stalled", f"the MCU reports {st.state} in {cell.state} before the job was done "
                         f"({st.segments_executed} of {segment_count(cell.job)} segments executed)")
-    target = len(CURVES) if st.job_done else (CURVES.index(st.curve) if ours and st.curve in CURVES else 0)
+    target = len(CURVES) if done else (CURVES.index(st.curve) if ours and st.curve in CURVES else 0)
     while cell.state.startswith("cut_") and CURVES.index(curve_of(cell.state)) < target:
         cell.journal.ack(cell.cycle_id, curve_of(cell.state), st.segments_acked, st.segments_executed)
         if cell.state == "cut_G5":

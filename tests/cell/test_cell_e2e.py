@@ -249,3 +249,83 @@ def test_systemd_notify_ready_status_and_watchdog(tmp_path):
     # pinged every WATCHDOG_USEC/2; a gap as long as WATCHDOG_USEC itself would get the service killed
     assert len(pings) >= 4 and max(b - a for a, b in zip(pings, pings[1:])) < 1.0
     assert "STOPPING=1" in msgs[-1]
+
+
+# ---------------------------------------------------------------- faults of the cell's own parts
+
+
+def fault_record(sim, code):
+    return next(f for f in journal_rows(sim)[1] if f["code"] == code)
+
+
+def check_saw_stopped(sim, job_id: int, fault_t: float):
+    late = [r for r in executed(sim) if r["job_id"] == job_id and r["wall_s"] > fault_t + STOP_LATENCY_S]
+    assert late == [], f"{len(late)} segments of job {job_id} executed after the fault"
+
+
+def test_journal_that_cannot_be_written_faults_the_cell_and_loses_nothing(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "journal-fail@G2")
+    assert s["daemon_crashes"] == 0
+    assert cycle_faults(s) == [(1, "journal_failed")]
+    f = fault_record(sim, "journal_failed")
+    assert "locked" in f["message"]
+    check_saw_stopped(sim, 1, f["t"])
+    rows = check_journal_complete(sim)  # the writes queued while it was locked all landed, in order
+    assert rows[0]["events"][-2:] == ["cut_G2", "fault"] and rows[1]["outcome"] == "completed"
+    check_no_cut_without_reset(sim, obs, f["t"])
+
+
+def test_disk_full_during_a_cut_is_journal_failed_then_disk_low_refuses_start(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "disk-full@G3")
+    assert s["daemon_crashes"] == 0
+    assert cycle_faults(s) == [(1, "journal_failed")]
+    f = fault_record(sim, "journal_failed")
+    assert "disk full" in f["message"]
+    check_saw_stopped(sim, 1, f["t"])
+    rows = check_journal_complete(sim)
+    assert rows[0]["events"][-1] == "fault" and rows[1]["outcome"] == "completed"
+    check_no_cut_without_reset(sim, obs, f["t"])
+
+
+def test_disk_low_before_a_cycle_refuses_it(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "disk-full@idle")
+    assert s["daemon_crashes"] == 0
+    low = [f for f in s["faults"] if f["code"] == "disk_low"]
+    assert low and low[0]["cycle"] is None  # refused before a cycle was opened
+    rows = check_journal_complete(sim)
+    assert [r["outcome"] for r in rows] == ["completed"]  # the refused start opened no cycle; the next one ran
+    check_no_cut_without_reset(sim, obs, fault_record(sim, "disk_low")["t"])
+
+
+def test_mcu_that_goes_idle_mid_job_is_cut_stalled(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "mcu-idle@G2")
+    assert s["daemon_crashes"] == 0
+    assert cycle_faults(s) == [(1, "cut_stalled")]
+    f = fault_record(sim, "cut_stalled")
+    check_saw_stopped(sim, 1, f["t"])
+    rows = check_journal_complete(sim)
+    assert rows[0]["events"][-2:] == ["cut_G2", "fault"] and rows[1]["outcome"] == "completed"
+    check_no_cut_without_reset(sim, obs, f["t"])
+
+
+def test_mcu_that_falls_silent_mid_job_is_stopped(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "mcu-silent@G3")
+    assert s["daemon_crashes"] == 0
+    assert cycle_faults(s) == [(1, "link_timeout")]
+    f = fault_record(sim, "link_timeout")
+    check_saw_stopped(sim, 1, f["t"])  # it still hears the host: the STOP reaches it
+    rows = check_journal_complete(sim)
+    assert rows[0]["events"][-2:] == ["cut_G3", "fault"] and rows[1]["outcome"] == "completed"
+    check_no_cut_without_reset(sim, obs, f["t"])
+
+
+def test_sigterm_during_a_cut_stops_the_saw_and_restarts_in_fault(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "sigterm@G2")
+    assert s["daemon_crashes"] == 0  # a clean exit 0, and the restart
+    assert (1, "unfinished_cycle") in cycle_faults(s)
+    stop_t = obs.kills[0]
+    check_saw_stopped(sim, 1, stop_t)  # the daemon's exit sends STOP
+    rows = check_journal_complete(sim)
+    assert rows[0]["outcome"] == "interrupted" and rows[0]["cut_started_at"]
+    check_no_cut_without_reset(sim, obs, fault_record(sim, "unfinished_cycle")["t"])
+    assert rows[1]["outcome"] == "completed"

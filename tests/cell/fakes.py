@@ -1,0 +1,178 @@
+"""Fakes of the cell's devices for unit tests of its fault paths (the e2e tests use the real ones).
+
+Each honours the interface the cell uses (edge/cell/cell.py ``Devices``) and
+records what was done to it in one shared ``events`` list, so a test can
+check the order: STOP before the state change before the journal.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import Future
+from dataclasses import dataclass, replace
+
+from edge.cell.interlocks import IoState, Outputs
+from edge.errors import EdgeError
+from firmware_protocol.link import McuStatus
+
+
+class Clock:
+    def __init__(self):
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+SAFE_IO = IoState(estop_ok=True, guard_closed=True, fixture_clamped=True, push_rod_retracted=True)
+
+
+class FakeInterlocks:
+    def __init__(self, events: list):
+        self.events = events
+        self.io = SAFE_IO
+        self.error: EdgeError | None = None
+        self.outputs = Outputs()
+        self.connected = True
+
+    def poll(self) -> IoState:
+        if self.error:
+            raise self.error
+        io, self.io = self.io, replace(self.io, start_pressed=False, reset_pressed=False)
+        return io
+
+    def press(self, button: str) -> None:
+        self.io = replace(self.io, **{f"{button}_pressed": True})
+
+    def set_outputs(self, out: Outputs) -> None:
+        self.outputs = out
+
+    def safe_off(self) -> None:
+        self.events.append("outputs_safe")
+        self.outputs = Outputs(light_red=True, cell_fault=True)
+
+
+def status(state="idle", job_id=0, curve=None, done=False, executed=0, fault=None) -> McuStatus:
+    return McuStatus(state, curve, None, (0.0, 0.0, 0.0), False, fault, executed, executed, done, job_id, "B")
+
+
+class FakeMcu:
+    def __init__(self, events: list):
+        self.events = events
+        self.is_open = True
+        self.st = status()
+        self.limits = None
+        self.jobs = []
+        self.reset_result: bool | EdgeError = True
+        self.reset_phase = ""
+
+    def poll(self, timeout_s: float) -> McuStatus:
+        assert timeout_s == 0.0, "a tick never waits on the serial line"
+        return self.st
+
+    def stop(self) -> None:
+        self.events.append("stop")
+
+    def start_job(self, job) -> None:
+        self.jobs.append(job)
+
+    def close(self) -> None:
+        self.is_open = False
+
+    def begin_reset(self) -> None:
+        self.reset_phase = "handshake"
+
+    def reset_step(self) -> bool:
+        if isinstance(self.reset_result, EdgeError):
+            raise self.reset_result
+        return self.reset_result
+
+
+@dataclass
+class FakeVision:
+    events: list
+    result_value: object = None
+    error: Exception | None = None
+    finished: bool = False
+
+    def start_capture(self, cycle_id):
+        self.events.append(("capture", cycle_id))
+
+    def start_plan(self, bundle, cycle_id, limits):
+        self.events.append(("plan", cycle_id))
+
+    def done(self):
+        return self.finished
+
+    def result(self):
+        if self.error:
+            raise self.error
+        return self.result_value
+
+    def cancel(self):
+        self.events.append("vision_cancelled")
+
+    def write_overlay(self, vision, cycle_id):
+        pass
+
+
+class FakeJournal:
+    """The JournalWriter's interface; writes recorded, or failing like a full disk."""
+
+    def __init__(self, events: list):
+        self.events = events
+        self.error: str | None = None
+        self.raise_on_fault = False
+        self.rows: list[tuple] = []
+
+    def _write(self, *row) -> Future:
+        self.events.append(("journal",) + row)
+        self.rows.append(row)
+        fut: Future = Future()
+        fut.set_result(None)
+        return fut
+
+    def begin_cycle(self, cycle_id, state):
+        return self._write("begin", cycle_id, state)
+
+    def state(self, cycle_id, state):
+        return self._write("state", cycle_id, state)
+
+    def bundle(self, cycle_id, path):
+        return self._write("bundle", cycle_id)
+
+    def plan(self, cycle_id, plan):
+        return self._write("plan", cycle_id)
+
+    def job(self, cycle_id, job_json, plan_json=None):
+        return self._write("job", cycle_id)
+
+    def timing(self, cycle_id, timing):
+        return self._write("timing", cycle_id)
+
+    def ack(self, cycle_id, curve, acked, executed):
+        return self._write("ack", cycle_id, curve)
+
+    def complete(self, cycle_id):
+        return self._write("complete", cycle_id)
+
+    def fault(self, cycle_id, state, code, message):
+        if self.raise_on_fault:
+            raise OSError(28, "No space left on device")
+        return self._write("fault", cycle_id, state, code)
+
+
+class FakeVolume:
+    def __init__(self, free_mb: float = 1e6):
+        self.free = free_mb
+
+    def free_mb(self) -> float:
+        return self.free
+
+
+class NullStatus:
+    def __init__(self, events: list):
+        self.events = events
+
+    def publish(self, cell, force=False):
+        if force:
+            self.events.append(("published", cell.state))

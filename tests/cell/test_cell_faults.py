@@ -1,0 +1,208 @@
+"""The cell's fault paths driven with fakes (tests/cell/fakes.py): order, deadlines, refusals.
+
+The same paths run end to end against the real devices in test_cell_e2e.py.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from edge.cell.cell import Cell, Devices
+from edge.cell.faults import CellFault
+from edge.cell.jobtypes import CurveJob, MotionJob, Segment
+from edge.cell.machine import FAULT_OUT
+from edge.cell.startup import startup_fault
+from edge.cell.journal import Interrupted
+from edge.config import CellConfig, with_overrides
+
+from .fakes import Clock, FakeInterlocks, FakeJournal, FakeMcu, FakeVision, FakeVolume, NullStatus, status
+
+
+def make_cell(initial="idle", **cfg):
+    events: list = []
+    clock = Clock()
+    dev = Devices(FakeInterlocks(events), FakeMcu(events), FakeVision(events), FakeJournal(events),
+                  FakeVolume(), NullStatus(events))
+    c = with_overrides(CellConfig(), **cfg) if cfg else CellConfig()
+    cell = Cell(c, dev, initial=initial, clock=clock)
+    return cell, dev, events, clock
+
+
+JOB = MotionJob(7, tuple(CurveJob(g, (Segment(0, 0, 100, 100, False), Segment(100, 0, 100, 100, True),
+                                      Segment(200, 0, 100, 100, False))) for g in ("G1", "G2", "G3", "G4", "G5")))
+
+
+def into_cut(cell, dev, events):
+    """Through start, fixture check, capture and plan with the fakes, into cut_G1."""
+    dev.interlocks.press("start")
+    cell.tick()
+    assert cell.state == "fixture_check"
+    cell.tick()
+    assert cell.state == "capture"
+    dev.vision.finished, dev.vision.result_value = True, type("B", (), {"path": "/b"})()
+    cell.tick()
+    assert cell.state == "plan"
+    vision = type("V", (), {"job": JOB, "job_text": "{}", "plan_text": "{}", "timing_ms": {}})()
+    dev.vision.result_value = vision
+    cell.tick()  # the job's write-ahead commit
+    cell.tick()  # committed: sent
+    assert cell.state == "cut_G1" and dev.mcu.jobs == [JOB]
+    assert events.index(("journal", "job", cell.cycle_id)) < len(events)
+
+
+def test_fault_path_order_stop_then_outputs_then_state_then_journal():
+    cell, dev, events, _ = make_cell()
+    into_cut(cell, dev, events)
+    events.clear()
+    dev.interlocks.io = dev.interlocks.io.__class__(**{**dev.interlocks.io.__dict__, "estop_ok": False})
+    cell.tick()
+    assert cell.state == "fault" and cell.last_fault == "estop"
+    names = [e if isinstance(e, str) else e[0] + ":" + str(e[1]) for e in events]
+    assert names.index("stop") < names.index("outputs_safe") < names.index("published:fault") \
+        < names.index("journal:fault")
+    assert dev.interlocks.outputs == FAULT_OUT
+
+
+def test_a_journal_that_raises_in_the_fault_path_cannot_stop_it():
+    cell, dev, events, _ = make_cell()
+    dev.journal.raise_on_fault = True
+    cell.fault("internal_error", "a bug")
+    assert cell.state == "fault" and "stop" in events and dev.interlocks.outputs == FAULT_OUT
+
+
+def test_a_callback_that_raises_still_leaves_the_cell_in_fault(monkeypatch):
+    cell, dev, events, _ = make_cell()
+
+    def broken():
+        raise RuntimeError("a bug in a callback")
+    monkeypatch.setattr(cell, "on_state_change", broken)
+    cell.fault("estop", "e-stop")
+    assert cell.state == "fault" and events[0] == "stop" and dev.interlocks.outputs == FAULT_OUT
+
+
+def test_journal_failed_faults_and_refuses_reset_until_it_can_write():
+    cell, dev, events, _ = make_cell()
+    into_cut(cell, dev, events)
+    dev.journal.error = "OperationalError: database or disk is full"
+    cell.tick()
+    assert cell.state == "fault" and cell.last_fault == "journal_failed" and "stop" in events
+    dev.interlocks.press("reset")
+    cell.tick()
+    assert cell.state == "fault"  # refused while it lasts
+    dev.journal.error = None
+    dev.interlocks.press("reset")
+    cell.tick()
+    assert cell.state == "resetting"
+    cell.tick()
+    assert cell.state == "idle"
+
+
+def test_start_with_the_journal_failing_is_refused():
+    cell, dev, events, _ = make_cell()
+    dev.journal.error = "disk full"
+    dev.interlocks.press("start")
+    cell.tick()
+    assert cell.state == "fault" and cell.last_fault == "journal_failed" and cell.cycle_id is None
+
+
+def test_mcu_idle_before_job_done_is_cut_stalled():
+    cell, dev, events, _ = make_cell()
+    into_cut(cell, dev, events)
+    dev.mcu.st = status("running", job_id=7, curve="G2", executed=4)
+    cell.tick()
+    assert cell.state == "cut_G2"
+    dev.mcu.st = status("idle", job_id=7, executed=5)
+    cell.tick()
+    assert cell.state == "fault" and cell.last_fault == "cut_stalled"
+
+
+def test_idle_from_before_the_job_is_not_a_stall():
+    cell, dev, events, _ = make_cell()
+    into_cut(cell, dev, events)
+    dev.mcu.st = status("idle", job_id=6, done=True)  # the previous job's status, ours not begun yet
+    cell.tick()
+    assert cell.state == "cut_G1"
+
+
+def test_a_cut_past_its_deadline_is_cut_stalled():
+    cell, dev, events, clock = make_cell(cell={"cut_deadline_factor": 1.5, "cut_deadline_margin_s": 5.0})
+    into_cut(cell, dev, events)
+    dev.mcu.st = status("running", job_id=7, curve="G1")
+    planned = cell.job_planned_s
+    assert planned == pytest.approx(5 * (100 / 100 + 100 / 100 + 200 / 100) - 2 / 100 * 100 / 100 * 0, rel=0.5)
+    clock.t += 1.5 * planned + 5.0 - 0.1
+    cell.tick()
+    assert cell.state == "cut_G1"
+    clock.t += 0.2
+    cell.tick()
+    assert cell.state == "fault" and cell.last_fault == "cut_stalled"
+
+
+def test_disk_low_refuses_a_cycle_and_the_reset():
+    cell, dev, events, _ = make_cell()
+    dev.volume.free = 10.0
+    dev.interlocks.press("start")
+    cell.tick()
+    assert cell.state == "fault" and cell.last_fault == "disk_low" and cell.cycle_id is None
+    dev.interlocks.press("reset")
+    cell.tick()
+    assert cell.state == "fault"
+    dev.volume.free = 1e6
+    dev.interlocks.press("reset")
+    cell.tick()
+    assert cell.state == "resetting"
+
+
+def test_resetting_has_a_deadline_and_a_failing_step_faults_again():
+    cell, dev, events, clock = make_cell(initial="fault")
+    dev.mcu.reset_result = False  # the handshake never completes
+    dev.interlocks.press("reset")
+    cell.tick()
+    assert cell.state == "resetting"
+    clock.t += cell.cfg.cell.reset_timeout_s + 0.1
+    cell.tick()
+    assert cell.state == "fault" and cell.last_fault == "reset_timeout"
+    dev.mcu.reset_result = CellFault("handshake_failed", "no INFO")
+    dev.interlocks.press("reset")
+    cell.tick()
+    cell.tick()
+    assert cell.state == "fault" and cell.last_fault == "handshake_failed"
+
+
+def test_estop_during_resetting_faults():
+    cell, dev, events, _ = make_cell(initial="fault")
+    dev.mcu.reset_result = False
+    dev.interlocks.press("reset")
+    cell.tick()
+    dev.interlocks.io = dev.interlocks.io.__class__(**{**dev.interlocks.io.__dict__, "guard_closed": False})
+    cell.tick()
+    assert cell.state == "fault" and cell.last_fault == "guard_open"
+
+
+def test_io_lost_in_fault_keeps_it_in_fault_without_reset():
+    from edge.cell.interlocks import InterlockError
+    cell, dev, events, _ = make_cell(initial="fault")
+    dev.interlocks.press("reset")
+    dev.interlocks.error = InterlockError("modbus_lost", "gone")
+    cell.tick()
+    assert cell.state == "fault"
+
+
+@pytest.mark.parametrize("st, cut_jobs, code", [
+    (status("running", job_id=3), set(), "mcu_running"),
+    (status("running", job_id=3), {3}, "mcu_running"),   # running a finished cycle's job: still unexplained
+    (status("stopped", job_id=3), set(), "mcu_running"),  # stopped by our STOP at open, mid-job
+    (status("stopped", job_id=3), {3}, None),             # our own STOP after a fault
+    (status("idle", job_id=3, done=True), set(), None),
+    (status("fault", fault="reset"), set(), "mcu_fault_reset"),
+])
+def test_startup_fault_from_the_mcu(st, cut_jobs, code):
+    got = startup_fault([], st, cut_jobs, None)
+    assert (got[1] if got else None) == code
+
+
+def test_startup_fault_order():
+    unfinished = [Interrupted(4, True, "cut_G2")]
+    assert startup_fault(unfinished, status("running", job_id=4), {4}, "low")[1] == "unfinished_cycle"
+    assert startup_fault([Interrupted(4, False, "capture")], status(), set(), "low")[1] == "disk_low"
+    assert startup_fault([Interrupted(4, False, "capture")], status(), set(), None) is None
