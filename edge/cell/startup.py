@@ -128,7 +128,9 @@ def startup_fault(interrupted, mcu_status, cut_jobs: set[int], low_disk: str | N
         return c.cycle_id, "unfinished_cycle", (f"cycle {c.cycle_id} was interrupted in {c.last_state} after "
                                                 "cutting began; check the table, then press reset")
     st = mcu_status
-    if st is not None and (st.state == "running" or (st.state == "stopped" and st.job_id
+    # A job this journal never sent: running, stopped mid-way, or latched by our HELLO mid-job
+    # (an MCU latches 'session' when a new host opens a session during a job).
+    if st is not None and (st.state == "running" or (st.state != "idle" and st.job_id
                                                      and st.job_id not in cut_jobs)):
         return None, "mcu_running", (f"the MCU was {st.state} with job {st.job_id}, which this journal did "
                                      "not send; it got STOP: check the machine, then press reset")

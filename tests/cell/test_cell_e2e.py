@@ -271,7 +271,9 @@ def test_journal_that_cannot_be_written_faults_the_cell_and_loses_nothing(tmp_pa
     assert "locked" in f["message"]
     check_saw_stopped(sim, 1, f["t"])
     rows = check_journal_complete(sim)  # the writes queued while it was locked all landed, in order
-    assert rows[0]["events"][-2:] == ["cut_G2", "fault"] and rows[1]["outcome"] == "completed"
+    # the lock is taken as the cell enters G2; the first write to fail (after SQLite's busy wait) may be later
+    assert rows[0]["events"][-1] == "fault" and rows[0]["events"][-2] in ALL_STATES[4:8]
+    assert rows[1]["outcome"] == "completed"
     check_no_cut_without_reset(sim, obs, f["t"])
 
 

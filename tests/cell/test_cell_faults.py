@@ -193,6 +193,7 @@ def test_io_lost_in_fault_keeps_it_in_fault_without_reset():
     (status("running", job_id=3), {3}, "mcu_running"),   # running a finished cycle's job: still unexplained
     (status("stopped", job_id=3), set(), "mcu_running"),  # stopped by our STOP at open, mid-job
     (status("stopped", job_id=3), {3}, None),             # our own STOP after a fault
+    (status("fault", job_id=3, fault="session"), set(), "mcu_running"),
     (status("idle", job_id=3, done=True), set(), None),
     (status("fault", fault="reset"), set(), "mcu_fault_reset"),
 ])

@@ -1,11 +1,12 @@
-"""The state machine table: the cycle, fault from everywhere, the reset guard, PackML codes."""
+"""The state machine table: the cycle, fault from everywhere, the reset guard, PackML codes, the columns."""
 
 from __future__ import annotations
 
 import pytest
 from transitions import MachineError
 
-from edge.cell.machine import STATES, TRANSITIONS, build_machine, packml_code, top_state
+from edge.cell import steps
+from edge.cell.machine import STATES, TRANSITIONS, WORKING, build_machine, packml_code, spec_of, top_state
 
 
 class Model:
@@ -18,6 +19,7 @@ class Model:
 
     def on_state_change(self):
         self.seen.append(self.state)
+
 
 
 ALL = ["idle", "fixture_check", "capture", "plan", "cut_G1", "cut_G2", "cut_G3", "cut_G4", "cut_G5", "push_out"]
@@ -50,7 +52,9 @@ def test_reset_only_from_fault_and_only_when_healthy():
     build_machine(m, initial="fault")
     assert m.reset() is False and m.state == "fault"
     m.healthy = True
-    assert m.reset() and m.state == "idle"
+    assert m.reset() and m.state == "resetting"
+    m.reset_done()
+    assert m.state == "idle"
     with pytest.raises(MachineError):
         m.reset()  # not from idle
     with pytest.raises(MachineError):
@@ -59,9 +63,35 @@ def test_reset_only_from_fault_and_only_when_healthy():
 
 def test_no_way_out_of_fault_but_reset():
     fault_exits = [t for t in TRANSITIONS if t[1] == "fault"]
-    assert fault_exits == [("reset", "fault", "idle", "reset_allowed")]
+    assert fault_exits == [("reset", "fault", "resetting", "reset_allowed")]
+    assert [t for t in TRANSITIONS if t[1] == "resetting"] == [("reset_done", "resetting", "idle", None)]
 
 
 def test_packml_codes():
-    assert [packml_code(s) for s in ("idle", "fixture_check", "capture", "cut_G4", "push_out", "fault")] == [4, 3, 6, 6, 16, 9]
-    assert {top_state(s) for s in ALL} == {name for name, _, _ in STATES} - {"fault"}
+    assert [packml_code(s) for s in ("idle", "fixture_check", "capture", "cut_G4", "push_out", "fault", "resetting")] \
+        == [4, 3, 6, 6, 16, 9, 15]
+    assert {top_state(s) for s in ALL} == {s.name for s in STATES} - {"fault", "resetting"}
+
+
+def test_every_state_has_its_columns():
+    for s in STATES:
+        assert callable(s.on_tick) and callable(s.outputs)
+        assert "estop_ok" in s.needs or s.name == "fault"  # the e-stop is watched everywhere but in fault
+    for name in WORKING:
+        assert "guard_closed" in spec_of(name).needs
+    for name in ("capture", "plan", "cut_G3"):
+        assert "fixture_clamped" in spec_of(name).needs
+    # a state that can wait for something has a deadline, and its own fault when it passes
+    for name in ("fixture_check", "capture", "plan", "cut_G1", "push_out", "resetting"):
+        s = spec_of(name)
+        assert s.deadline_s is not None and s.on_deadline is not steps.no_deadline
+    assert spec_of("idle").deadline_s is None and spec_of("fault").deadline_s is None
+
+
+def test_no_dispatch_by_names_built_from_strings():
+    import inspect
+
+    from edge.cell import cell, steps as steps_mod
+    for mod in (cell, steps_mod):
+        src = inspect.getsource(mod)
+        assert "getattr(self, f" not in src and "getattr(cell, f" not in src
