@@ -15,8 +15,7 @@ import pytest
 from edge.cell.simulation import FaultSpec, Simulation, summarize
 from edge.config import CellConfig, with_overrides
 
-pytest.importorskip("firmware_protocol.link")
-from firmware_protocol.sim import read_exec_log  # noqa: E402
+from firmware_protocol.sim import read_exec_log
 
 STOP_LATENCY_S = 0.15  # one tick (20 ms) + the plant's step + Modbus + the STOP frame, with margin on 2 busy cores
 ALL_STATES = ["fixture_check", "capture", "plan", "cut_G1", "cut_G2", "cut_G3", "cut_G4", "cut_G5", "push_out"]

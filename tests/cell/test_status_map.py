@@ -9,9 +9,7 @@ from edge.cell.machine import packml_code
 from edge.cell.status_server import REGISTER_COUNT, StatusServer, StatusSnapshot
 
 from .helpers import free_port, wait_for
-
-pytest.importorskip("pyModbusTCP")
-from pyModbusTCP.client import ModbusClient  # noqa: E402
+from pyModbusTCP.client import ModbusClient
 
 
 @pytest.fixture
