@@ -147,11 +147,12 @@ def default_sources() -> list[str]:
 class Simulation:
     def __init__(self, base: CellConfig, out_dir: str | Path, faults: FaultSpec | None = None, *,
                  sources: list[str] | None = None, seed: int = 0, segmenter: str = "truth",
-                 daemon_env: dict[str, str] | None = None):
+                 daemon_env: dict[str, str] | None = None, daemon_argv: list[str] | None = None):
         self.out = Path(out_dir).resolve()
         self.out.mkdir(parents=True, exist_ok=True)
         self.faults = faults or FaultSpec()
         self.daemon_env = daemon_env or {}
+        self.daemon_argv = daemon_argv or [sys.executable, "-m", "edge"]  # tests may wrap the daemon
         self.seed = seed
         self.sources = sources or default_sources()
         if not self.sources:
@@ -221,7 +222,7 @@ class Simulation:
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         env.pop("NOTIFY_SOCKET", None)
         env.update(self.daemon_env)
-        self.daemon = subprocess.Popen([sys.executable, "-m", "edge", "run", "--config", str(self.config_path)],
+        self.daemon = subprocess.Popen([*self.daemon_argv, "run", "--config", str(self.config_path)],
                                        stdout=log, stderr=log, env=env)
         log.close()
 
