@@ -24,6 +24,13 @@ planner and these jobs) and every segment from rest to rest (the simulator's
 earlier planner). The serial line is not scaled: above a time scale of about
 4 it cannot deliver 2 mm segments as fast as the scaled MCU runs them, and
 the cell's number then measures the line, not the machine.
+
+Loop ticks: the daemon's tick durations (p50, p99, max over every tick of the
+run, resets and job sends included) with the segmenter on 1 and on 2
+onnxruntime intra-op threads, side by side, over the same cycles with the
+ONNX model; the default (``segmenter.intra_op_threads``) should be the one
+that keeps the 50 Hz loop within its 20 ms period while the segmenter meets
+its <= 40 ms at 1280x720. ``--no-threads`` skips that part.
 """
 
 from __future__ import annotations
@@ -49,6 +56,8 @@ from firmware_protocol.sim.replay import rest_to_rest_s, run_job
 PAPER_VISION_MS = 4200.0
 TARGET_VISION_MS = 500.0
 PAPER_CUT_S = 22.6
+TICK_PERIOD_MS = 20.0
+TARGET_SEGMENT_MS = 40.0
 
 
 def _job(obj: dict) -> MotionJob:
@@ -99,24 +108,51 @@ def direct_ms(sources: list[str], runs: int) -> dict[str, float]:
     return {k: statistics.median(v) for k, v in out.items()}
 
 
+def run_cell(cfg: CellConfig, cycles: int, segmenter: str):
+    """One simulated run: (summary, per-cycle timings, jobs) from its journal."""
+    with tempfile.TemporaryDirectory() as tmp:
+        sim = Simulation(cfg, Path(tmp) / "sim", FaultSpec(), segmenter=segmenter)
+        obs = sim.run(cycles)
+        summary = summarize(sim, cycles)
+        j = Journal(sim.cfg.journal_path)
+        timings = [json.loads(r["timing_json"]) for r in j.cycles() if r["timing_json"]]
+        jobs = [_job(json.loads(r["job_json"])) for r in j.cycles() if r["job_json"]]
+        j.close()
+    return obs, summary, timings, jobs
+
+
+def threads_table(cfg: CellConfig, cycles: int) -> None:
+    default = CellConfig().segmenter.intra_op_threads
+    rows = []
+    for n in (1, 2):
+        obs, summary, timings, _ = run_cell(with_overrides(cfg, segmenter={"intra_op_threads": n}), cycles, "model")
+        seg = statistics.median(t["segment"] for t in timings) if timings else float("nan")
+        rows.append((n, summary["tick_ms"], seg, summary["cycles_completed"], obs.stuck))
+    print(f"\nloop ticks with the ONNX segmenter in the daemon ({cycles} cycles each, same scenes)")
+    print(f"{'threads':<9}{'tick p50':>10}{'tick p99':>10}{'tick max':>10}{'segment ms':>12}{'cycles':>8}"
+          f"  {'tick max <= 20 ms':<18}{'segment <= 40 ms':<17}")
+    for n, t, seg, done, stuck in rows:
+        mark = " (default)" if n == default else ""
+        print(f"{n:<9}{t['p50']:>10.1f}{t['p99']:>10.1f}{t['max']:>10.1f}{seg:>12.1f}{done:>8}"
+              f"  {'yes' if t['max'] <= TICK_PERIOD_MS else 'no':<18}{'yes' if seg <= TARGET_SEGMENT_MS else 'no':<17}"
+              f"{mark}{'  stuck: ' + stuck if stuck else ''}")
+    ok = [n for n, t, seg, _, _ in rows if t["p99"] <= TICK_PERIOD_MS and seg <= TARGET_SEGMENT_MS]
+    print(f"threads meeting both (tick p99 within the period, segment within its target): {ok or 'none'}; "
+          f"default {default}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=3)
     ap.add_argument("--time-scale", type=float, default=4.0)
     ap.add_argument("--segmenter", choices=("truth", "model"), default="truth")
+    ap.add_argument("--no-threads", action="store_true", help="skip the 1 vs 2 onnxruntime threads comparison")
     args = ap.parse_args()
     sources = default_sources()
     if not sources:
         raise SystemExit("bench/cycle.py: the spec samples (../shared/samples) are needed")
     cfg = with_overrides(CellConfig(), simulate={"time_scale": args.time_scale}, planner={"save_overlay": False})
-    with tempfile.TemporaryDirectory() as tmp:
-        sim = Simulation(cfg, Path(tmp) / "sim", FaultSpec(), segmenter=args.segmenter)
-        obs = sim.run(args.cycles)
-        summary = summarize(sim, args.cycles)
-        j = Journal(sim.cfg.journal_path)
-        timings = [json.loads(r["timing_json"]) for r in j.cycles() if r["timing_json"]]
-        jobs = [_job(json.loads(r["job_json"])) for r in j.cycles() if r["job_json"]]
-        j.close()
+    obs, summary, timings, jobs = run_cell(cfg, args.cycles, args.segmenter)
     if obs.stuck or not timings:
         raise SystemExit(f"bench/cycle.py: the simulated cell did not complete a cycle: {obs.stuck}")
     med = {k: statistics.median(t[k] for t in timings) for k in timings[0]}
@@ -159,6 +195,11 @@ def main() -> int:
     print(f"\npaper: {PAPER_VISION_MS:.0f} ms; here {vision:.0f} ms = {PAPER_VISION_MS / vision:.1f}x faster; "
           f"target <= {TARGET_VISION_MS:.0f} ms: {'met' if vision <= TARGET_VISION_MS else 'NOT met'}"
           " (beyond the depth frames: +333 ms at 30 fps, +667 ms at 15 fps)")
+    t = summary["tick_ms"]
+    print(f"loop ticks (this run): p50 {t['p50']:.1f}, p99 {t['p99']:.1f}, max {t['max']:.1f} ms; "
+          f"daemon_crashes {summary['daemon_crashes']}")
+    if not args.no_threads:
+        threads_table(cfg, args.cycles)
     return 0
 
 

@@ -2,8 +2,10 @@
 
 A tick that overruns its period is logged (``tick_overrun``) and the loop
 goes on from now, never trying to catch up. ``TickStats`` keeps every tick's
-duration in 0.1 ms bins; the loop logs them as ``loop_stats`` (p50, p99, max,
-and the bins, so runs can be merged) every minute and at exit.
+duration in 0.1 ms bins, wall clock and the main thread's own CPU time (the
+difference is time spent waiting: for the GIL, or for a core on a loaded
+machine); the loop logs them as ``loop_stats`` (p50, p99, max, and the bins,
+so runs can be merged) every minute and at exit.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ BIN_MS = 0.1
 STATS_EVERY_S = 60.0
 
 
-class TickStats:
+class Histogram:
     def __init__(self):
         self.bins: dict[int, int] = {}
         self.count = 0
@@ -55,9 +57,26 @@ class TickStats:
         return {"p50": self.percentile(0.5), "p99": self.percentile(0.99), "max": round(self.max_ms, 1),
                 "ticks": self.count}
 
+    def to_log(self) -> dict:
+        return {"max_ms": self.max_ms, "bins": {str(k): v for k, v in sorted(self.bins.items())}}
+
+
+class TickStats:
+    def __init__(self):
+        self.wall = Histogram()
+        self.cpu = Histogram()
+
+    @property
+    def count(self) -> int:
+        return self.wall.count
+
+    def record(self, wall_ms: float, cpu_ms: float) -> None:
+        self.wall.record(wall_ms)
+        self.cpu.record(cpu_ms)
+
     def log(self) -> None:
-        log.info("loop_stats", pid=os.getpid(), tick_ms=self.summary(), max_ms=self.max_ms,
-                 bins={str(k): v for k, v in sorted(self.bins.items())})
+        log.info("loop_stats", pid=os.getpid(), tick_ms=self.wall.summary(), tick_cpu_ms=self.cpu.summary(),
+                 wall=self.wall.to_log(), cpu=self.cpu.to_log())
 
 
 def run_loop(cell, stop: threading.Event, notifier, stats: TickStats, clock=time.monotonic) -> None:
@@ -65,9 +84,13 @@ def run_loop(cell, stop: threading.Event, notifier, stats: TickStats, clock=time
     wd_every = notifier.watchdog_interval_s
     next_wd = next_tick = next_stats = clock()
     while not stop.is_set():
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
+        state = cell.state
         cell.tick()
-        stats.record((time.perf_counter() - t0) * 1000)
+        ms, cpu_ms = (time.perf_counter() - t0) * 1000, (time.thread_time() - c0) * 1000
+        stats.record(ms, cpu_ms)
+        if ms > period * 1000:
+            log.warning("slow_tick", ms=round(ms, 1), cpu_ms=round(cpu_ms, 1), state=state, now=cell.state)
         now = clock()
         if wd_every is not None and now >= next_wd:  # only a loop that ticks pings
             notifier.watchdog()

@@ -429,18 +429,19 @@ def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
             "segments_sent": sent,
             "segments_executed": executed,
             "segments_duplicated": duplicated,
-            "tick_ms": tick_ms(sim.daemon_log),
+            **tick_ms(sim.daemon_log),
             "daemon_crashes": len(sim.obs.crashes),
         }
     finally:
         j.close()
 
 
-def tick_ms(daemon_log: Path) -> dict[str, float]:
-    """Every daemon's last ``loop_stats`` (they are cumulative), merged: p50, p99, max over all ticks."""
+def tick_ms(daemon_log: Path) -> dict[str, dict[str, float]]:
+    """Every daemon's last ``loop_stats`` (they are cumulative), merged: p50, p99, max over all ticks,
+    wall clock (``tick_ms``) and the main thread's CPU time (``tick_cpu_ms``)."""
     import json
 
-    from .loop import TickStats
+    from .loop import Histogram
     last: dict[int, dict] = {}
     if daemon_log.exists():
         for line in daemon_log.read_text(errors="replace").splitlines():
@@ -451,10 +452,13 @@ def tick_ms(daemon_log: Path) -> dict[str, float]:
             except ValueError:
                 continue
             last[rec.get("pid", 0)] = rec
-    stats = TickStats()
-    for rec in last.values():
-        stats.merge(rec["bins"], rec["max_ms"])
-    return stats.summary()
+    out = {}
+    for key, name in (("wall", "tick_ms"), ("cpu", "tick_cpu_ms")):
+        h = Histogram()
+        for rec in last.values():
+            h.merge(rec[key]["bins"], rec[key]["max_ms"])
+        out[name] = h.summary()
+    return out
 
 
 def vision_ms(sim: Simulation) -> list[float]:

@@ -47,6 +47,7 @@ def fixture_check_expired(cell) -> Exception:
 # ------------------------------------------------------------ capture and plan (the vision worker)
 
 def enter_capture(cell) -> None:
+    cell.vision_t0 = cell.clock()
     cell.vision.start_capture(cell.cycle_id)
 
 
