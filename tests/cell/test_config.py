@@ -42,6 +42,11 @@ def test_rendered_config_round_trips(tmp_path):
     ({"mcu": {"baudrate": 1.5}}, "mcu.baudrate"),
     ({"motion": {"spacing_mm": float("nan")}}, "motion.spacing_mm"),
     ({"modbus": []}, "modbus"),
+    ({"journal": {"write_reserve_mb": 500.0, "min_free_mb": 100.0}}, "journal.write_reserve_mb"),
+    ({"journal": {"keep_cycles": 0}}, "journal.keep_cycles"),
+    ({"cell": {"cut_deadline_factor": 0.5}}, "cell.cut_deadline_factor"),
+    ({"cell": {"reset_timeout_s": 0.0}}, "cell.reset_timeout_s"),
+    ({"mcu": {"poll_s": 0.004}}, "mcu.poll_s"),  # gone: a tick never waits on the serial line
 ])
 def test_bad_values_are_refused_naming_the_key(data, key):
     with pytest.raises(ConfigError) as e:
