@@ -110,6 +110,7 @@ class McuSection:
     baudrate: int = _opt(115200, "serial baud rate", lo=1200, hi=4_000_000)
     heartbeat_s: float = _opt(0.2, "host heartbeat period (the MCU stops when it goes silent)", lo=0.01, hi=10.0)
     ack_timeout_s: float = _opt(0.1, "retransmit a frame not acknowledged within this", lo=0.005, hi=10.0)
+    clear_timeout_s: float = _opt(2.0, "the operator's reset: the MCU must answer CLEAR as idle within this", lo=0.1, hi=30.0)
 
 
 @dataclass(frozen=True)
@@ -299,6 +300,8 @@ def _cross_checks(cfg: CellConfig) -> None:
             if addr in seen:
                 bad(f"modbus.{group}.{f.name}", f"address {addr} already used by modbus.{group}.{seen[addr]}")
             seen[addr] = f.name
+    if cfg.mcu.clear_timeout_s >= cfg.cell.reset_timeout_s:
+        bad("mcu.clear_timeout_s", f"{cfg.mcu.clear_timeout_s} must be below cell.reset_timeout_s {cfg.cell.reset_timeout_s}")
     if cfg.journal.write_reserve_mb > cfg.journal.min_free_mb:
         bad("journal.write_reserve_mb", f"{cfg.journal.write_reserve_mb} is above journal.min_free_mb {cfg.journal.min_free_mb}")
     if cfg.modbus.heartbeat_timeout_s <= 2 * cfg.modbus.heartbeat_period_s:

@@ -8,10 +8,13 @@ motion planner's check. ``stop()`` never raises. Every open sends STOP as soon
 as the port is up: whatever the MCU was doing, a new host stops it first
 (``status_at_open`` is what it reported before that STOP took effect).
 
-The operator's reset is timed steps of the cell's ``resetting`` state:
-``begin_reset()``, then ``reset_step()`` every tick until it returns True
-(the link reopened if needed, a fresh handshake, the fault cleared); a
-failure raises, the cell's deadline bounds the whole.
+Nothing here waits on the line once the loop runs: the operator's reset is
+timed steps of the cell's ``resetting`` state, ``begin_reset()`` (a new link
+if needed, STOP, a fresh handshake and CLEAR begun) then ``reset_step()``
+every tick until it returns True; the link's own timers raise
+``handshake_failed`` / ``clear_failed`` through ``poll``, the cell's deadline
+bounds the whole. ``prepare()`` checks and encodes a job in the vision
+worker, so sending it costs the tick nothing but the hand-over.
 
 Fault codes: the link's own (``mcu_reset``, ``mcu_fault_<code>``,
 ``link_lost``, ``link_timeout``, ``job_rejected``, ``mcu_busy``,
@@ -50,7 +53,6 @@ class Mcu:
         self.info = None
         self.limits = None
         self.status_at_open = None
-        self.reset_phase = ""
 
     @property
     def is_open(self) -> bool:
@@ -59,25 +61,41 @@ class Mcu:
     def _wrap(self, exc: Exception) -> McuFault:
         return McuFault(getattr(exc, "code", "mcu_failed"), getattr(exc, "message", str(exc)))
 
-    def open(self) -> None:
+    def _connect(self):
+        """A new link: port open, STOP on the line before anything else, the handshake begun."""
         from firmware_protocol.errors import McuError
-        from firmware_protocol.link import McuLink
+        from firmware_protocol.session import McuLink  # link.py re-exports it once split
         self.close()
         link = McuLink(self.cfg.port, self.cfg.baudrate, heartbeat_s=self.cfg.heartbeat_s,
                        ack_timeout_s=self.cfg.ack_timeout_s)
         try:
-            self.info = link.open()
+            link.connect()
         except McuError as exc:
-            try:
-                link.close()
-            except Exception:  # noqa: BLE001
-                pass
             raise self._wrap(exc) from exc
         except OSError as exc:
             raise McuFault("mcu_open_failed", f"{self.cfg.port}: {exc}") from exc
-        self._link = link
-        self.status_at_open = link.status
         link.stop()
+        self._link = link
+        return link
+
+    def open(self, timeout_s: float = 5.0) -> None:
+        """At start-up (before the loop runs): connect and wait for the handshake."""
+        import time
+        link = self._connect()
+        end = time.monotonic() + timeout_s
+        try:
+            while not link.handshake_done:
+                self._call("poll", 0.02)
+                if time.monotonic() > end:
+                    raise McuFault("handshake_failed", f"no handshake with the MCU on {self.cfg.port}")
+        except McuFault:
+            self.close()
+            raise
+        self.status_at_open = link.status
+        self._took_handshake()
+
+    def _took_handshake(self) -> None:
+        self.info = self._link.info
         self.limits = _limits_of(self.info)
 
     def _call(self, name: str, *args):
@@ -95,22 +113,36 @@ class Mcu:
         """The latest status without pumping (None when not open)."""
         return self._link.status if self._link is not None else None
 
+    def prepare(self, job):
+        """Checks and frames, off the main loop (the vision worker calls it)."""
+        return self._call("prepare_job", job)
+
     def start_job(self, job) -> None:
         self._call("start_job", job)
 
     def poll(self, timeout_s: float):
         return self._call("poll", timeout_s)
 
+    # ------------------------------------------------------------ the operator's reset, in steps
+
     def begin_reset(self) -> None:
-        self.reset_phase = "open" if self._link is None else "clear"
+        if self._link is None:
+            self._connect()
+        self._call("begin_clear", self.cfg.clear_timeout_s)
+
+    @property
+    def reset_phase(self) -> str:
+        if self._link is None:
+            return "not connected"
+        return "clear" if self._link.handshake_done else "handshake"
 
     def reset_step(self) -> bool:
-        if self.reset_phase == "open":
-            self.open()
-            self.reset_phase = "clear"
+        """True once the MCU is cleared (the cell pumps the link every tick)."""
+        if self._link is None:
+            raise McuFault("link_lost", "the MCU link closed during the reset")
+        if not self._link.clear_done:
             return False
-        self._call("clear_fault")
-        self.reset_phase = "done"
+        self._took_handshake()
         return True
 
     def stop(self) -> None:

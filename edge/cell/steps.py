@@ -61,7 +61,7 @@ def tick_capture(cell) -> None:
 
 
 def enter_plan(cell) -> None:
-    cell.vision.start_plan(cell.bundle, cell.cycle_id, cell.mcu.limits)
+    cell.vision.start_plan(cell.bundle, cell.cycle_id, cell.mcu.limits, cell.mcu.prepare)
     cell.job_commit = None
 
 
@@ -86,7 +86,7 @@ def tick_plan(cell) -> None:
     vision = cell.vision_result
     cell.job = vision.job
     cell.job_planned_s = planned_duration_s(vision.job)
-    cell.mcu.start_job(vision.job)  # from here the cut counts as begun
+    cell.mcu.start_job(vision.prepared)  # checked and encoded by the worker; streamed from the next polls
     vision.timing_ms["vision_total"] = round((cell.clock() - cell.vision_t0) * 1000, 2)
     cell.timing = vision.timing_ms
     cell.log.info("job_sent", cycle=cell.cycle_id, segments=segment_count(vision.job),

@@ -51,6 +51,7 @@ class Vision:
     job: Any
     job_text: str
     timing_ms: dict
+    prepared: Any = None  # the job checked and encoded for the MCU link
 
 
 class VisionWorker:
@@ -63,8 +64,8 @@ class VisionWorker:
     def start_capture(self, cycle_id: int) -> None:
         self._work = in_thread(devices.capture, self.camera, self.cfg.bundle_root / f"cycle_{cycle_id:06d}")
 
-    def start_plan(self, bundle, cycle_id: int, mcu_limits) -> None:
-        self._work = in_thread(self._plan, bundle, cycle_id, mcu_limits)
+    def start_plan(self, bundle, cycle_id: int, mcu_limits, prepare: Callable) -> None:
+        self._work = in_thread(self._plan, bundle, cycle_id, mcu_limits, prepare)
 
     def done(self) -> bool:
         if self._work is None:
@@ -78,7 +79,7 @@ class VisionWorker:
     def cancel(self) -> None:
         self._work = None
 
-    def _plan(self, bundle, cycle_id: int, mcu_limits) -> Vision:
+    def _plan(self, bundle, cycle_id: int, mcu_limits, prepare: Callable) -> Vision:
         from edge.result import error_to_json, plan_to_json
         t0 = time.perf_counter()
         timing: dict[str, float] = {}
@@ -89,6 +90,7 @@ class VisionWorker:
             plan = devices.plan(bundle, masks)
             t2 = time.perf_counter()
             job = plan_motion(plan.curves_mm, self.cfg.motion, cycle_id, mcu_limits=mcu_limits)
+            prepared = prepare(job)
             t3 = time.perf_counter()
         except EdgeError as exc:
             timing["total"] = round((time.perf_counter() - t0) * 1000, 2)
@@ -97,7 +99,7 @@ class VisionWorker:
         timing.update(segment=round((t1 - t0) * 1000, 2), plan=round((t2 - t1) * 1000, 2),
                       motion=round((t3 - t2) * 1000, 2))
         return Vision(bundle, plan, json.dumps(plan_to_json(plan, str(bundle.path), timing, model)),
-                      job, json.dumps(job_to_json(job)), timing)
+                      job, json.dumps(job_to_json(job)), timing, prepared)
 
     def write_overlay(self, vision: Vision, cycle_id: int) -> None:
         in_thread(self._write_overlay, vision, self.cfg.bundle_root / f"cycle_{cycle_id:06d}_overlay.png",

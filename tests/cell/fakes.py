@@ -72,6 +72,9 @@ class FakeMcu:
     def stop(self) -> None:
         self.events.append("stop")
 
+    def prepare(self, job):
+        return job
+
     def start_job(self, job) -> None:
         self.jobs.append(job)
 
@@ -97,7 +100,7 @@ class FakeVision:
     def start_capture(self, cycle_id):
         self.events.append(("capture", cycle_id))
 
-    def start_plan(self, bundle, cycle_id, limits):
+    def start_plan(self, bundle, cycle_id, limits, prepare):
         self.events.append(("plan", cycle_id))
 
     def done(self):

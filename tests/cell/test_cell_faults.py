@@ -42,7 +42,7 @@ def into_cut(cell, dev, events):
     dev.vision.finished, dev.vision.result_value = True, type("B", (), {"path": "/b"})()
     cell.tick()
     assert cell.state == "plan"
-    vision = type("V", (), {"job": JOB, "job_text": "{}", "plan_text": "{}", "timing_ms": {}})()
+    vision = type("V", (), {"job": JOB, "job_text": "{}", "plan_text": "{}", "timing_ms": {}, "prepared": JOB})()
     dev.vision.result_value = vision
     cell.tick()  # the job's write-ahead commit
     cell.tick()  # committed: sent

@@ -74,8 +74,8 @@ def test_an_mcu_found_running_gets_stop_on_open_and_is_a_fault(tmp_path):
         opened_t = time.time()
         try:
             st = mcu.status_at_open
-            # running, or latched 'session' by the handshake that met it mid-job
-            assert st.state in ("running", "fault") and st.job_id == 41
+            # STOP goes out before HELLO: stopped (or still braking) mid-job, never idle
+            assert st.state in ("running", "stopped") and st.job_id == 41
             assert startup_fault([], st, cut_jobs=set(), low_disk=None)[1] == "mcu_running"
             end = time.monotonic() + 2
             while mcu.status().state == "running":
