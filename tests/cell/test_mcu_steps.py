@@ -1,0 +1,96 @@
+"""The MCU adapter and link steps never wait: against a silent pty each call returns at once and the
+step fails through poll; against the simulated MCU the reset completes in steps."""
+
+from __future__ import annotations
+
+import os
+import time
+import tty
+
+import pytest
+
+from edge.cell.mcu import Mcu, McuFault
+from edge.config import CellConfig, with_overrides
+from firmware_protocol.errors import McuError
+from firmware_protocol.session import McuLink
+from firmware_protocol.sim import SimProcess
+
+ONE_CALL_S = 0.5  # a call that waited on the line would take the step's whole timeout (2-3 s)
+
+
+@pytest.fixture
+def silent_pty():
+    """A real pty with nothing answering on the other side."""
+    master, slave = os.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    yield os.ttyname(slave)
+    os.close(master)
+    os.close(slave)
+
+
+def drive(step, until_s: float):
+    """Call ``step`` until it raises or ``until_s`` passes; the longest single call."""
+    longest, end = 0.0, time.monotonic() + until_s
+    while time.monotonic() < end:
+        t0 = time.monotonic()
+        try:
+            step()
+        finally:
+            longest = max(longest, time.monotonic() - t0)
+        time.sleep(0.005)
+    return longest
+
+
+def test_handshake_with_a_silent_mcu_fails_through_poll_without_waiting(silent_pty):
+    link = McuLink(silent_pty, open_timeout_s=0.5)
+    t0 = time.monotonic()
+    link.connect()
+    assert time.monotonic() - t0 < ONE_CALL_S and not link.handshake_done
+    longest = 0.0
+    with pytest.raises(McuError) as e:
+        longest = drive(lambda: link.poll(0.0), 3.0)
+    assert e.value.code == "handshake_failed"
+    link.close()
+    assert longest < ONE_CALL_S
+
+
+def test_reset_steps_against_a_silent_mcu_each_return_at_once(silent_pty):
+    mcu = Mcu(with_overrides(CellConfig(), mcu={"port": silent_pty, "clear_timeout_s": 0.5}).mcu)
+    t0 = time.monotonic()
+    mcu.begin_reset()
+    assert time.monotonic() - t0 < ONE_CALL_S and mcu.reset_phase == "handshake"
+
+    def step():
+        mcu.poll(0.0)
+        assert mcu.reset_step() is False
+
+    with pytest.raises(McuFault) as e:
+        drive(step, 5.0)
+    assert e.value.code in ("link_timeout", "handshake_failed", "clear_failed")
+    mcu.close()
+
+
+def test_reset_in_steps_clears_a_freshly_booted_mcu_and_a_job_runs(tmp_path):
+    with SimProcess(["--time-scale", "50"], exec_log=tmp_path / "exec.jsonl") as sim:
+        mcu = Mcu(with_overrides(CellConfig(), mcu={"port": sim.path}).mcu)
+        mcu.open()
+        assert mcu.status_at_open.state == "fault" and mcu.status_at_open.fault_code == "reset"
+        mcu.begin_reset()
+        end = time.monotonic() + 5
+        while not mcu.reset_step():
+            mcu.poll(0.0)
+            assert time.monotonic() < end
+            time.sleep(0.005)
+        assert mcu.status().state == "idle" and mcu.limits is not None
+        from firmware_protocol.job import job_from_curves
+        curves = {f"G{k}": [(400 + 150 * k + 5 * i, 300 + 3 * i, 30) for i in range(10)] for k in range(1, 6)}
+        prepared = mcu.prepare(job_from_curves(3, curves))
+        mcu.start_job(prepared)
+        end = time.monotonic() + 20
+        while not mcu.poll(0.0).job_done:
+            assert time.monotonic() < end, mcu.status()
+            time.sleep(0.005)
+        assert mcu.status().segments_executed == sum(len(c.segments) for c in prepared.job.curves)
+        mcu.close()
