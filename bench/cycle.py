@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import tempfile
 import time
@@ -127,18 +128,20 @@ def threads_table(cfg: CellConfig, cycles: int) -> None:
     for n in (1, 2):
         obs, summary, timings, _ = run_cell(with_overrides(cfg, segmenter={"intra_op_threads": n}), cycles, "model")
         seg = statistics.median(t["segment"] for t in timings) if timings else float("nan")
-        rows.append((n, summary["tick_ms"], seg, summary["cycles_completed"], obs.stuck))
+        rows.append((n, summary["tick_ms"], summary["tick_cpu_ms"], seg, summary["cycles_completed"], obs.stuck))
     print(f"\nloop ticks with the ONNX segmenter in the daemon ({cycles} cycles each, same scenes)")
-    print(f"{'threads':<9}{'tick p50':>10}{'tick p99':>10}{'tick max':>10}{'segment ms':>12}{'cycles':>8}"
-          f"  {'tick max <= 20 ms':<18}{'segment <= 40 ms':<17}")
-    for n, t, seg, done, stuck in rows:
+    print("(wall = what the loop saw, CPU = the main thread's own work; wall - CPU is time waiting for the GIL "
+          "or for a core)")
+    print(f"{'threads':<9}{'wall p50':>9}{'p99':>7}{'max':>7}{'CPU p50':>9}{'p99':>7}{'max':>7}{'segment ms':>12}"
+          f"{'cycles':>8}  {'p99 <= 20 ms':<13}{'segment <= 40 ms':<17}")
+    for n, t, cpu, seg, done, stuck in rows:
         mark = " (default)" if n == default else ""
-        print(f"{n:<9}{t['p50']:>10.1f}{t['p99']:>10.1f}{t['max']:>10.1f}{seg:>12.1f}{done:>8}"
-              f"  {'yes' if t['max'] <= TICK_PERIOD_MS else 'no':<18}{'yes' if seg <= TARGET_SEGMENT_MS else 'no':<17}"
-              f"{mark}{'  stuck: ' + stuck if stuck else ''}")
-    ok = [n for n, t, seg, _, _ in rows if t["p99"] <= TICK_PERIOD_MS and seg <= TARGET_SEGMENT_MS]
+        print(f"{n:<9}{t['p50']:>9.1f}{t['p99']:>7.1f}{t['max']:>7.1f}{cpu['p50']:>9.1f}{cpu['p99']:>7.1f}"
+              f"{cpu['max']:>7.1f}{seg:>12.1f}{done:>8}  {'yes' if t['p99'] <= TICK_PERIOD_MS else 'no':<13}"
+              f"{'yes' if seg <= TARGET_SEGMENT_MS else 'no':<17}{mark}{'  stuck: ' + stuck if stuck else ''}")
+    ok = [r[0] for r in rows if r[1]["p99"] <= TICK_PERIOD_MS and r[3] <= TARGET_SEGMENT_MS]
     print(f"threads meeting both (tick p99 within the period, segment within its target): {ok or 'none'}; "
-          f"default {default}")
+          f"default {default}; load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
 
 
 def main() -> int:
@@ -187,7 +190,7 @@ def main() -> int:
     print(f"{'capture (write the bundle)':<34}{capture_ms:>10.1f}{direct['write bundle']:>10.1f}")
     print(f"{'masks (' + args.segmenter + ')':<34}{med.get('segment', 0.0):>10.1f}{'':>10}")
     print(f"{'plan (planner + lift)':<34}{med.get('plan', 0.0):>10.1f}{direct['plan']:>10.1f}")
-    print(f"{'motion job':<34}{med.get('motion', 0.0):>10.1f}{direct['motion']:>10.1f}")
+    print(f"{'motion job (daemon: + link frames)':<34}{med.get('motion', 0.0):>10.1f}{direct['motion']:>10.1f}")
     rest = vision - capture_ms - sum(med.get(k, 0.0) for k in ("segment", "plan", "motion"))
     print(f"{'journal + link handshake + ticks':<34}{rest:>10.1f}{'':>10}")
     print(f"{'vision, capture to job sent':<34}{vision:>10.1f}"

@@ -262,30 +262,31 @@ def check_saw_stopped(sim, job_id: int, fault_t: float):
     assert late == [], f"{len(late)} segments of job {job_id} executed after the fault"
 
 
-def test_journal_that_cannot_be_written_faults_the_cell_and_loses_nothing(tmp_path):
-    sim, obs, s = run(tmp_path, 2, "journal-fail@G2")
+def fault_scenario(tmp_path, faults: str, code: str, job_id: int = 1):
+    """Run two cycles with ``faults``; check what every fault of the cell's own parts must give: no daemon
+    crash, the fault code, the saw stopped at it, a complete journal, no cut without a reset."""
+    sim, obs, s = run(tmp_path, 2, faults)
     assert s["daemon_crashes"] == 0
-    assert cycle_faults(s) == [(1, "journal_failed")]
-    f = fault_record(sim, "journal_failed")
-    assert "locked" in f["message"]
-    check_saw_stopped(sim, 1, f["t"])
-    rows = check_journal_complete(sim)  # the writes queued while it was locked all landed, in order
-    # the lock is taken as the cell enters G2; the first write to fail (after SQLite's busy wait) may be later
-    assert rows[0]["events"][-1] == "fault" and rows[0]["events"][-2] in ALL_STATES[4:8]
-    assert rows[1]["outcome"] == "completed"
-    check_no_cut_without_reset(sim, obs, f["t"])
-
-
-def test_disk_full_during_a_cut_is_journal_failed_then_disk_low_refuses_start(tmp_path):
-    sim, obs, s = run(tmp_path, 2, "disk-full@G3")
-    assert s["daemon_crashes"] == 0
-    assert cycle_faults(s) == [(1, "journal_failed")]
-    f = fault_record(sim, "journal_failed")
-    assert "disk full" in f["message"]
-    check_saw_stopped(sim, 1, f["t"])
+    assert cycle_faults(s) == [(job_id, code)]
+    f = fault_record(sim, code)
+    check_saw_stopped(sim, job_id, f["t"])
     rows = check_journal_complete(sim)
-    assert rows[0]["events"][-1] == "fault" and rows[1]["outcome"] == "completed"
     check_no_cut_without_reset(sim, obs, f["t"])
+    assert rows[-1]["outcome"] == "completed"
+    return f, rows
+
+
+def test_journal_that_cannot_be_written_faults_the_cell_and_loses_nothing(tmp_path):
+    f, rows = fault_scenario(tmp_path, "journal-fail@G2", "journal_failed")
+    assert "locked" in f["message"]
+    # every write queued while it was locked landed, in order; the lock is taken as the cell enters
+    # G2, and the first write to fail (after SQLite's busy wait) may be a later curve's
+    assert rows[0]["events"][-1] == "fault" and rows[0]["events"][-2] in ALL_STATES[4:8]
+
+
+def test_disk_full_during_a_cut_is_journal_failed(tmp_path):
+    f, rows = fault_scenario(tmp_path, "disk-full@G3", "journal_failed")
+    assert "disk full" in f["message"] and rows[0]["events"][-1] == "fault"
 
 
 def test_disk_low_before_a_cycle_refuses_it(tmp_path):
@@ -299,33 +300,21 @@ def test_disk_low_before_a_cycle_refuses_it(tmp_path):
 
 
 def test_mcu_that_goes_idle_mid_job_is_cut_stalled(tmp_path):
-    sim, obs, s = run(tmp_path, 2, "mcu-idle@G2")
-    assert s["daemon_crashes"] == 0
-    assert cycle_faults(s) == [(1, "cut_stalled")]
-    f = fault_record(sim, "cut_stalled")
-    check_saw_stopped(sim, 1, f["t"])
-    rows = check_journal_complete(sim)
-    assert rows[0]["events"][-2:] == ["cut_G2", "fault"] and rows[1]["outcome"] == "completed"
-    check_no_cut_without_reset(sim, obs, f["t"])
+    f, rows = fault_scenario(tmp_path, "mcu-idle@G2", "cut_stalled")
+    assert rows[0]["events"][-2:] == ["cut_G2", "fault"]
 
 
 def test_mcu_that_falls_silent_mid_job_is_stopped(tmp_path):
-    sim, obs, s = run(tmp_path, 2, "mcu-silent@G3")
-    assert s["daemon_crashes"] == 0
-    assert cycle_faults(s) == [(1, "link_timeout")]
-    f = fault_record(sim, "link_timeout")
-    check_saw_stopped(sim, 1, f["t"])  # it still hears the host: the STOP reaches it
-    rows = check_journal_complete(sim)
-    assert rows[0]["events"][-2:] == ["cut_G3", "fault"] and rows[1]["outcome"] == "completed"
-    check_no_cut_without_reset(sim, obs, f["t"])
+    # it still hears the host: the STOP reaches it
+    f, rows = fault_scenario(tmp_path, "mcu-silent@G3", "link_timeout")
+    assert rows[0]["events"][-2:] == ["cut_G3", "fault"]
 
 
 def test_sigterm_during_a_cut_stops_the_saw_and_restarts_in_fault(tmp_path):
     sim, obs, s = run(tmp_path, 2, "sigterm@G2")
     assert s["daemon_crashes"] == 0  # a clean exit 0, and the restart
     assert (1, "unfinished_cycle") in cycle_faults(s)
-    stop_t = obs.kills[0]
-    check_saw_stopped(sim, 1, stop_t)  # the daemon's exit sends STOP
+    check_saw_stopped(sim, 1, obs.kills[0])  # the daemon's exit sends STOP
     rows = check_journal_complete(sim)
     assert rows[0]["outcome"] == "interrupted" and rows[0]["cut_started_at"]
     check_no_cut_without_reset(sim, obs, fault_record(sim, "unfinished_cycle")["t"])
