@@ -153,7 +153,7 @@ def main() -> int:
     args = ap.parse_args()
     sources = default_sources()
     if not sources:
-        raise SystemExit("bench/cycle.py: the spec samples (../shared/samples) are needed")
+        raise SystemExit("bench/cycle.py: the spec samples (docs/samples/) are needed")
     cfg = with_overrides(CellConfig(), simulate={"time_scale": args.time_scale}, planner={"save_overlay": False})
     obs, summary, timings, jobs = run_cell(cfg, args.cycles, args.segmenter)
     if obs.stuck or not timings:

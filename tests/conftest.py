@@ -1,4 +1,5 @@
-"""Shared fixtures (where the spec samples live: ../shared beside the checkout), and no silent skips.
+"""Shared fixtures (where the spec samples live: the repository's own copies in docs/samples/),
+and no silent skips.
 
 Under ``CI=true`` a skipped test fails the run, except the torch-only ones
 listed in ``MAY_SKIP_IN_CI`` (torch is the optional ``train`` extra, not
@@ -14,6 +15,8 @@ from pathlib import Path
 import pytest
 from hypothesis import settings
 
+from edge.bundle import SPEC_SAMPLES_DIR
+
 # CI must not fail by chance: property tests draw the same examples every run
 # (derandomize). `make test-explore` (HYPOTHESIS_PROFILE=explore) draws fresh,
 # many more, to look for new failures; add any it finds as an @example.
@@ -22,15 +25,11 @@ settings.register_profile("explore", max_examples=400, derandomize=False)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
-SAMPLES = SHARED / "samples"
 
 
 @pytest.fixture(scope="session")
 def samples_dir() -> Path:
-    if not SAMPLES.is_dir():
-        pytest.skip(f"spec samples not found at {SAMPLES}")
-    return SAMPLES
+    return SPEC_SAMPLES_DIR
 
 
 @pytest.fixture(scope="session")
