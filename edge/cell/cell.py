@@ -129,9 +129,11 @@ class Cell:
         if self.state == "fault":
             self.note_in_fault(code, message)
             return
-        self.mcu.stop()              # never raises
-        self.interlocks.safe_off()   # never raises
-        self.vision.cancel()
+        for first in (self.mcu.stop, self.interlocks.safe_off, self.vision.cancel):  # saw off, outputs safe
+            try:
+                first()
+            except Exception:  # noqa: BLE001 - each is written not to raise; if one does, the rest still run
+                pass
         state, cycle = self.state, self.cycle_id
         self.last_fault, self._noted = code, code
         if cycle is not None:

@@ -207,3 +207,13 @@ def test_startup_fault_order():
     assert startup_fault(unfinished, status("running", job_id=4), {4}, "low")[1] == "unfinished_cycle"
     assert startup_fault([Interrupted(4, False, "capture")], status(), set(), "low")[1] == "disk_low"
     assert startup_fault([Interrupted(4, False, "capture")], status(), set(), None) is None
+
+
+def test_outputs_that_raise_do_not_keep_the_saw_running():
+    cell, dev, events, _ = make_cell()
+
+    def broken():
+        raise RuntimeError("pymodbus internals")
+    dev.interlocks.safe_off = broken
+    cell.fault("estop", "e-stop")
+    assert events[0] == "stop" and cell.state == "fault"
