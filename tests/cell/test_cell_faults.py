@@ -129,7 +129,8 @@ def test_a_cut_past_its_deadline_is_cut_stalled():
     into_cut(cell, dev, events)
     dev.mcu.st = status("running", job_id=7, curve="G1")
     planned = cell.job_planned_s
-    assert planned == pytest.approx(5 * (100 / 100 + 100 / 100 + 200 / 100) - 2 / 100 * 100 / 100 * 0, rel=0.5)
+    # each curve 2 x 100 mm at 100 mm/s, and 200 mm back to the next curve's start: 5 x 2 s + 4 x 2 s
+    assert planned == pytest.approx(18.0)
     clock.t += 1.5 * planned + 5.0 - 0.1
     cell.tick()
     assert cell.state == "cut_G1"
