@@ -10,8 +10,9 @@ time (``--time-scale``), the vision states in real time.
 
 Vision = from entering ``capture`` to the job handed to the link: writing the
 bundle (the camera's part beyond its depth frames, which this camera does not
-wait for), masks, plan, motion job, journal commit and the link's session
-handshake. Baselines in the same run: the same steps called directly in this
+wait for), masks, plan, motion job and its frames, and the journal's
+write-ahead commit (the link's fresh session follows, in the cut's first
+ticks). Baselines in the same run: the same steps called directly in this
 process (no daemon, no journal, no link), and the source paper's 4.2 s.
 Target: <= 500 ms at 1280x720 on 2 cores, beyond the 10 depth frames
 themselves (333 ms at 30 fps, 667 ms in the 1 MP depth mode at 15 fps).
@@ -192,7 +193,7 @@ def main() -> int:
     print(f"{'plan (planner + lift)':<34}{med.get('plan', 0.0):>10.1f}{direct['plan']:>10.1f}")
     print(f"{'motion job (daemon: + link frames)':<34}{med.get('motion', 0.0):>10.1f}{direct['motion']:>10.1f}")
     rest = vision - capture_ms - sum(med.get(k, 0.0) for k in ("segment", "plan", "motion"))
-    print(f"{'journal + link handshake + ticks':<34}{rest:>10.1f}{'':>10}")
+    print(f"{'journal commit + ticks':<34}{rest:>10.1f}{'':>10}")
     print(f"{'vision, capture to job sent':<34}{vision:>10.1f}"
           f"{direct['write bundle'] + direct['plan'] + direct['motion']:>10.1f}")
     print(f"\npaper: {PAPER_VISION_MS:.0f} ms; here {vision:.0f} ms = {PAPER_VISION_MS / vision:.1f}x faster; "
