@@ -6,7 +6,8 @@ import pytest
 from transitions import MachineError
 
 from edge.cell import steps
-from edge.cell.machine import STATES, TRANSITIONS, WORKING, build_machine, packml_code, spec_of, top_state
+from edge.cell.machine import (STATES, TRANSITIONS, WORKING, build_machine, cell_code, packml_code, spec_of,
+                               top_state)
 
 
 class Model:
@@ -71,6 +72,7 @@ def test_packml_codes():
     assert [packml_code(s) for s in ("idle", "fixture_check", "capture", "cut_G4", "push_out", "fault", "resetting")] \
         == [4, 3, 6, 6, 16, 9, 15]
     assert {top_state(s) for s in ALL} == {s.name for s in STATES} - {"fault", "resetting"}
+    assert [cell_code(s) for s in ("idle", "cut_G2", "fault", "resetting")] == [1, 5, 7, 8]
 
 
 def test_every_state_has_its_columns():
