@@ -2,7 +2,8 @@
 
 Standalone: only the standard library and pyserial. Modules: ``codec`` (frames),
 ``axes`` (mm <-> motor counts), ``job`` (the motion job and host checks),
-``link`` (the host side on pyserial), ``sim`` (the simulated MCU).
+``link`` (the host side on pyserial: ``port``, the serial line, and
+``session``, the protocol on it), ``sim`` (the simulated MCU).
 """
 
 from .errors import McuError

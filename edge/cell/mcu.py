@@ -64,7 +64,7 @@ class Mcu:
     def _connect(self):
         """A new link: port open, STOP on the line before anything else, the handshake begun."""
         from firmware_protocol.errors import McuError
-        from firmware_protocol.session import McuLink  # link.py re-exports it once split
+        from firmware_protocol.link import McuLink
         self.close()
         link = McuLink(self.cfg.port, self.cfg.baudrate, heartbeat_s=self.cfg.heartbeat_s,
                        ack_timeout_s=self.cfg.ack_timeout_s)

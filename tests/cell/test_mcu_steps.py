@@ -12,7 +12,7 @@ import pytest
 from edge.cell.mcu import Mcu, McuFault
 from edge.config import CellConfig, with_overrides
 from firmware_protocol.errors import McuError
-from firmware_protocol.session import McuLink
+from firmware_protocol.link import McuLink
 from firmware_protocol.sim import SimProcess
 
 ONE_CALL_S = 0.5  # a call that waited on the line would take the step's whole timeout (2-3 s)
