@@ -33,7 +33,9 @@ from edge.errors import EdgeError
 
 FC_COILS, FC_DISCRETE, FC_HOLDING, FC_INPUT = 1, 2, 3, 4
 PLANT_HZ = 200.0
-BUTTON_PULSE_S = 0.15
+# An operator holds a button a few tenths of a second: long enough to outlast the 30 ms debounce
+# even when a loaded machine holds the daemon off its core for ~100 ms.
+BUTTON_PULSE_S = 0.3
 # A hand cannot press a button again the instant it let go; the daemon's debounce
 # (30 ms by default) would rightly merge two presses closer than this.
 BUTTON_GAP_S = 0.1
