@@ -24,7 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from edge.bundle import FrameBundle, write_bundle
-from edge.config import CameraSection, SegmenterSection
+from edge.config import CameraSection, SegmenterSection, expected_model_sha256
 from edge.errors import EdgeError
 
 
@@ -75,7 +75,9 @@ class MaskSource:
                         "min_confidence": {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}}
                 if cfg.model_path or cfg.expected_sha256:  # a hash given for the shipped model is checked too
                     path = cfg.model_path or importlib.import_module("edge.segment.infer").default_model_path()
-                    self._segmenter = seg.Segmenter(path, expected_sha256=cfg.expected_sha256 or None, **opts)
+                    # checked again on the bytes loaded: the file may have changed since the config was read
+                    expected = expected_model_sha256(cfg) if cfg.model_path else cfg.expected_sha256
+                    self._segmenter = seg.Segmenter(path, expected_sha256=expected, **opts)
                 else:
                     self._segmenter = seg.load_default(**opts)
             except EdgeError:

@@ -41,7 +41,7 @@ CLAMPED = (*SAFE, "fixture_clamped")
 class StateSpec:
     name: str
     packml: str
-    code: int                                   # the cell's state, Modbus register 1
+    code: int                                   # the cell's state, Modbus register 1 (8, 9: status_server)
     needs: tuple[str, ...]                      # IoState fields that must read true
     outputs: Callable[[object], Outputs]        # of the cell
     deadline_s: Optional[Callable[[object], float]]  # from entering the state (the whole cut for cut_G1..G5)
@@ -67,7 +67,7 @@ STATES: tuple[StateSpec, ...] = (
     StateSpec("push_out", "completing", 6, SAFE, steps.push_out_outputs, lambda c: c.cfg.cell.push_out_timeout_s,
               steps.enter_push_out, steps.tick_push_out, steps.push_out_expired),
     StateSpec("fault", "aborted", 7, (), _const(FAULT_OUT), None, None, steps.tick_fault),
-    StateSpec("resetting", "resetting", 8, SAFE, _const(FAULT_OUT), lambda c: c.cfg.cell.reset_timeout_s,
+    StateSpec("resetting", "resetting", 10, SAFE, _const(FAULT_OUT), lambda c: c.cfg.cell.reset_timeout_s,
               steps.enter_resetting, steps.tick_resetting, steps.reset_expired),
 )
 _BY_NAME = {s.name: s for s in STATES}

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from .faults import fault_number
-from .machine import CURVES, cell_code, curve_of, packml_code
-from .status_server import StatusSnapshot
+from .machine import CURVES, curve_of
+from .status_server import StatusSnapshot, line_codes
 
 
 def status_text(cell) -> str:
@@ -31,10 +30,11 @@ class StatusPublisher:
             cell.interlocks.connected, cell.mcu.is_open)))
         curve = curve_of(cell.state)
         if self.server is not None:
+            packml, cell_state, fault_no = line_codes(cell.state, cell.last_fault, cell.cycle_id)
             self.server.publish(StatusSnapshot(
-                packml_state=packml_code(cell.state), cell_state=cell_code(cell.state),
+                packml_state=packml, cell_state=cell_state,
                 curve=CURVES.index(curve) + 1 if curve else 0, cycles_completed=cell.cycles_completed,
-                cycles_faulted=cell.cycles_faulted, fault_number=fault_number(cell.last_fault),
+                cycles_faulted=cell.cycles_faulted, fault_number=fault_no,
                 heartbeat=self._heartbeat, interlock_bits=bits, cycle_id=cell.cycle_id or 0))
         text = status_text(cell)
         if force or text != self._line:

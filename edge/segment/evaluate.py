@@ -24,6 +24,8 @@ of boundary everywhere.
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 
 from edge.errors import PlanError
@@ -71,7 +73,7 @@ def iou(pred: np.ndarray, truth: np.ndarray) -> tuple[int, int]:
     return int(np.count_nonzero(pred & truth)), int(np.count_nonzero(pred | truth))
 
 
-def score(seed: int, masks: dict[str, np.ndarray], truth: dict[str, np.ndarray], plan_fn) -> dict:
+def score(seed: int | str, masks: dict[str, np.ndarray], truth: dict[str, np.ndarray], plan_fn) -> dict:
     """One scene's row: IoU per class (with the raw counts) and the plan comparison."""
     row: dict = {"seed": seed, "iou": {}, "counts": {}}
     for c in CLASSES:
@@ -85,11 +87,19 @@ def score(seed: int, masks: dict[str, np.ndarray], truth: dict[str, np.ndarray],
         return row
     row["planned"] = True
     # the controls depend on the truth alone: measured whatever the model's masks give
-    row["truth_noise"] = _compared(mask_noise.PERTURBATIONS["noise"](truth, np.random.default_rng(seed)), ref, plan_fn)
+    row["truth_noise"] = _compared(mask_noise.PERTURBATIONS["noise"](truth, np.random.default_rng(_noise_seed(seed))),
+                                   ref, plan_fn)
     row["one_px"] = [_compared({k: op(v) for k, v in truth.items()}, ref, plan_fn)
                      for op in (mask_noise.erode, mask_noise.dilate)]
     row.update(_compared(masks, ref, plan_fn))
     return row
+
+
+def _noise_seed(seed: int | str) -> int:
+    """The noise control's seed: the scene's, or for a bundle (named, not seeded) a stable number from its name."""
+    if isinstance(seed, int):
+        return seed
+    return int.from_bytes(hashlib.sha256(str(seed).encode()).digest()[:8], "little")
 
 
 def _compared(masks: dict[str, np.ndarray], ref, plan_fn) -> dict:
@@ -190,3 +200,32 @@ def _control(planned: list[dict]) -> dict | None:
         "keypoint_mm_median": float(np.median(kp)) if kp else None,
         "curve_mm_median": float(np.median(cv)) if cv else None,
     }
+
+
+def score_bundles(folders, segment_fn, *, progress=None) -> list[dict]:
+    """One ``score`` row per labelled bundle folder (``truth/{body,ribs,spine}.png``), planned with the
+    project's planner from the bundle's own depth, camera and hand-eye.
+
+    ``segment_fn(bundle) -> masks`` is the segmenter under test (e.g.
+    ``lambda b: seg.segment_bundle(b)``); ``progress(row)`` is called after each bundle.
+    The rows' ``seed`` is the folder's name; ``summarise`` gives the figures.
+    """
+    from pathlib import Path
+
+    from edge.bundle import read_bundle
+    from edge.planner import plan_bundle
+
+    rows = []
+    for folder in folders:
+        bundle = read_bundle(folder, with_truth=True)
+        truth = bundle.truth or {}
+        if not all(k in truth for k in ("body", "ribs", "spine")):
+            raise ValueError(f"{folder}: no truth/ body, ribs and spine masks")
+        masks = segment_fn(bundle)
+        row = score(Path(folder).name, masks, {k: truth[k] for k in ("body", "ribs", "spine")},
+                    lambda m, b=bundle: plan_bundle(b, m))
+        row["bundle"] = str(folder)
+        rows.append(row)
+        if progress is not None:
+            progress(row)
+    return rows

@@ -72,7 +72,7 @@ def test_packml_codes():
     assert [packml_code(s) for s in ("idle", "fixture_check", "capture", "cut_G4", "push_out", "fault", "resetting")] \
         == [4, 3, 6, 6, 16, 9, 15]
     assert {top_state(s) for s in ALL} == {s.name for s in STATES} - {"fault", "resetting"}
-    assert [cell_code(s) for s in ("idle", "cut_G2", "fault", "resetting")] == [1, 5, 7, 8]
+    assert [cell_code(s) for s in ("idle", "cut_G2", "fault", "resetting")] == [1, 5, 7, 10]
 
 
 def test_every_state_has_its_columns():

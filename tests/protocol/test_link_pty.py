@@ -11,6 +11,8 @@ from firmware_protocol.job import CurveJob, MotionJob, Segment, job_from_curves
 from firmware_protocol.link import McuLink
 from firmware_protocol.sim import SimProcess, read_exec_log
 
+from .jobs import five_curves
+
 
 def five_curve_job(job_id=7, points=40):
     curves = {f"G{k}": [(400 + 150 * k + 5 * i, 300 + 3 * i + 10 * k, 30 + (i % 7)) for i in range(points)]
@@ -71,6 +73,36 @@ def test_noisy_line_five_curve_job_exactly_once_in_order(sim_factory):
     assert "corrupted_bytes" in stderr and "dropped_frames" in stderr
 
 
+def short_cut_job(job_id, points=20, step_mm=2.0):
+    """Five curves in a row near home, short travel and plunge: at time scale 4 the machine
+    executes a 2 mm cut segment in 12.5 ms, slower than the line brings it, so the MCU's
+    queue is full most of the job and the window is bounded by its free slots."""
+    curves = {f"G{k + 1}": [(10 + step_mm * (points * k + i), 11.0 + k, 390.0) for i in range(points)]
+              for k in range(5)}
+    return job_from_curves(job_id, curves, clearance_mm=2.0, plunge_mm=2.0, plunge_feed_mm_s=40.0)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_noisy_line_at_line_speed_never_overflows_the_mcu(sim_factory, seed):
+    # 115200 baud and the demo's time scale: resends while the queue is full. A NAK that
+    # advances `expected` (a gap filled) must shrink the window to its `free`.
+    sim = sim_factory("--time-scale", "4", "--corrupt", "0.01", "--drop", "0.01", "--seed", str(seed))
+    link, _ = open_cleared(sim.path, baudrate=115200)
+    jobs = [short_cut_job(job_id) for job_id in (1, 2)]
+    for job in jobs:
+        link.start_job(job)
+        st = run_until(link, lambda s: s.job_done or s.state == "fault", 20)
+        assert (st.state, st.fault_code, st.job_done) == ("idle", None, True), st
+        assert st.segments_executed == st.segments_acked == job.n_segments
+    link.close()
+    stderr = sim.stop()
+    log = read_exec_log(sim.exec_log)
+    for job in jobs:                                          # every segment once, in order
+        assert [(r["curve"], r["segment"]) for r in log if r["job_id"] == job.job_id] == expected_order(job)
+    assert link.counters["frames_resent"] > 0 and link.counters["naks"] > 0
+    assert "corrupted_bytes" in stderr and "dropped_frames" in stderr
+
+
 def test_host_checks_reject_bad_jobs_before_sending(sim_factory):
     sim = sim_factory()
     link, _ = open_cleared(sim.path)
@@ -86,7 +118,7 @@ def test_host_checks_reject_bad_jobs_before_sending(sim_factory):
 def slow_job(n=120):
     approach = Segment(100.0, 200.0, 50.0, 250.0, False)
     segs = [approach] + [Segment(100.0 + 2 * i, 200.0, 50.0, 20.0, True) for i in range(1, n)]
-    return MotionJob(3, (CurveJob("G1", tuple(segs)),))
+    return five_curves(MotionJob(3, (CurveJob("G1", tuple(segs)),)))
 
 
 def test_stop_overtakes_a_full_buffer(sim_factory):
@@ -106,11 +138,11 @@ def test_stop_overtakes_a_full_buffer(sim_factory):
     st = link.poll(0.4)
     assert st.position_mm == pos and st.state == "stopped"
     assert len(executed(sim.exec_log)) == n_done < st.segments_acked   # the queue was dropped
-    short = MotionJob(4, (CurveJob("G1", tuple(Segment(pos[0] + i, pos[1], pos[2], 100.0, False)
-                                              for i in range(3))),))
+    short = five_curves(MotionJob(4, (CurveJob("G1", tuple(Segment(pos[0] + i, pos[1], pos[2], 100.0, False)
+                                                          for i in range(3))),)))
     link.start_job(short)                                     # an explicit new start works
     assert run_until(link, lambda s: s.job_done, 5).job_done
-    assert executed(sim.exec_log)[n_done:] == [("G1", 0), ("G1", 1), ("G1", 2)]
+    assert executed(sim.exec_log)[n_done:] == expected_order(short)
     link.close()
 
 
