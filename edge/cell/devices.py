@@ -73,11 +73,9 @@ class MaskSource:
                 seg = importlib.import_module("edge.segment")
                 opts = {"intra_op_threads": cfg.intra_op_threads, "refine_edges": cfg.refine_edges,
                         "min_confidence": {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}}
-                if cfg.model_path or cfg.expected_sha256:  # a hash given for the shipped model is checked too
-                    path = cfg.model_path or importlib.import_module("edge.segment.infer").default_model_path()
+                if cfg.model_path:
                     # checked again on the bytes loaded: the file may have changed since the config was read
-                    expected = expected_model_sha256(cfg) if cfg.model_path else cfg.expected_sha256
-                    self._segmenter = seg.Segmenter(path, expected_sha256=expected, **opts)
+                    self._segmenter = seg.Segmenter(cfg.model_path, expected_sha256=expected_model_sha256(cfg), **opts)
                 else:
                     self._segmenter = seg.load_default(**opts)
             except EdgeError:

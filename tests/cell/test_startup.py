@@ -19,22 +19,28 @@ from firmware_protocol.sim import SimProcess, read_exec_log
 from .helpers import free_port
 
 
-def edge_run(tmp_path, **sections):
+def edge_run(tmp_path, edit=lambda text: text, **sections):
     cfg = with_overrides(CellConfig(), cell={"state_dir": str(tmp_path / "state"), "startup_timeout_s": 0.5,
                                              **sections.pop("cell", {})},
                          modbus={"host": "127.0.0.1", "port": free_port()}, **sections)
     cfg = with_overrides(cfg, modbus={"status": with_overrides(cfg, modbus={}).modbus.status.__class__(
         enabled=True, host="127.0.0.1", port=free_port())})
     path = tmp_path / "cell.toml"
-    path.write_text(render_example(cfg))
+    path.write_text(edit(render_example(cfg)))
     return subprocess.run([sys.executable, "-m", "edge", "run", "--config", str(path)], capture_output=True,
                           text=True, timeout=120)
 
 
 def test_a_model_that_is_not_the_expected_one_exits_78_before_writing_anything(tmp_path):
-    r = edge_run(tmp_path, segmenter={"source": "model", "expected_sha256": "0" * 64})
+    import hashlib
+
+    from edge.segment.infer import default_model_path
+    model = default_model_path()
+    good = hashlib.sha256(model.read_bytes()).hexdigest()
+    r = edge_run(tmp_path, edit=lambda t: t.replace(good, "0" * 64),  # a file that is not the one named
+                 segmenter={"source": "model", "model_path": str(model), "expected_sha256": good})
     assert r.returncode == EXIT_INSTALL, r.stderr[-2000:]
-    assert "model_hash_mismatch" in r.stdout + r.stderr
+    assert "segmenter.expected_sha256" in r.stdout + r.stderr and "changed or truncated" in r.stdout + r.stderr
     assert not (tmp_path / "state").exists()  # no journal, no bundle folder
 
 
