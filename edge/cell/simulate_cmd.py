@@ -51,6 +51,10 @@ def table(summary: dict, vision: list[float]) -> str:
         lines.append(f"{'vision (capture to job sent)':<30} median {vision[len(vision) // 2]:.1f} ms")
     lines.append(f"segments sent {summary['segments_sent']}, executed {summary['segments_executed']}, "
                  f"duplicated {summary['segments_duplicated']}")
+    t, c = summary["tick_ms"], summary["tick_cpu_ms"]
+    lines.append(f"tick_ms p50 {t['p50']:.1f}, p99 {t['p99']:.1f}, max {t['max']:.1f} over {t['ticks']} ticks "
+                 f"(main thread's CPU: p50 {c['p50']:.1f}, p99 {c['p99']:.1f}, max {c['max']:.1f}); "
+                 f"daemon_crashes {summary['daemon_crashes']}")
     for f in summary["faults"]:
         # a fault with no cycle (`"cycle": null` in the JSON) came while none ran, e.g. the MCU's boot latch
         where = "outside any cycle" if f["cycle"] is None else f"cycle {f['cycle']}"

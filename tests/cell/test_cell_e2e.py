@@ -15,8 +15,7 @@ import pytest
 from edge.cell.simulation import FaultSpec, Simulation, summarize
 from edge.config import CellConfig, with_overrides
 
-pytest.importorskip("firmware_protocol.link")
-from firmware_protocol.sim import read_exec_log  # noqa: E402
+from firmware_protocol.sim import read_exec_log
 
 STOP_LATENCY_S = 0.15  # one tick (20 ms) + the plant's step + Modbus + the STOP frame, with margin on 2 busy cores
 ALL_STATES = ["fixture_check", "capture", "plan", "cut_G1", "cut_G2", "cut_G3", "cut_G4", "cut_G5", "push_out"]
@@ -238,3 +237,74 @@ def test_systemd_notify_ready_status_and_watchdog(tmp_path):
     # pinged every WATCHDOG_USEC/2; a gap as long as WATCHDOG_USEC itself would get the service killed
     assert len(pings) >= 4 and max(b - a for a, b in zip(pings, pings[1:])) < 1.0
     assert "STOPPING=1" in msgs[-1]
+
+
+# ---------------------------------------------------------------- faults of the cell's own parts
+
+
+def fault_record(sim, code):
+    return next(f for f in journal_rows(sim)[1] if f["code"] == code)
+
+
+def check_saw_stopped(sim, job_id: int, fault_t: float):
+    late = [r for r in executed(sim) if r["job_id"] == job_id and r["wall_s"] > fault_t + STOP_LATENCY_S]
+    assert late == [], f"{len(late)} segments of job {job_id} executed after the fault"
+
+
+def fault_scenario(tmp_path, faults: str, code: str, job_id: int = 1):
+    """Run two cycles with ``faults``; check what every fault of the cell's own parts must give: no daemon
+    crash, the fault code, the saw stopped at it, a complete journal, no cut without a reset."""
+    sim, obs, s = run(tmp_path, 2, faults)
+    assert s["daemon_crashes"] == 0
+    assert cycle_faults(s) == [(job_id, code)]
+    f = fault_record(sim, code)
+    check_saw_stopped(sim, job_id, f["t"])
+    rows = check_journal_complete(sim)
+    check_no_cut_without_reset(sim, obs, f["t"])
+    assert rows[-1]["outcome"] == "completed"
+    return f, rows
+
+
+def test_journal_that_cannot_be_written_faults_the_cell_and_loses_nothing(tmp_path):
+    f, rows = fault_scenario(tmp_path, "journal-fail@G2", "journal_failed")
+    assert "locked" in f["message"]
+    # every write queued while it was locked landed, in order; the lock is taken as the cell enters
+    # G2, and the first write to fail (after SQLite's busy wait) may be a later curve's
+    assert rows[0]["events"][-1] == "fault" and rows[0]["events"][-2] in ALL_STATES[4:8]
+
+
+def test_disk_full_during_a_cut_is_journal_failed(tmp_path):
+    f, rows = fault_scenario(tmp_path, "disk-full@G3", "journal_failed")
+    assert "disk full" in f["message"] and rows[0]["events"][-1] == "fault"
+
+
+def test_disk_low_before_a_cycle_refuses_it(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "disk-full@idle")
+    assert s["daemon_crashes"] == 0
+    low = [f for f in s["faults"] if f["code"] == "disk_low"]
+    assert low and low[0]["cycle"] is None  # refused before a cycle was opened
+    rows = check_journal_complete(sim)
+    assert [r["outcome"] for r in rows] == ["completed"]  # the refused start opened no cycle; the next one ran
+    check_no_cut_without_reset(sim, obs, fault_record(sim, "disk_low")["t"])
+
+
+def test_mcu_that_goes_idle_mid_job_is_cut_stalled(tmp_path):
+    f, rows = fault_scenario(tmp_path, "mcu-idle@G2", "cut_stalled")
+    assert rows[0]["events"][-2:] == ["cut_G2", "fault"]
+
+
+def test_mcu_that_falls_silent_mid_job_is_stopped(tmp_path):
+    # it still hears the host: the STOP reaches it
+    f, rows = fault_scenario(tmp_path, "mcu-silent@G3", "link_timeout")
+    assert rows[0]["events"][-2:] == ["cut_G3", "fault"]
+
+
+def test_sigterm_during_a_cut_stops_the_saw_and_restarts_in_fault(tmp_path):
+    sim, obs, s = run(tmp_path, 2, "sigterm@G2")
+    assert s["daemon_crashes"] == 0  # a clean exit 0, and the restart
+    assert (1, "unfinished_cycle") in cycle_faults(s)
+    check_saw_stopped(sim, 1, obs.kills[0])  # the daemon's exit sends STOP
+    rows = check_journal_complete(sim)
+    assert rows[0]["outcome"] == "interrupted" and rows[0]["cut_started_at"]
+    check_no_cut_without_reset(sim, obs, fault_record(sim, "unfinished_cycle")["t"])
+    assert rows[1]["outcome"] == "completed"

@@ -27,7 +27,8 @@ def _summary(**over):
     return {"cycles_requested": 1, "time_scale": 4.0, "cycles_completed": 1, "cycles_faulted": 0,
             "faults": [{"cycle": None, "code": "mcu_fault_reset"}, {"cycle": 1, "code": "estop"}],
             "state_ms": {"capture": 120.0, "cut_G1": 2500.0}, "segments_sent": 10, "segments_executed": 10,
-            "segments_duplicated": 0, **over}
+            "segments_duplicated": 0, "tick_ms": {"p50": 1.2, "p99": 8.0, "max": 40.4, "ticks": 2500},
+            "tick_cpu_ms": {"p50": 0.7, "p99": 1.2, "max": 2.5, "ticks": 2500}, "daemon_crashes": 0, **over}
 
 
 def test_the_table_says_what_its_milliseconds_are():
@@ -48,3 +49,9 @@ def test_the_default_scenes_are_the_repositorys_samples():
     from edge.bundle import SPEC_SAMPLES_DIR
     from edge.cell.simulation import default_sources
     assert default_sources() == [str(SPEC_SAMPLES_DIR / f"sample_{n}") for n in (1, 2, 3)]
+
+
+def test_the_table_gives_the_loops_ticks_and_the_crashes():
+    from edge.cell.simulate_cmd import table
+    text = table(_summary(daemon_crashes=2), [])
+    assert "tick_ms p50 1.2, p99 8.0, max 40.4 over 2500 ticks" in text and "daemon_crashes 2" in text

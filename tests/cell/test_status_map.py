@@ -13,9 +13,7 @@ from edge.cell.status_server import (CELL_AWAITING_RESET, CELL_STARTING, MAP_VER
                                      StatusServer, StatusSnapshot, line_codes)
 
 from .helpers import free_port, wait_for
-
-pytest.importorskip("pyModbusTCP")
-from pyModbusTCP.client import ModbusClient  # noqa: E402
+from pyModbusTCP.client import ModbusClient
 
 
 @pytest.fixture
