@@ -173,10 +173,14 @@ def _noise_control(planned: list[dict]) -> dict | None:
     runs = [r["truth_noise"] for r in planned if "truth_noise" in r]
     if not runs:
         return None
+    return {**_within(runs), "plans": len(runs), "plan_errors": _count(c.get("error") for c in runs), **_medians(runs)}
+
+
+def _medians(runs: list[dict]) -> dict[str, float | None]:
+    """Median worst key-point and curve error of the control runs that planned."""
     kp = [c["keypoint_mm"] for c in runs if "keypoint_mm" in c]
     cv = [c["curve_mm"] for c in runs if "curve_mm" in c]
-    return {**_within(runs), "plans": len(runs), "plan_errors": _count(c.get("error") for c in runs),
-            "keypoint_mm_median": float(np.median(kp)) if kp else None,
+    return {"keypoint_mm_median": float(np.median(kp)) if kp else None,
             "curve_mm_median": float(np.median(cv)) if cv else None}
 
 
@@ -193,13 +197,7 @@ def _control(planned: list[dict]) -> dict | None:
     runs = [c for r in planned for c in r.get("one_px", ())]
     if not runs:
         return None
-    kp = [c["keypoint_mm"] for c in runs if "keypoint_mm" in c]
-    cv = [c["curve_mm"] for c in runs if "curve_mm" in c]
-    return {
-        "success_rate": sum(c["success"] for c in runs) / len(runs),
-        "keypoint_mm_median": float(np.median(kp)) if kp else None,
-        "curve_mm_median": float(np.median(cv)) if cv else None,
-    }
+    return {"success_rate": sum(c["success"] for c in runs) / len(runs), **_medians(runs)}
 
 
 def score_bundles(folders, segment_fn, *, progress=None) -> list[dict]:
