@@ -182,12 +182,14 @@ def body_from_height(height_mm: np.ndarray, valid: np.ndarray, net_body: np.ndar
     if n <= 1:
         return np.zeros_like(raw)
     area = np.bincount(lab.ravel(), minlength=n)
-    on_net = np.bincount((lab * net_body).ravel(), minlength=n)
+    on_net = np.bincount(lab[net_body], minlength=n)
     # the network's carcass is mostly in it, or it is mostly the network's carcass (a blob that holds
     # most of the carcass stays even when a large fixture pressed against it outweighs it)
     keep = (on_net >= MIN_BLOB_NET_SHARE * area) | (on_net >= MIN_BLOB_NET_SHARE * on_net[1:].sum())
     keep[0] = False
-    body = keep[lab]
+    kept = np.flatnonzero(keep)
+    # usually the carcass alone: one comparison is a tenth of the look-up's cost
+    body = lab == kept[0] if kept.size == 1 else keep[lab]
     if points is None:
         return body
     extra = body & ~net_body
@@ -251,23 +253,37 @@ def _slope(P: np.ndarray, n: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(across2, 0)) / np.maximum(np.abs(up), np.float32(1e-12))
 
 
-def push_logits(planes: list[np.ndarray], body: np.ndarray, best: np.ndarray, margin: float = LOGIT_MARGIN) -> None:
-    """In place: the background logit (planes[0]) set ``margin`` below the best other class (``best``,
-    the maximum of planes[1:]) inside ``body`` and above it outside; which of carcass, ribs, spine
-    wins stays the network's."""
-    bg = planes[0]
-    np.copyto(bg, np.minimum(bg, best - np.float32(margin)), where=body)
-    np.copyto(bg, np.maximum(bg, best + np.float32(margin)), where=~body)
+def push_leads(leads: list[np.ndarray], body: np.ndarray, margin: float = LOGIT_MARGIN) -> None:
+    """In place: the leads of classes 1..K-1 over the background (refine.leads) moved alike so the
+    best of them is at least ``margin`` inside ``body`` and at most ``-margin`` outside; which of
+    carcass, ribs, spine wins stays the network's.
+
+    This is the background logit set ``margin`` below the best other class inside the body (above
+    it outside) where it is not already: with B the best lead, every lead gains max(0, margin - B)
+    inside and min(0, -margin - B) outside."""
+    best = leads[0].copy()
+    for lead in leads[1:]:
+        np.maximum(best, lead, out=best)
+    m = np.float32(margin)
+    shift = np.subtract(m, best)
+    np.maximum(shift, 0, out=shift)
+    outside = np.subtract(-m, best, out=best)
+    np.minimum(outside, 0, out=outside)
+    np.copyto(shift, outside, where=~body)
+    for lead in leads:
+        lead += shift
 
 
-def fuse_on_grid(planes: list[np.ndarray], depth_mm: np.ndarray, cam: CameraIntrinsics, plane: TablePlane,
+def fuse_on_grid(leads: list[np.ndarray], depth_mm: np.ndarray, cam: CameraIntrinsics, plane: TablePlane,
                  x0: float, y0: float, step: tuple[float, float]) -> None:
-    """In place: the network's logits sampled at frame pixels (x0 + step_x * i, y0 + step_y * j) made to
-    agree with the body from the height (body_from_height); later steps (edge refinement, arg-max) unchanged."""
-    gh, gw = planes[0].shape
+    """In place: the network's leads over the background (refine.leads) sampled at frame pixels
+    (x0 + step_x * i, y0 + step_y * j) made to agree with the body from the height (body_from_height);
+    later steps (edge refinement, arg-max) unchanged."""
+    gh, gw = leads[0].shape
     height, valid = height_on_grid(depth_mm, cam, plane, x0, y0, step, (gw, gh))
-    best = np.maximum(np.maximum(planes[1], planes[2]), planes[3])
-    net_body = best > planes[0]
+    net_body = leads[0] > 0
+    for lead in leads[1:]:
+        net_body |= lead > 0
 
     def points(x: int, y: int, w: int, h: int) -> np.ndarray:
         """Camera points of grid window (x, y, w, h), from the height (z on the table's side of each ray)."""
@@ -280,4 +296,4 @@ def fuse_on_grid(planes: list[np.ndarray], depth_mm: np.ndarray, cam: CameraIntr
         z = (height[y : y + h, x : x + w] + np.float32(plane.d_mm)) / g
         return np.dstack([r[..., 0] * z, r[..., 1] * z, z])
 
-    push_logits(planes, body_from_height(height, valid, net_body, plane.threshold_mm, points, plane.normal), best)
+    push_leads(leads, body_from_height(height, valid, net_body, plane.threshold_mm, points, plane.normal))

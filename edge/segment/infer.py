@@ -160,8 +160,8 @@ class Segmenter:
         if depth_mm is not None:
             self.last_table = plane = height.fit_table(depth_mm, camera)
             if plane is not None:  # else no table in view: the network alone
-                def adjust(planes, x0, y0, step):
-                    height.fuse_on_grid(planes, depth_mm, camera, plane, x0, y0, step)
+                def adjust(leads, x0, y0, step):
+                    height.fuse_on_grid(leads, depth_mm, camera, plane, x0, y0, step)
         return pp.labels_from_logits(logits, box, (W, H), img if self.refine_edges else None, adjust)
 
     def segment(self, color_bgr: np.ndarray, depth_mm: np.ndarray | None = None,

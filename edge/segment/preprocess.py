@@ -113,28 +113,36 @@ def labels_from_logits(logits: np.ndarray, box: Box, image_size: tuple[int, int]
 
     ``guide_bgr``: the full-resolution colour image; when given, the boundaries
     follow its edges (edge.segment.refine), else they are the logits' resize.
-    ``adjust(planes, x0, y0, (step_x, step_y))``: changes the resized logit
-    planes in place before the arg-max; plane pixel (i, j) is the frame's pixel
-    (x0 + step_x * i, y0 + step_y * j).
+    ``adjust(leads, x0, y0, (step_x, step_y))``: changes the resized leads of
+    classes 1..3 over class 0 (refine.leads) in place before the arg-max; plane
+    pixel (i, j) is the frame's pixel (x0 + step_x * i, y0 + step_y * j).
     """
     W, H = image_size
     ix0, iy0 = max(0, box.x0), max(0, box.y0)
     ix1, iy1 = min(W, box.x0 + box.w), min(H, box.y0 + box.h)
-    planes = np.asarray(logits, np.float32)
     # Resize to the whole box, then keep the part inside the image: this keeps
-    # the pixel-centre mapping exact.
+    # the pixel-centre mapping exact. The resize is linear, so resizing the
+    # leads gives the resized logits' leads with one plane less.
     size = (box.w, box.h) if guide_bgr is None else refine.grid_size(box.w, box.h)
-    on_grid = refine.resize_planes(planes, size)
+    on_grid = refine.resize_planes(refine.leads(logits), size)
     if adjust is not None:
         sx, sy = box.w / size[0], box.h / size[1]  # OpenCV's resize: pixel centres map affinely
         adjust(on_grid, box.x0 + 0.5 * sx - 0.5, box.y0 + 0.5 * sy - 0.5, (sx, sy))
     if guide_bgr is None:
-        box_labels = refine.argmax_labels(on_grid)
+        box_labels = refine.lead_labels(on_grid)
     else:
-        box_labels = refine.guided_labels(on_grid, extract(guide_bgr, box, (box.w, box.h)))
+        box_labels = refine.guided_labels(on_grid, _guide_crop(guide_bgr, box))
     labels = np.zeros((H, W), np.uint8)
     labels[iy0:iy1, ix0:ix1] = box_labels[iy0 - box.y0 : iy1 - box.y0, ix0 - box.x0 : ix1 - box.x0]
     return labels
+
+
+def _guide_crop(img: np.ndarray, box: Box) -> np.ndarray:
+    """The box's pixels at full resolution (replicated past the image edge): a view when inside the image."""
+    H, W = img.shape[:2]
+    if box.x0 >= 0 and box.y0 >= 0 and box.x0 + box.w <= W and box.y0 + box.h <= H:
+        return img[box.y0 : box.y0 + box.h, box.x0 : box.x0 + box.w]
+    return extract(img, box, (box.w, box.h))
 
 
 def labels_from_masks(body: np.ndarray, ribs: np.ndarray, spine: np.ndarray) -> np.ndarray:
@@ -155,13 +163,18 @@ def region_confidence(logits: np.ndarray) -> dict[str, float]:
     'ribs' and 'spine' are what the planner's key points hang on; a class that
     wins no pixel has confidence 0.
     """
-    z = np.asarray(logits, np.float32)
-    top = z.max(axis=0)
+    planes = [np.asarray(p, np.float32) for p in logits]
+    win = refine.argmax_labels(planes)
+    top = planes[0].copy()
+    for p in planes[1:]:
+        np.maximum(top, p, out=top)
     # the winner's probability is 1 / sum(exp(z - z_winner)): no full soft-max needed
-    p_win = 1.0 / np.exp(z - top).sum(axis=0)
-    win = np.argmax(z, axis=0)
+    total = np.zeros_like(top)
+    for p in planes:
+        total += np.exp(p - top)
+    wins = np.bincount(win.ravel(), minlength=len(planes))
+    p_sum = np.bincount(win.ravel(), weights=np.reciprocal(total).ravel(), minlength=len(planes))
     out = {}
     for name, label in (("carcass", LABEL_CARCASS), ("ribs", LABEL_RIBS), ("spine", LABEL_SPINE)):
-        sel = win == label
-        out[name] = float(p_win[sel].mean()) if sel.any() else 0.0
+        out[name] = float(p_sum[label] / wins[label]) if wins[label] else 0.0
     return out

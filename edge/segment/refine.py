@@ -50,24 +50,50 @@ def resize_planes(planes, size: tuple[int, int]) -> list[np.ndarray]:
     return [cv2.resize(np.ascontiguousarray(p, np.float32), size, interpolation=cv2.INTER_LINEAR) for p in planes]
 
 
+def leads(logits) -> list[np.ndarray]:
+    """Each class's lead over class 0 (logit_k - logit_0, k >= 1), float32 planes.
+
+    Resizing, the guided filter and the depth push are linear or act on
+    differences to class 0, so they can all work on K - 1 leads instead of
+    K logits: class 0 is the implicit lead 0."""
+    ref = np.asarray(logits[0], np.float32)
+    return [np.subtract(np.asarray(p, np.float32), ref) for p in logits[1:]]
+
+
+def _take_higher(labels: np.ndarray, best: np.ndarray, score: np.ndarray, k: int) -> None:
+    """In place: class k where ``score`` beats ``best`` (the earlier class keeps a tie), best raised to it."""
+    np.putmask(labels, score > best, k)
+    np.maximum(best, score, out=best)
+
+
 def argmax_labels(planes) -> np.ndarray:
     """uint8 index of the largest of K same-shape planes (the first on a tie), one plane at a time."""
     best = np.array(planes[0], np.float32, copy=True)
     labels = np.zeros(best.shape, np.uint8)
     for k, plane in enumerate(planes[1:], start=1):
-        labels[plane > best] = k
-        np.maximum(best, plane, out=best)
+        _take_higher(labels, best, plane, k)
     return labels
 
 
-def guided_labels(logit_planes, guide_bgr: np.ndarray, *, radius_px: int = RADIUS_PX,
-                  eps: float = EPS) -> np.ndarray:
-    """Class labels (uint8, the guide's size) from logits on the fitting grid and a colour guide.
+def lead_labels(lead_planes) -> np.ndarray:
+    """argmax_labels of (0, lead_1, ..., lead_K-1): the class labels from the leads over class 0."""
+    best = np.zeros(lead_planes[0].shape, np.float32)
+    labels = np.zeros(best.shape, np.uint8)
+    for k, plane in enumerate(lead_planes, start=1):
+        _take_higher(labels, best, plane, k)
+    return labels
 
-    ``logit_planes``: one (h, w) plane per class, sampled on ``guide_bgr``
-    shrunk to (w, h) (the same size when the guide is small enough: see grid_size).
+
+def guided_labels(lead_planes, guide_bgr: np.ndarray, *, radius_px: int = RADIUS_PX,
+                  eps: float = EPS) -> np.ndarray:
+    """Class labels (uint8, the guide's size) from the leads over class 0 on the fitting grid and a colour guide.
+
+    ``lead_planes``: one (h, w) plane per class from 1 on (``leads``), sampled
+    on ``guide_bgr`` shrunk to (w, h) (the same size when the guide is small
+    enough: see grid_size). The filter is linear in the logits, so filtering
+    the leads gives the arg-max of filtering every class's logit.
     """
-    gh, gw = logit_planes[0].shape
+    gh, gw = lead_planes[0].shape
     grey_full = cv2.cvtColor(guide_bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
     grey_full *= np.float32(1.0 / 255.0)
     fit_on_full = grey_full.shape == (gh, gw)
@@ -83,12 +109,8 @@ def guided_labels(logit_planes, guide_bgr: np.ndarray, *, radius_px: int = RADIU
     mean_p, a, tmp = (np.empty_like(grey) for _ in range(3))
     best = np.zeros(grey_full.shape, np.float32)  # class 0's score: the others are filtered leads over it
     labels = np.zeros(grey_full.shape, np.uint8)
-    # The filter is linear in the logits, so filtering each class's lead over
-    # class 0 gives the same arg-max as filtering all of them, with one plane less.
-    ref = np.ascontiguousarray(logit_planes[0], np.float32)
-    lead = np.empty_like(ref)
-    for k, p in enumerate(logit_planes[1:], start=1):
-        np.subtract(p, ref, out=lead)
+    for k, p in enumerate(lead_planes, start=1):
+        lead = np.ascontiguousarray(p, np.float32)
         _mean(lead, r, mean_p)
         np.multiply(lead, grey, out=tmp)
         _mean(tmp, r, a)
@@ -102,6 +124,5 @@ def guided_labels(logit_planes, guide_bgr: np.ndarray, *, radius_px: int = RADIU
             mean_a, mean_b = resize_planes((mean_a, mean_b), full_size)
         mean_a *= grey_full
         mean_a += mean_b  # the class's filtered score
-        labels[mean_a > best] = k
-        np.maximum(best, mean_a, out=best)
+        _take_higher(labels, best, mean_a, k)
     return labels

@@ -11,7 +11,7 @@ from edge.bundle import CameraIntrinsics, read_bundle
 from edge.cell.devices import MaskSource
 from edge.config import SegmenterSection
 from edge.geometry import pixel_rays, rotation_xyz
-from edge.segment import SegmentError, height
+from edge.segment import SegmentError, height, refine
 
 CAM = CameraIntrinsics(640, 360, 310.0, 311.0, 321.3, 178.6, (0.07, -0.05, 0.0003, -0.0004, 0.01, 0.02, -0.01, 0.004))
 
@@ -95,8 +95,9 @@ def test_body_from_height_adds_the_missed_tip_and_drops_the_blocks():
     h, valid = height.height_on_grid(depth, CAM, plane, 0.0, 0.0, (1.0, 1.0), (CAM.width, CAM.height))
     planes = [np.where(net, -5.0, 5.0).astype(np.float32), np.where(net, 5.0, -5.0).astype(np.float32),
               np.full(net.shape, -9.0, np.float32), np.full(net.shape, -9.0, np.float32)]
-    height.fuse_on_grid(planes, depth, CAM, plane, 0.0, 0.0, (1.0, 1.0))
-    body = planes[1] > planes[0]
+    leads = refine.leads(planes)
+    height.fuse_on_grid(leads, depth, CAM, plane, 0.0, 0.0, (1.0, 1.0))
+    body = leads[0] > 0
     iou = np.count_nonzero(body & truth) / np.count_nonzero(body | truth)
     assert iou > 0.97, iou
     assert np.count_nonzero(body & blocks & ~truth) < 0.02 * np.count_nonzero(blocks & ~truth)
@@ -104,6 +105,27 @@ def test_body_from_height_adds_the_missed_tip_and_drops_the_blocks():
     # without the 3-D points there is no fixture test: the touching clamp stays
     plain = height.body_from_height(h, valid, net, plane.threshold_mm)
     assert plain[170, 110]
+
+
+def test_pushing_the_leads_is_setting_the_background_logit_by_the_margin():
+    """push_leads on the leads over class 0 gives the labels of the background logit set MARGIN below
+    the best other class inside the body and above it outside (where it is not already)."""
+    rng = np.random.default_rng(11)
+    logits = (rng.normal(0, 12, (4, 61, 83)) + rng.integers(-20, 20, (4, 1, 1))).astype(np.float32)
+    logits[:, :5] = np.round(logits[:, :5])  # ties among the classes
+    body = rng.random((61, 83)) < 0.5
+    m = np.float32(height.LOGIT_MARGIN)
+    best = logits[1:].max(axis=0)
+    want = logits.copy()
+    want[0] = np.where(body, np.minimum(logits[0], best - m), np.maximum(logits[0], best + m))
+    leads = refine.leads(logits)
+    height.push_leads(leads, body)
+    got = refine.lead_labels(leads)
+    assert np.array_equal(got, refine.argmax_labels(want))
+    assert np.array_equal(got != 0, body)
+    # where the network already agrees by more than the margin nothing moves
+    calm = (best - logits[0] > m) & body | (logits[0] - best > m) & ~body
+    assert np.array_equal(np.stack(leads)[:, calm], np.stack(refine.leads(logits))[:, calm])
 
 
 def test_holes_in_the_depth_keep_the_network_verdict():

@@ -57,7 +57,7 @@ def test_a_boundary_moves_onto_the_edge():
         for per_px in (0.3, 1.5):
             logits = _ramp(w, h, zero_u, per_px)
             assert _first_class1_column(refine.argmax_labels(logits)) == plain_u
-            assert _first_class1_column(refine.guided_labels(logits, guide)) == edge_u
+            assert _first_class1_column(refine.guided_labels(refine.leads(logits), guide)) == edge_u
 
 
 def test_where_the_image_is_flat_the_boundary_stays():
@@ -66,8 +66,8 @@ def test_where_the_image_is_flat_the_boundary_stays():
     noisy = np.clip(flat + np.random.default_rng(1).normal(0, 2.0, flat.shape), 0, 255).astype(np.uint8)
     logits = _ramp(w, h, 36.5, 0.6)
     base = refine.argmax_labels(logits)
-    assert np.array_equal(refine.guided_labels(logits, flat), base)
-    assert np.array_equal(refine.guided_labels(logits, noisy), base)
+    assert np.array_equal(refine.guided_labels(refine.leads(logits), flat), base)
+    assert np.array_equal(refine.guided_labels(refine.leads(logits), noisy), base)
 
 
 def test_a_large_crop_is_fitted_on_a_grid_and_still_follows_the_full_resolution_edge():
@@ -77,7 +77,7 @@ def test_a_large_crop_is_fitted_on_a_grid_and_still_follows_the_full_resolution_
     guide = _step_guide(w, h, edge_u)
     for zero_u in (797.5, 803.5):  # 3 px off the edge (between 800 and 801) either side: 1.2 px on the grid
         full = _ramp(w, h, zero_u, 0.25)
-        got = refine.guided_labels(refine.resize_planes(full, grid), guide)
+        got = refine.guided_labels(refine.resize_planes(refine.leads(full), grid), guide)
         assert got.shape == (h, w)
         assert _first_class1_column(refine.argmax_labels(full)) == int(zero_u) + 1
         assert _first_class1_column(got) == edge_u
@@ -111,3 +111,9 @@ def test_refinement_gains_iou_on_held_out_scenes(segmenter, plain, seed):
         return int(np.count_nonzero(labels != truth))
 
     assert errors(segmenter.labels(b.color_bgr)) < errors(plain.labels(b.color_bgr))
+
+
+def test_labels_from_the_leads_are_the_logits_arg_max():
+    rng = np.random.default_rng(8)
+    logits = rng.integers(-2, 3, (4, 29, 41)).astype(np.float32)  # many ties, class 0 among them
+    assert np.array_equal(refine.lead_labels(refine.leads(logits)), refine.argmax_labels(logits))
