@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,27 @@ def default_model_path() -> Path:
 def load_default(**options) -> "Segmenter":
     """The shipped model, refused unless its SHA-256 is the recorded one; ``options`` as Segmenter's."""
     return Segmenter(default_model_path(), expected_sha256=_shipped()[1], **options)
+
+
+# glibc's malloc hands blocks from 128 KiB up back to the kernel when they are
+# freed and maps them afresh on the next call: 1,600 page faults a call at
+# 1280x720 (5,500 at 3840x2160), a tenth of the call's CPU on this VM. Every
+# per-call array (the largest, a 3840x2160 frame's labels, 8 MiB) is below the
+# first figure, so after the first call they come from memory the process keeps.
+_MALLOC_MMAP_THRESHOLD_BYTES = 32 << 20  # glibc's largest allowed value
+_MALLOC_TRIM_THRESHOLD_BYTES = 256 << 20
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt's parameter numbers (malloc.h)
+
+
+def keep_freed_memory() -> bool:
+    """Make glibc keep freed blocks for reuse (process-wide); False where there is no glibc mallopt."""
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    return bool(mallopt(_M_MMAP_THRESHOLD, _MALLOC_MMAP_THRESHOLD_BYTES)) and bool(
+        mallopt(_M_TRIM_THRESHOLD, _MALLOC_TRIM_THRESHOLD_BYTES))
 
 
 def _session(data: bytes, path: Path, intra_op_threads: int):
@@ -105,6 +127,7 @@ class Segmenter:
             raise ValueError(f"flips must be one of {sorted(FLIP_AXES)}, got {flips!r}")
         self.flips = flips
         self.path = Path(model_path)
+        keep_freed_memory()
         data, self.sha256 = read_verified(self.path, expected_sha256)
         self._sess = _session(data, self.path, intra_op_threads)
         inputs, outputs = self._sess.get_inputs(), self._sess.get_outputs()
