@@ -13,7 +13,9 @@ Logits come back at half the input size and are resized with OpenCV's
 pixel-centre convention straight to the crop box's size in original pixels
 (the trainer computes its loss after the same bilinear resize), then arg-maxed;
 at run time the logits are first refined along the colour image's
-edges (edge.segment.refine), which the trainer does not do.
+edges (edge.segment.refine), which the trainer does not do. The run time
+works on each class's lead over the background (refine.leads): the resize is
+linear, so that is the same arg-max with one plane less to resize and filter.
 """
 
 from __future__ import annotations
