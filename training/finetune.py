@@ -68,6 +68,9 @@ def figures_table(columns: dict[str, dict]) -> str:
     out = ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names),
            row("bundles planned from truth", [s["planned_from_truth"] for s in sums], str)]
     out += [row(f"{c} IoU (mean)", [s["iou"][c] for s in sums]) for c in CLASSES]
+    absent = [sum((s.get("class_absent") or {}).values()) for s in sums]
+    if any(absent):  # a bundle whose truth lacks a class has no IoU for it
+        out.append(row("bundles left out of a class's IoU (the truth lacks it)", absent, str))
     out += [row(f"whole plans within {tol}", [s["plans_within_tolerance"] for s in sums]),
             row(f"key points within {tol} (one by one)", [s["keypoints_within_tolerance"] for s in sums]),
             row(f"curves within {tol} (one by one)", [s["curves_within_tolerance"] for s in sums])]

@@ -17,7 +17,8 @@ in 3-D, a curve by its Hausdorff distance in x-y of the robot base frame, both
 against the plan from the same scene's truth masks (edge.segment.evaluate).
 The summary's keys (``--json`` adds ``per_scene``, one row per scene):
 
-    scenes, iou, iou_pooled, iou_min     per class: carcass, ribs, spine
+    scenes, iou, iou_pooled, iou_min     per class: carcass, ribs, spine (iou, iou_min: over the scenes
+                                         whose truth has the class; class_absent counts the others)
     planned_from_truth, truth_unplannable
                                     scenes counted / left out (truth masks refused)
     plans_within_tolerance          whole plans: all of P1..P7 and G1..G5 within (= success_rate)

@@ -75,11 +75,13 @@ def iou(pred: np.ndarray, truth: np.ndarray) -> tuple[int, int]:
 
 def score(seed: int | str, masks: dict[str, np.ndarray], truth: dict[str, np.ndarray], plan_fn) -> dict:
     """One scene's row: IoU per class (with the raw counts) and the plan comparison."""
-    row: dict = {"seed": seed, "iou": {}, "counts": {}}
+    row: dict = {"seed": seed, "iou": {}, "counts": {}, "absent": []}
     for c in CLASSES:
         i, u = iou(masks[MASK_OF[c]], truth[MASK_OF[c]])
         row["counts"][c] = [i, u]
         row["iou"][c] = i / u if u else 1.0
+        if not np.any(truth[MASK_OF[c]]):
+            row["absent"].append(c)  # no IoU to speak of: 1 or 0 by whether the model drew any, left out of the means
     try:
         ref = plan_fn(truth)
     except PlanError as exc:
@@ -122,11 +124,16 @@ def summarise(rows: list[dict]) -> dict:
         u = sum(r["counts"][c][1] for r in rows)
         return sum(r["counts"][c][0] for r in rows) / u if u else 0.0
 
+    def present(c: str) -> list[float]:
+        """The class's IoU on the scenes whose truth has it."""
+        return [r["iou"][c] for r in rows if c not in r.get("absent", ())]
+
     return {
         "scenes": len(rows),
-        "iou": {c: float(np.mean([r["iou"][c] for r in rows])) if rows else 0.0 for c in CLASSES},
+        "iou": {c: float(np.mean(present(c))) if present(c) else 0.0 for c in CLASSES},
         "iou_pooled": {c: pooled(c) for c in CLASSES},
-        "iou_min": {c: float(min(r["iou"][c] for r in rows)) if rows else 0.0 for c in CLASSES},
+        "iou_min": {c: float(min(present(c))) if present(c) else 0.0 for c in CLASSES},
+        "class_absent": {c: len(rows) - len(present(c)) for c in CLASSES},
         "success_rate": ok / len(planned) if planned else 0.0,
         "planned_from_truth": len(planned),
         "truth_unplannable": len(rows) - len(planned),

@@ -93,3 +93,18 @@ def test_the_noise_control_is_summarised_like_the_model():
     assert n["located_rate"]["G4"] == 0.5 and n["located_rate"]["P2"] == 0.75
     assert n["keypoints_within_tolerance"] == pytest.approx(0.75)
     assert n["curves_within_tolerance"] == pytest.approx((4 * 0.75 + 0.5) / 5)
+
+
+def test_a_class_the_truth_lacks_is_left_out_of_its_mean_iou(truth_row):
+    row, (truth, plan) = truth_row
+    no_spine = {**truth, "spine": np.zeros_like(truth["spine"])}
+    half = truth["spine"].copy()
+    half[:, : half.shape[1] // 2] = False
+    # a bundle whose truth has no spine, where the model draws one: IoU 0 by convention, but no evidence
+    absent = score("no_spine", truth, no_spine, plan)
+    assert absent["absent"] == ["spine"] and absent["iou"]["spine"] == 0.0
+    partial = score("half", {**truth, "spine": half}, truth, plan)
+    s = summarise([partial, absent])
+    assert s["class_absent"] == {"carcass": 0, "ribs": 0, "spine": 1}
+    assert s["iou"]["spine"] == pytest.approx(partial["iou"]["spine"]) and s["iou_min"]["spine"] == s["iou"]["spine"]
+    assert s["iou"]["ribs"] == 1.0 and s["scenes"] == 2
