@@ -37,9 +37,10 @@ def load_default(**options) -> "Segmenter":
 
 # glibc's malloc hands blocks from 128 KiB up back to the kernel when they are
 # freed and maps them afresh on the next call: 1,600 page faults a call at
-# 1280x720 (5,500 at 3840x2160), a tenth of the call's CPU on this VM. Every
-# per-call array (the largest, a 3840x2160 frame's labels, 8 MiB) is below the
-# first figure, so after the first call they come from memory the process keeps.
+# 1280x720 (5,500 at 3840x2160), about 8 of a call's 51 ms of CPU at 1280x720
+# on the development VM. Every per-call array (the largest, a 3840x2160
+# frame's labels, 8 MiB) is below this threshold, so after the first call
+# they come from memory the process keeps.
 _MALLOC_MMAP_THRESHOLD_BYTES = 32 << 20  # glibc's largest allowed value
 _MALLOC_TRIM_THRESHOLD_BYTES = 256 << 20
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt's parameter numbers (malloc.h)
