@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -136,6 +137,7 @@ class Segmenter:
             raise SegmentError("model_invalid", f"{self.path}: expected one float NCHW input and one output")
         self._input = inputs[0].name
         self.intra_op_threads = intra_op_threads
+        self._beside = ThreadPoolExecutor(max_workers=1, thread_name_prefix="segment-table")
         self._check_output()
 
     def _check_output(self) -> None:
@@ -150,12 +152,23 @@ class Segmenter:
             raise SegmentError("inference_failed", f"onnxruntime failed: {exc}") from None
 
     def _segment_pass(self, x: np.ndarray) -> np.ndarray:
-        """(4, h, w) logits of the crop, averaged over the flips (mirrored back first)."""
+        """(4, h, w) logits of the crop; with flips, averaged over the mirror images of the
+        window where the first pass found ribs or spine (pp.flip_window), mirrored back first."""
         logits = self._run(x)[0]
+        window = pp.flip_window(np.argmax(logits, axis=0)) if self.flips > 1 else None
+        if window is None:
+            return logits
+        y0, y1, x0, x1 = window
+        sub = x[:, :, 2 * y0 : 2 * y1, 2 * x0 : 2 * x1]  # logit cells are 2x2 input pixels
+        mirrored = np.zeros((logits.shape[0], y1 - y0, x1 - x0), np.float32)
         for axes in FLIP_AXES[self.flips]:
-            logits += np.flip(self._run(np.ascontiguousarray(np.flip(x, axes)))[0], tuple(a - 1 for a in axes))
-        if self.flips > 1:
-            logits *= np.float32(1.0 / self.flips)
+            mirrored += np.flip(self._run(np.ascontiguousarray(np.flip(sub, axes)))[0], tuple(a - 1 for a in axes))
+        # inside: the mean of all passes; towards a window edge inside the crop, where the
+        # mirrored passes lacked the context beyond it, back to the first pass alone
+        own = logits[:, y0:y1, x0:x1]
+        mean = (own + mirrored) * np.float32(1.0 / self.flips)
+        w = pp.window_weights(window, logits.shape[1:])
+        own += w * (mean - own)
         return logits
 
     def labels(self, color_bgr: np.ndarray, depth_mm: np.ndarray | None = None,
@@ -169,6 +182,9 @@ class Segmenter:
         img = _check_image(color_bgr)
         _check_depth(depth_mm, camera, img.shape[:2])
         self.last_table = None
+        # the table's fit needs only the depth: it runs while the network does (numpy and
+        # onnxruntime both release the GIL)
+        table = self._beside.submit(height.fit_table, depth_mm, camera) if depth_mm is not None else None
         H, W = img.shape[:2]
         lw, lh = pp.locate_size(W, H)
         coarse = self._run(pp.to_input(pp.resize(img, (lw, lh))))[0]
@@ -176,13 +192,15 @@ class Segmenter:
         found = pp.box_of_mask(body_low, W / body_low.shape[1], H / body_low.shape[0])
         if found is None:
             self.last_confidence = None
+            if table is not None:
+                table.result()
             return np.zeros((H, W), np.uint8)  # no carcass: the planner reports region_missing
         box = pp.crop_box(*found)
         logits = self._segment_pass(pp.to_input(pp.extract(img, box)))
         self.last_confidence = pp.region_confidence(logits)
         adjust = None
-        if depth_mm is not None:
-            self.last_table = plane = height.fit_table(depth_mm, camera)
+        if table is not None:
+            self.last_table = plane = table.result()
             if plane is not None:  # else no table in view: the network alone
                 def adjust(leads, x0, y0, step):
                     height.fuse_on_grid(leads, depth_mm, camera, plane, x0, y0, step)

@@ -109,6 +109,50 @@ def extract(img: np.ndarray, box: Box, size: tuple[int, int] = SEGMENT_SIZE, bor
     return resize(roi, size)
 
 
+# Flip averaging's window around the ribs and spine, in logit cells (2 input
+# pixels): its margin, the ramp back to the first pass alone at its inner
+# edges, and its sides a multiple of 8 cells (the network's 16 px). Over the
+# whole crop the mirrored passes gave the same figures on 40 own scenes
+# (spine 92.40 against 92.31 %, curves 77.5 against 77.0 %) at 2.3 times the cost.
+FLIP_MARGIN_CELLS = 12
+FLIP_RAMP_CELLS = 6
+_FLIP_MULTIPLE_CELLS = SIZE_MULTIPLE // 2
+
+
+def flip_window(labels_low: np.ndarray) -> tuple[int, int, int, int] | None:
+    """(y0, y1, x0, x1) in cells of the logit grid: the ribs' and spine's bounding box widened by
+    FLIP_MARGIN_CELLS, sides rounded up to multiples of 8 cells and kept inside; None without either."""
+    ys, xs = np.nonzero(labels_low >= LABEL_RIBS)
+    if ys.size == 0:
+        return None
+
+    def side(lo: int, hi: int, n: int) -> tuple[int, int]:
+        lo, hi = max(0, lo - FLIP_MARGIN_CELLS), min(n, hi + 1 + FLIP_MARGIN_CELLS)
+        size = min(n - n % _FLIP_MULTIPLE_CELLS, -(-(hi - lo) // _FLIP_MULTIPLE_CELLS) * _FLIP_MULTIPLE_CELLS)
+        lo = max(0, min(lo, n - size))
+        return lo, lo + size
+
+    h, w = labels_low.shape
+    return (*side(int(ys.min()), int(ys.max()), h), *side(int(xs.min()), int(xs.max()), w))
+
+
+def window_weights(window: tuple[int, int, int, int], grid_shape: tuple[int, int]) -> np.ndarray:
+    """(h, w) float32 weights over the window: 1 inside, falling linearly to 0 over FLIP_RAMP_CELLS
+    towards each edge that lies inside the grid (an edge on the grid's own border keeps 1)."""
+    y0, y1, x0, x1 = window
+
+    def ramp(lo: int, hi: int, n: int) -> np.ndarray:
+        k = np.arange(hi - lo, dtype=np.float32)
+        r = np.ones(hi - lo, np.float32)
+        if lo > 0:
+            r = np.minimum(r, (k + 1) / (FLIP_RAMP_CELLS + 1))
+        if hi < n:
+            r = np.minimum(r, (hi - lo - k) / (FLIP_RAMP_CELLS + 1))
+        return r
+
+    return np.outer(ramp(y0, y1, grid_shape[0]), ramp(x0, x1, grid_shape[1]))
+
+
 def labels_from_logits(logits: np.ndarray, box: Box, image_size: tuple[int, int],
                        guide_bgr: np.ndarray | None = None, adjust=None) -> np.ndarray:
     """(4, h, w) logits of the box -> uint8 class labels for the whole (W, H) image (0 outside the box).

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from edge.segment import Segmenter
+from edge.segment import preprocess as pp
 
 
 @pytest.fixture(scope="module")
@@ -15,16 +16,37 @@ def image(sample_bundles):
 
 
 def test_four_flips_make_the_labels_mirror_with_the_image(segmenter, image):
-    """Averaged over the four mirror images, the network's answer no longer depends on which way
-    the carcass lies: mirroring the photo mirrors the labels (up to the crop box's rounding)."""
+    """Averaged over the four mirror images of the ribs' and spine's window, the network's answer
+    depends far less on which way the carcass lies: mirroring the photo mirrors the labels, above
+    all where the bones are (outside the window only the first pass speaks)."""
     seg4 = Segmenter(segmenter.path, flips=4, min_confidence={})
     plain = Segmenter(segmenter.path, min_confidence={})
     for axis in (0, 1):
         mirrored = np.ascontiguousarray(np.flip(image, axis))
         a, b = seg4.labels(image), np.flip(seg4.labels(mirrored), axis)
         a1, b1 = plain.labels(image), np.flip(plain.labels(mirrored), axis)
-        assert np.mean(a != b) < 0.5 * np.mean(a1 != b1)
-        assert np.mean(a != b) < 2e-3
+        bones = (a >= 2) | (b >= 2) | (a1 >= 2) | (b1 >= 2)
+        assert np.mean((a != b)[bones]) < 0.6 * np.mean((a1 != b1)[bones])
+        assert np.mean(a != b) < 0.75 * np.mean(a1 != b1)
+
+
+def test_the_mirrored_passes_cover_the_bones_window_only():
+    """The window: the ribs' and spine's box widened by the margin, sides whole multiples of the
+    network's 16 px (8 logit cells), inside the grid; the weights fall to 0 at inner edges only."""
+    labels = np.zeros((144, 256), np.uint8)
+    labels[40:60, 100:150] = pp.LABEL_RIBS
+    labels[30:35, 90:170] = pp.LABEL_SPINE
+    y0, y1, x0, x1 = pp.flip_window(labels)
+    assert y0 <= 30 - pp.FLIP_MARGIN_CELLS and y1 >= 60 + pp.FLIP_MARGIN_CELLS
+    assert x0 <= 90 - pp.FLIP_MARGIN_CELLS and x1 >= 170 + pp.FLIP_MARGIN_CELLS
+    assert (y1 - y0) % 8 == 0 and (x1 - x0) % 8 == 0 and (y1 - y0) < 144 and (x1 - x0) < 256
+    w = pp.window_weights((y0, y1, x0, x1), labels.shape)
+    assert w.shape == (y1 - y0, x1 - x0) and w.max() == 1.0 and 0 < w[0, 0] < 0.2
+    near_edge = np.zeros((144, 256), np.uint8)
+    near_edge[0:10, 0:20] = pp.LABEL_SPINE  # at the grid's corner: no ramp on the grid's own border
+    win = pp.flip_window(near_edge)
+    assert win[0] == 0 and win[2] == 0 and pp.window_weights(win, labels.shape)[0, 0] == 1.0
+    assert pp.flip_window(np.ones((144, 256), np.uint8)) is None  # carcass only: no window, no extra pass
 
 
 def test_two_flips_differ_from_none_and_keep_the_size(segmenter, image):
