@@ -2,13 +2,14 @@
 
 At 1280x720 and 3840x2160 colour input (a sample bundle's image and depth,
 resized, its camera scaled), on the shipped model with 2 intra-op threads,
-the cell's default path: edges refined and the body from the depth
-(edge.segment.height). Baselines in the same table: the source paper's 7.8 s
-per image (DeepLab v3+ on ResNet-18, 256x256), the same model without the
-depth, and without the depth nor the edge refinement (edge.segment.refine),
-the default with flip averaging (2 and 4 passes; all these interleaved run by
-run, so that a shared machine's load falls on each alike), and the stages
-apart (locate pass, segment pass) so the split is visible.
+the cell's default path: edges refined, the body from the depth
+(edge.segment.height) and one mirrored pass over the ribs' and spine's window
+(flips 2). Baselines in the same table: the source paper's 7.8 s per image
+(DeepLab v3+ on ResNet-18, 256x256), the default without the mirrored pass
+(flips 1), that without the depth, and without the depth nor the edge
+refinement (edge.segment.refine), the default with 4 flips (all these
+interleaved run by run, so that a shared machine's load falls on each alike),
+and the stages apart (locate pass, segment pass) so the split is visible.
 Targets: <= 40 ms at 1280x720, <= 120 ms at 3840x2160.
 
     python bench/segment.py [--runs 20] [--threads 2] [--model ONNX] [--bundle docs/samples/sample_1]
@@ -44,12 +45,11 @@ def main() -> int:
     runs = max(20, args.runs)
     make = ((lambda **kw: Segmenter(args.model, intra_op_threads=args.threads, **kw)) if args.model
             else (lambda **kw: load_default(intra_op_threads=args.threads, **kw)))
-    seg, plain = make(), make(refine_edges=False)
-    flipped = {k: make(flips=k) for k in (2, 4)}
+    seg, one, plain, four = make(), make(flips=1), make(refine_edges=False, flips=1), make(flips=4)
     bundle = read_bundle(args.bundle, with_truth=False)
     base, cam0 = bundle.color_bgr, bundle.camera
     print(f"model {seg.path.name} sha256 {seg.sha256[:12]}, {args.threads} intra-op threads, median of {runs} runs")
-    print(f"{'input':<11}{'segment ms':>12}{'no depth':>10}{'unrefined':>11}{'2 flips':>9}{'4 flips':>9}{'locate ms':>11}{'crop ms':>9}"
+    print(f"{'input':<11}{'segment ms':>12}{'1 flip':>8}{'no depth':>10}{'unrefined':>11}{'4 flips':>9}{'locate ms':>11}{'crop ms':>9}"
           f"{'paper ms':>10}{'speed-up':>10}{'target':>10}")
     ok = True
     cpu_rows: list[str] = []
@@ -57,15 +57,15 @@ def main() -> int:
         img = cv2.resize(base, size, interpolation=cv2.INTER_CUBIC)
         depth = cv2.resize(bundle.depth_mm, size, interpolation=cv2.INTER_NEAREST)
         cam = _scaled(cam0, size)
-        ms = medians_ms({"total": lambda: seg.segment(img, depth, cam), "no_depth": lambda: seg.segment(img),
-                         "unrefined": lambda: plain.segment(img),
-                         **{k: (lambda f=f: f.segment(img, depth, cam)) for k, f in flipped.items()}}, runs, warmups=2)
-        total, no_depth, unrefined, flip_ms = ms["total"], ms["no_depth"], ms["unrefined"], [ms[2], ms[4]]
+        ms = medians_ms({"total": lambda: seg.segment(img, depth, cam), "one": lambda: one.segment(img, depth, cam),
+                         "no_depth": lambda: one.segment(img), "unrefined": lambda: plain.segment(img),
+                         "four": lambda: four.segment(img, depth, cam)}, runs, warmups=2)
+        total, no_depth, unrefined = ms["total"], ms["no_depth"], ms["unrefined"]
         # CPU of the process (all threads): what the depth adds is single-threaded numpy/OpenCV work, so
         # its CPU is the wall time it adds on a free machine, which a loaded one inflates far less
-        cpu = medians_ms({"total": lambda: seg.segment(img, depth, cam), "no_depth": lambda: seg.segment(img)},
+        cpu = medians_ms({"total": lambda: one.segment(img, depth, cam), "no_depth": lambda: one.segment(img)},
                          runs, warmups=1, clock=time.process_time)
-        cpu_rows.append(f"{size[0]}x{size[1]}: CPU {cpu['total']:.1f} ms with the depth, {cpu['no_depth']:.1f} ms "
+        cpu_rows.append(f"{size[0]}x{size[1]} (1 flip): CPU {cpu['total']:.1f} ms with the depth, {cpu['no_depth']:.1f} ms "
                         f"without (+{cpu['total'] - cpu['no_depth']:.1f} ms)")
         lw, lh = pp.locate_size(*size)
         x_loc = pp.to_input(pp.resize(img, (lw, lh)))
@@ -75,12 +75,13 @@ def main() -> int:
         target = TARGET_MS.get(size)
         verdict = "" if target is None else (f"<= {target:.0f} " + ("ok" if total <= target else "MISSED"))
         ok &= target is None or total <= target
-        print(f"{size[0]}x{size[1]:<6}{total:>12.1f}{no_depth:>10.1f}{unrefined:>11.1f}{flip_ms[0]:>9.1f}{flip_ms[1]:>9.1f}{locate:>11.1f}{crop:>9.1f}"
+        print(f"{size[0]}x{size[1]:<6}{total:>12.1f}{ms['one']:>8.1f}{no_depth:>10.1f}{unrefined:>11.1f}{ms['four']:>9.1f}{locate:>11.1f}{crop:>9.1f}"
               f"{PAPER_MS:>10.0f}{PAPER_MS / total:>9.0f}x{verdict:>10}")
-    print("segment = both passes and the pre/post-processing, edges refined and the body from the depth (the cell's "
-          "default); no depth = the same from the colour image alone; unrefined = neither depth nor refinement; "
-          "2 / 4 flips = the default with the segment pass averaged over the crop's mirror images ([segmenter] flips); "
-          "locate/crop = onnxruntime alone for each pass")
+    print("segment = both passes, the mirrored pass over the ribs' and spine's window and the pre/post-processing, "
+          "edges refined and the body from the depth (the cell's default, [segmenter] flips = 2); 1 flip = the same "
+          "without the mirrored pass; no depth = 1 flip from the colour image alone; unrefined = 1 flip with neither "
+          "depth nor refinement; 4 flips = the default with three mirrored passes; locate/crop = onnxruntime alone "
+          "for each pass")
     print("; ".join(cpu_rows))
     return 0 if ok else 1
 

@@ -70,8 +70,9 @@ class SegmenterSection:
     min_spine_confidence: float = _opt(0.88, "the same for the spine", lo=0.0, hi=1.0)
     refine_edges: bool = _opt(True, "move the masks' boundaries onto the colour image's edges (guided filter, "
                               "edge.segment.refine); false = the network's own boundaries, resized")
-    flips: int = _opt(1, "average the segment pass over the crop and its mirror images: 1 = none, 2 = mirrored in u, "
-                      "4 = in u, v and both (each flip one more pass of the network)", choices=(1, 2, 4))
+    flips: int = _opt(2, "average the segment pass over its mirror images where the ribs and spine are: 1 = none, "
+                      "2 = mirrored in u, 4 = in u, v and both (each flip one more pass of the network on that window)",
+                      choices=(1, 2, 4))
     use_depth: bool = _opt(True, "take the carcass's outline from its height above the table (depth.png and the camera's "
                            "intrinsics, edge.segment.height); false = the network's outline alone")
 

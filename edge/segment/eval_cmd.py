@@ -51,6 +51,7 @@ from pathlib import Path
 
 from edge.files import write_json_atomic
 from edge.errors import EdgeError
+from edge.segment.infer import DEFAULT_FLIPS
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -67,8 +68,8 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="score the network's own boundaries, without the edge refinement the cell uses by default")
     p.add_argument("--no-depth", dest="use_depth", action="store_false",
                    help="the network's body alone, without the height above the table the cell uses by default")
-    p.add_argument("--flips", type=int, default=1, choices=(1, 2, 4),
-                   help="average the segment pass over the crop's mirror images (the cell's [segmenter] flips)")
+    p.add_argument("--flips", type=int, default=DEFAULT_FLIPS, choices=(1, 2, 4),
+                   help="average the segment pass over its mirror images where the ribs and spine are (the cell's [segmenter] flips; default %(default)s)")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -142,7 +143,7 @@ def gate(row: dict, confidence: dict[str, float] | None) -> dict:
 
 
 def _init_worker(model: str | None, threads: int, size: tuple[int, int], refine_edges: bool = True,
-                 use_depth: bool = True, flips: int = 1) -> None:
+                 use_depth: bool = True, flips: int = DEFAULT_FLIPS) -> None:
     from edge.segment import Segmenter, load_default
 
     # no gate inside: the masks are scored either way, the gate's verdict is recorded beside them
@@ -168,7 +169,7 @@ def _eval_seed(seed: int) -> dict:
 
 
 def evaluate_bundles(model: str | None, folders, *, threads: int = 2, refine_edges: bool = True,
-                     use_depth: bool = True, flips: int = 1, progress=None) -> tuple[list[dict], dict]:
+                     use_depth: bool = True, flips: int = DEFAULT_FLIPS, progress=None) -> tuple[list[dict], dict]:
     """Rows and summary (edge.segment.evaluate.summarise) of a model on labelled bundles, segmented as the
     cell does and scored by ``score_bundles``, with the confidence gate's verdict beside each row.
 

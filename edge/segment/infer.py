@@ -93,6 +93,10 @@ MIN_CONFIDENCE = {"ribs": 0.95, "spine": 0.88}
 # The extra passes of flip averaging: axes of the (1, 3, H, W) input mirrored in
 # each. The logits come at half the input's size, so mirroring them back is exact.
 FLIP_AXES = {1: (), 2: ((3,),), 4: ((3,), (2,), (2, 3))}
+# One mirrored pass: on the samples of a generator never trained on spine 79.5 -> 81.4 %,
+# ribs 95.0 -> 95.6 %, curves 27 -> 47 %; on 200 own scenes every figure up a little
+# (models/README.md); about 5 ms at 1280x720. The cell's default too ([segmenter] flips).
+DEFAULT_FLIPS = 2
 
 
 def unsure_classes(confidence: dict[str, float], minimum: dict[str, float]) -> dict[str, float]:
@@ -109,13 +113,14 @@ class Segmenter:
     nothing is planned. None: MIN_CONFIDENCE; {}: no gate (evaluation).
     ``refine_edges``: the boundaries follow the colour image's edges
     (edge.segment.refine); False gives the network's own, resized.
-    ``flips``: 1, or 2 / 4 to average the segment pass's logits over the crop
-    mirrored in u / in u, v and both (the planner does not care which way the
-    carcass lies; each flip costs one more pass of the network).
+    ``flips``: 1, or 2 / 4 to average the segment pass's logits over the window
+    of the crop where the ribs and spine are, mirrored in u / in u, v and both
+    (the planner does not care which way the carcass lies; each flip costs one
+    more pass of the network on that window).
     """
 
     def __init__(self, model_path: str | Path, *, expected_sha256: str | None = None, intra_op_threads: int = 2,
-                 min_confidence: dict[str, float] | None = None, refine_edges: bool = True, flips: int = 1):
+                 min_confidence: dict[str, float] | None = None, refine_edges: bool = True, flips: int = DEFAULT_FLIPS):
         if not isinstance(intra_op_threads, int) or intra_op_threads < 1:
             raise ValueError(f"intra_op_threads must be a positive int, got {intra_op_threads!r}")
         self.min_confidence = dict(MIN_CONFIDENCE if min_confidence is None else min_confidence)

@@ -20,7 +20,7 @@ def test_four_flips_make_the_labels_mirror_with_the_image(segmenter, image):
     depends far less on which way the carcass lies: mirroring the photo mirrors the labels, above
     all where the bones are (outside the window only the first pass speaks)."""
     seg4 = Segmenter(segmenter.path, flips=4, min_confidence={})
-    plain = Segmenter(segmenter.path, min_confidence={})
+    plain = Segmenter(segmenter.path, flips=1, min_confidence={})
     for axis in (0, 1):
         mirrored = np.ascontiguousarray(np.flip(image, axis))
         a, b = seg4.labels(image), np.flip(seg4.labels(mirrored), axis)
@@ -58,3 +58,15 @@ def test_two_flips_differ_from_none_and_keep_the_size(segmenter, image):
 def test_bad_flips_are_refused(segmenter):
     with pytest.raises(ValueError):
         Segmenter(segmenter.path, flips=3)
+
+
+def test_the_cell_and_the_evaluation_default_to_the_segmenters_flips():
+    import inspect
+
+    from edge.config import CellConfig
+    from edge.segment import eval_cmd
+    from edge.segment.infer import DEFAULT_FLIPS
+
+    assert CellConfig().segmenter.flips == DEFAULT_FLIPS
+    assert inspect.signature(Segmenter).parameters["flips"].default == DEFAULT_FLIPS
+    assert inspect.signature(eval_cmd.evaluate_bundles).parameters["flips"].default == DEFAULT_FLIPS
