@@ -38,7 +38,9 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("bundles", nargs="+", type=Path, metavar="BUNDLE_DIR", help="labelled bundles (truth/) from the plant")
     p.add_argument("--out", type=Path, required=True, help="folder for model.onnx, model.onnx.sha256, card.md")
     p.add_argument("--base", type=Path, default=DEFAULT_BASE, help="starting weights (.pt; default: the shipped model's)")
-    p.add_argument("--minutes", type=float, default=15.0, help="wall-clock budget of the training loop (the schedule follows it)")
+    p.add_argument("--minutes", type=float, default=18.5,
+                   help="wall-clock budget of the training loop (the schedule follows it); the default leaves the scoring "
+                        "and export inside 20 minutes on 2 cores")
     p.add_argument("--test", nargs="*", type=Path, default=[], metavar="DIR",
                    help="more labelled bundles from the plant, never trained on, also scored before/after")
     p.add_argument("--note", default="", help="where the data came from, for the card")
