@@ -87,15 +87,16 @@ def _session(data: bytes, path: Path, intra_op_threads: int):
 # three samples ribs >= 0.984, spine >= 0.939; a red ellipse without bones
 # (tests/segment/test_quality.py), whose masks the planner's area checks let
 # through with an earlier model, gives ribs 0.965, spine 0.665 (refused on
-# the spine). The cell's defaults ([segmenter] in edge/config.py) are these
-# numbers (tests/segment/test_gate.py).
+# the spine). With the mirrored pass (DEFAULT_FLIPS) the lowest on 200 own
+# scenes and the samples were ribs 0.970, spine 0.938. The cell's defaults
+# ([segmenter] in edge/config.py) are these numbers (tests/segment/test_gate.py).
 MIN_CONFIDENCE = {"ribs": 0.95, "spine": 0.88}
 # The extra passes of flip averaging: axes of the (1, 3, H, W) input mirrored in
 # each. The logits come at half the input's size, so mirroring them back is exact.
 FLIP_AXES = {1: (), 2: ((3,),), 4: ((3,), (2,), (2, 3))}
 # One mirrored pass: on the samples of a generator never trained on spine 79.5 -> 81.4 %,
 # ribs 95.0 -> 95.6 %, curves 27 -> 47 %; on 200 own scenes every figure up a little
-# (models/README.md); about 5 ms at 1280x720. The cell's default too ([segmenter] flips).
+# (models/README.md); 6-8 ms at 1280x720. The cell's default too ([segmenter] flips).
 DEFAULT_FLIPS = 2
 
 
