@@ -38,6 +38,7 @@ import numpy as np
 
 from edge.bundle import CameraIntrinsics
 from edge.geometry import undistort_pixels
+from edge.segment import refine
 
 MIN_HEIGHT_MM = 2.0  # least height threshold, whatever the noise
 NOISE_SIGMAS = 3.0  # height threshold in table-noise sigmas
@@ -253,21 +254,21 @@ def _slope(P: np.ndarray, n: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(across2, 0)) / np.maximum(np.abs(up), np.float32(1e-12))
 
 
-def push_leads(leads: list[np.ndarray], body: np.ndarray, margin: float = LOGIT_MARGIN) -> None:
+def push_leads(leads: list[np.ndarray], body: np.ndarray, best: np.ndarray | None = None,
+               margin: float = LOGIT_MARGIN) -> None:
     """In place: the leads of classes 1..K-1 over the background (refine.leads) moved alike so the
     best of them is at least ``margin`` inside ``body`` and at most ``-margin`` outside; which of
     carcass, ribs, spine wins stays the network's.
 
     This is the background logit set ``margin`` below the best other class inside the body (above
     it outside) where it is not already: with B the best lead, every lead gains max(0, margin - B)
-    inside and min(0, -margin - B) outside."""
-    best = leads[0].copy()
-    for lead in leads[1:]:
-        np.maximum(best, lead, out=best)
+    inside and min(0, -margin - B) outside. ``best``: B (refine.best_of(leads)), when the caller has it."""
+    if best is None:
+        best = refine.best_of(leads)
     m = np.float32(margin)
     shift = np.subtract(m, best)
     np.maximum(shift, 0, out=shift)
-    outside = np.subtract(-m, best, out=best)
+    outside = np.subtract(-m, best)
     np.minimum(outside, 0, out=outside)
     np.copyto(shift, outside, where=~body)
     for lead in leads:
@@ -281,9 +282,8 @@ def fuse_on_grid(leads: list[np.ndarray], depth_mm: np.ndarray, cam: CameraIntri
     later steps (edge refinement, arg-max) unchanged."""
     gh, gw = leads[0].shape
     height, valid = height_on_grid(depth_mm, cam, plane, x0, y0, step, (gw, gh))
-    net_body = leads[0] > 0
-    for lead in leads[1:]:
-        net_body |= lead > 0
+    best = refine.best_of(leads)
+    net_body = best > 0  # some class leads the background
 
     def points(x: int, y: int, w: int, h: int) -> np.ndarray:
         """Camera points of grid window (x, y, w, h), from the height (z on the table's side of each ray)."""
@@ -296,4 +296,4 @@ def fuse_on_grid(leads: list[np.ndarray], depth_mm: np.ndarray, cam: CameraIntri
         z = (height[y : y + h, x : x + w] + np.float32(plane.d_mm)) / g
         return np.dstack([r[..., 0] * z, r[..., 1] * z, z])
 
-    push_leads(leads, body_from_height(height, valid, net_body, plane.threshold_mm, points, plane.normal))
+    push_leads(leads, body_from_height(height, valid, net_body, plane.threshold_mm, points, plane.normal), best)

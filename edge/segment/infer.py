@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import functools
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -47,6 +48,7 @@ _MALLOC_TRIM_THRESHOLD_BYTES = 256 << 20
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt's parameter numbers (malloc.h)
 
 
+@functools.cache  # a setting of the process: once is enough, whatever the number of Segmenters
 def keep_freed_memory() -> bool:
     """Make glibc keep freed blocks for reuse (process-wide); False where there is no glibc mallopt."""
     try:

@@ -210,10 +210,7 @@ def region_confidence(logits: np.ndarray) -> dict[str, float]:
     wins no pixel has confidence 0.
     """
     planes = [np.asarray(p, np.float32) for p in logits]
-    win = refine.argmax_labels(planes)
-    top = planes[0].copy()
-    for p in planes[1:]:
-        np.maximum(top, p, out=top)
+    win, top = refine.argmax_and_max(planes)
     # the winner's probability is 1 / sum(exp(z - z_winner)): no full soft-max needed
     total = np.zeros_like(top)
     for p in planes:

@@ -66,22 +66,37 @@ def _take_higher(labels: np.ndarray, best: np.ndarray, score: np.ndarray, k: int
     np.maximum(best, score, out=best)
 
 
-def argmax_labels(planes) -> np.ndarray:
-    """uint8 index of the largest of K same-shape planes (the first on a tie), one plane at a time."""
-    best = np.array(planes[0], np.float32, copy=True)
+def _labels_over(best: np.ndarray, planes, first_class: int) -> np.ndarray:
+    """In place on ``best`` (the score to beat, raised to the maximum): the label of the plane that
+    beats it, numbering ``planes`` from ``first_class``; 0 where none does (ties keep the earlier)."""
     labels = np.zeros(best.shape, np.uint8)
-    for k, plane in enumerate(planes[1:], start=1):
+    for k, plane in enumerate(planes, start=first_class):
         _take_higher(labels, best, plane, k)
     return labels
+
+
+def argmax_and_max(planes) -> tuple[np.ndarray, np.ndarray]:
+    """argmax_labels of K same-shape planes, and their maximum (float32)."""
+    best = np.array(planes[0], np.float32, copy=True)
+    return _labels_over(best, planes[1:], 1), best
+
+
+def argmax_labels(planes) -> np.ndarray:
+    """uint8 index of the largest of K same-shape planes (the first on a tie), one plane at a time."""
+    return argmax_and_max(planes)[0]
+
+
+def best_of(planes) -> np.ndarray:
+    """The planes' element-wise maximum, a new float32 array."""
+    best = np.array(planes[0], np.float32, copy=True)
+    for plane in planes[1:]:
+        np.maximum(best, plane, out=best)
+    return best
 
 
 def lead_labels(lead_planes) -> np.ndarray:
     """argmax_labels of (0, lead_1, ..., lead_K-1): the class labels from the leads over class 0."""
-    best = np.zeros(lead_planes[0].shape, np.float32)
-    labels = np.zeros(best.shape, np.uint8)
-    for k, plane in enumerate(lead_planes, start=1):
-        _take_higher(labels, best, plane, k)
-    return labels
+    return _labels_over(np.zeros(lead_planes[0].shape, np.float32), lead_planes, 1)
 
 
 def guided_labels(lead_planes, guide_bgr: np.ndarray, *, radius_px: int = RADIUS_PX,
