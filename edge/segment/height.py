@@ -159,14 +159,23 @@ def height_on_grid(depth_mm: np.ndarray, cam: CameraIntrinsics, plane: TablePlan
         z = depth_mm[np.clip(ys, 0, H - 1)[:, None], np.clip(xs, 0, W - 1)[None, :]].astype(np.float32)
         z *= iny[:, None] & inx[None, :]
     # n . (z * ray) - d, with n . ray (smooth over the frame) interpolated from the coarse grid
-    rays = coarse_rays(cam)
-    n = np.float32(plane.normal)
-    g = rays[..., 0] * n[0] + rays[..., 1] * n[1] + n[2]
-    M = np.float32([[step[0] / RAY_STEP_PX, 0, x0 / RAY_STEP_PX], [0, step[1] / RAY_STEP_PX, y0 / RAY_STEP_PX]])
-    g = cv2.warpAffine(g, M, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+    g = _on_grid(_along_normal(coarse_rays(cam), plane), x0, y0, step, size)
     g *= z
     g -= np.float32(plane.d_mm)
     return g, z > 0
+
+
+def _on_grid(coarse: np.ndarray, x0: float, y0: float, step: tuple[float, float], size: tuple[int, int]) -> np.ndarray:
+    """A plane (or planes) on the coarse ray grid (coarse_rays), bilinearly sampled at the frame
+    pixels (x0 + step_x * i, y0 + step_y * j), i < size[0], j < size[1]."""
+    M = np.float32([[step[0] / RAY_STEP_PX, 0, x0 / RAY_STEP_PX], [0, step[1] / RAY_STEP_PX, y0 / RAY_STEP_PX]])
+    return cv2.warpAffine(coarse, M, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+
+
+def _along_normal(rays: np.ndarray, plane: TablePlane) -> np.ndarray:
+    """n . (x/z, y/z, 1) for rays (..., 2): the depth z of a point on a ray times this is its n . X."""
+    n = np.float32(plane.normal)
+    return rays[..., 0] * n[0] + rays[..., 1] * n[1] + n[2]
 
 
 def body_from_height(height_mm: np.ndarray, valid: np.ndarray, net_body: np.ndarray, threshold_mm: float,
@@ -287,13 +296,8 @@ def fuse_on_grid(leads: list[np.ndarray], depth_mm: np.ndarray, cam: CameraIntri
 
     def points(x: int, y: int, w: int, h: int) -> np.ndarray:
         """Camera points of grid window (x, y, w, h), from the height (z on the table's side of each ray)."""
-        bx, by = x0 + step[0] * x, y0 + step[1] * y
-        M = np.float32([[step[0] / RAY_STEP_PX, 0, bx / RAY_STEP_PX], [0, step[1] / RAY_STEP_PX, by / RAY_STEP_PX]])
-        r = cv2.warpAffine(coarse_rays(cam), M, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                           borderMode=cv2.BORDER_REPLICATE)
-        n = np.float32(plane.normal)
-        g = r[..., 0] * n[0] + r[..., 1] * n[1] + n[2]
-        z = (height[y : y + h, x : x + w] + np.float32(plane.d_mm)) / g
+        r = _on_grid(coarse_rays(cam), x0 + step[0] * x, y0 + step[1] * y, step, (w, h))
+        z = (height[y : y + h, x : x + w] + np.float32(plane.d_mm)) / _along_normal(r, plane)
         return np.dstack([r[..., 0] * z, r[..., 1] * z, z])
 
     push_leads(leads, body_from_height(height, valid, net_body, plane.threshold_mm, points, plane.normal), best)
