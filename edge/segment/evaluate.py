@@ -124,16 +124,14 @@ def summarise(rows: list[dict]) -> dict:
         u = sum(r["counts"][c][1] for r in rows)
         return sum(r["counts"][c][0] for r in rows) / u if u else 0.0
 
-    def present(c: str) -> list[float]:
-        """The class's IoU on the scenes whose truth has it."""
-        return [r["iou"][c] for r in rows if c not in r.get("absent", ())]
-
+    # each class's IoU on the scenes whose truth has it
+    present = {c: [r["iou"][c] for r in rows if c not in r.get("absent", ())] for c in CLASSES}
     return {
         "scenes": len(rows),
-        "iou": {c: float(np.mean(present(c))) if present(c) else 0.0 for c in CLASSES},
+        "iou": {c: float(np.mean(v)) if v else 0.0 for c, v in present.items()},
         "iou_pooled": {c: pooled(c) for c in CLASSES},
-        "iou_min": {c: float(min(present(c))) if present(c) else 0.0 for c in CLASSES},
-        "class_absent": {c: len(rows) - len(present(c)) for c in CLASSES},
+        "iou_min": {c: float(min(v)) if v else 0.0 for c, v in present.items()},
+        "class_absent": {c: len(rows) - len(v) for c, v in present.items()},
         "success_rate": ok / len(planned) if planned else 0.0,
         "planned_from_truth": len(planned),
         "truth_unplannable": len(rows) - len(planned),
