@@ -3,9 +3,10 @@
 At 1280x720 and 3840x2160 colour input (a sample bundle's image and depth,
 resized, its camera scaled), on the shipped model with 2 intra-op threads,
 the cell's default path: edges refined, the body from the depth
-(edge.segment.height) and one mirrored pass over the ribs' and spine's window
-(flips 2). Baselines in the same table: the source paper's 7.8 s per image
-(DeepLab v3+ on ResNet-18, 256x256), the default without the mirrored pass
+(edge.segment.height), one mirrored pass over the ribs' and spine's window
+(flips 2) and the spine pass (edge.segment.spine_pass). Baselines in the same
+table: the source paper's 7.8 s per image (DeepLab v3+ on ResNet-18,
+256x256), the default without the spine pass, that without the mirrored pass
 (flips 1), that without the depth, and without the depth nor the edge
 refinement (edge.segment.refine), the default with 4 flips (all these
 interleaved run by run, so that a shared machine's load falls on each alike),
@@ -45,11 +46,12 @@ def main() -> int:
     runs = max(20, args.runs)
     make = ((lambda **kw: Segmenter(args.model, intra_op_threads=args.threads, **kw)) if args.model
             else (lambda **kw: load_default(intra_op_threads=args.threads, **kw)))
-    seg, one, plain, four = make(), make(flips=1), make(refine_edges=False, flips=1), make(flips=4)
+    seg, no_spine = make(), make(spine_pass=False)
+    one, plain, four = make(flips=1, spine_pass=False), make(refine_edges=False, flips=1, spine_pass=False), make(flips=4)
     bundle = read_bundle(args.bundle, with_truth=False)
     base, cam0 = bundle.color_bgr, bundle.camera
     print(f"model {seg.path.name} sha256 {seg.sha256[:12]}, {args.threads} intra-op threads, median of {runs} runs")
-    print(f"{'input':<11}{'segment ms':>12}{'1 flip':>8}{'no depth':>10}{'unrefined':>11}{'4 flips':>9}{'locate ms':>11}{'crop ms':>9}"
+    print(f"{'input':<11}{'segment ms':>12}{'no spine':>10}{'1 flip':>8}{'no depth':>10}{'unrefined':>11}{'4 flips':>9}{'locate ms':>11}{'crop ms':>9}"
           f"{'paper ms':>10}{'speed-up':>10}{'target':>10}")
     ok = True
     cpu_rows: list[str] = []
@@ -57,7 +59,8 @@ def main() -> int:
         img = cv2.resize(base, size, interpolation=cv2.INTER_CUBIC)
         depth = cv2.resize(bundle.depth_mm, size, interpolation=cv2.INTER_NEAREST)
         cam = _scaled(cam0, size)
-        ms = medians_ms({"total": lambda: seg.segment(img, depth, cam), "one": lambda: one.segment(img, depth, cam),
+        ms = medians_ms({"total": lambda: seg.segment(img, depth, cam), "no_spine": lambda: no_spine.segment(img, depth, cam),
+                         "one": lambda: one.segment(img, depth, cam),
                          "no_depth": lambda: one.segment(img), "unrefined": lambda: plain.segment(img),
                          "four": lambda: four.segment(img, depth, cam)}, runs, warmups=2)
         total, no_depth, unrefined = ms["total"], ms["no_depth"], ms["unrefined"]
@@ -75,11 +78,12 @@ def main() -> int:
         target = TARGET_MS.get(size)
         verdict = "" if target is None else (f"<= {target:.0f} " + ("ok" if total <= target else "MISSED"))
         ok &= target is None or total <= target
-        print(f"{size[0]}x{size[1]:<6}{total:>12.1f}{ms['one']:>8.1f}{no_depth:>10.1f}{unrefined:>11.1f}{ms['four']:>9.1f}{locate:>11.1f}{crop:>9.1f}"
+        print(f"{size[0]}x{size[1]:<6}{total:>12.1f}{ms['no_spine']:>10.1f}{ms['one']:>8.1f}{no_depth:>10.1f}{unrefined:>11.1f}{ms['four']:>9.1f}{locate:>11.1f}{crop:>9.1f}"
               f"{PAPER_MS:>10.0f}{PAPER_MS / total:>9.0f}x{verdict:>10}")
-    print("segment = both passes, the mirrored pass over the ribs' and spine's window and the pre/post-processing, "
-          "edges refined and the body from the depth (the cell's default, [segmenter] flips = 2); 1 flip = the same "
-          "without the mirrored pass; no depth = 1 flip from the colour image alone; unrefined = 1 flip with neither "
+    print("segment = both passes, the mirrored pass over the ribs' and spine's window, the spine pass and the "
+          "pre/post-processing, edges refined and the body from the depth (the cell's default, [segmenter] flips = 2, "
+          "spine_pass = true); no spine = the default without the spine pass; 1 flip = that without the mirrored pass "
+          "too; no depth = 1 flip from the colour image alone; unrefined = 1 flip with neither "
           "depth nor refinement; 4 flips = the default with three mirrored passes; locate/crop = onnxruntime alone "
           "for each pass")
     print("; ".join(cpu_rows))

@@ -73,6 +73,9 @@ class SegmenterSection:
     flips: int = _opt(2, "average the segment pass over its mirror images where the ribs and spine are: 1 = none, "
                       "2 = mirrored in u, 4 = in u, v and both (each flip one more pass of the network on that window)",
                       choices=(1, 2, 4))
+    spine_pass: bool = _opt(False, "look again at the spine band with the shipped strip network "
+                            "(models/spine_strip.onnx, edge.segment.spine_pass) and weigh its verdict with the segment "
+                            "pass's there; false = the segment pass's spine alone")
     use_depth: bool = _opt(True, "take the carcass's outline from its height above the table (depth.png and the camera's "
                            "intrinsics, edge.segment.height); false = the network's outline alone")
 

@@ -107,13 +107,19 @@ def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def record(path: Path) -> str:
+def record(path: Path, kind: str = "MODEL") -> str:
+    """Write ``path``'s name and SHA-256 into edge/segment/shipped.py as ``{kind}_FILE`` / ``{kind}_SHA256``
+    (MODEL: the segment network, SPINE: the spine pass's), keeping the other model's lines."""
     digest = sha256(path)
-    SHIPPED_PY.write_text(
-        '"""The shipped segmentation model: written by `python -m training.export --record`."""\n\n'
-        f'MODEL_FILE = "{path.name}"\n'
-        f'MODEL_SHA256 = "{digest}"\n'
-    )
+    names = {}
+    if SHIPPED_PY.exists():
+        for line in SHIPPED_PY.read_text().splitlines():
+            key, sep, value = line.partition(" = ")
+            if sep and key.isidentifier() and key.isupper():
+                names[key] = value.strip().strip('"')
+    names[f"{kind}_FILE"], names[f"{kind}_SHA256"] = path.name, digest
+    body = "".join(f'{k} = "{v}"\n' for k, v in names.items())
+    SHIPPED_PY.write_text('"""The shipped models: written by training.export.record (`--record`, `make train-spine`)."""\n\n' + body)
     return digest
 
 

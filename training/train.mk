@@ -5,8 +5,9 @@
 #   make train-finetune, train-finetune-looks, -looks2 … -looks6: the rounds behind the shipped model
 #                       (rounds 1-2 ran with generator 1.0, round 3 with 1.1, round 4 with 1.2, round 6 with 1.3,
 #                       rounds 7 and 8 with 1.5, round 9 with 1.6; rounds 5 and 10 were not shipped): today's code
-#                       renders 1.6 for all of them, so a rerun gives a model of the same recipe, not these
+#                       renders 1.7 for all of them, so a rerun gives a model of the same recipe, not these
 #                       exact weights
+#   make train-spine    the spine pass's strip network (training/strip.py, generator 1.7)
 PYTHON ?= python3
 VENV ?= .venv
 BIN ?= $(VENV)/bin
@@ -15,7 +16,7 @@ TRAIN_SEED ?= 20261213
 SEGMENT_MODEL ?= models/segment_sepunet.onnx
 TRAIN_ARGS ?=  # e.g. TRAIN_ARGS="--steps 6000 --scenes 3000" for a longer run than the 45-minute recipe
 
-.PHONY: train train-compare train-venv
+.PHONY: train train-compare train-venv train-spine
 
 train-venv:
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -27,6 +28,11 @@ train: train-venv
 
 train-compare: train-venv
 	$(BIN)/python -m training.compare --out data/compare
+
+# The spine pass's strip network (training/strip.py): 1 200 scenes of the generator, 8 000 steps, about
+# 20 minutes on 2 cores; exports models/spine_strip.onnx and records its hash in edge/segment/shipped.py.
+train-spine: train-venv
+	$(BIN)/python -m training.strip --out data/run_strip --steps 8000 --export models/spine_strip.onnx
 
 # The fine-tuning rounds behind the shipped model, each from the previous round's weights at a lower peak lr,
 # full resolution, warm-up 30, cosine, on a cache of its own:

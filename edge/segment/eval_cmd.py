@@ -1,8 +1,9 @@
 """`edge eval-model`: the model's IoU and full-pipeline success on fresh synthetic scenes or labelled bundles.
 
     edge eval-model --count 500 --seed 5000000 [--json FILE] [--model ONNX] [--size 1280x720] [--no-refine]
-                    [--no-depth] [--flips 1|2|4]
+                    [--no-depth] [--flips 1|2|4] [--no-spine-pass]
     edge eval-model --bundles DIR... [--json FILE] [--model ONNX] [--no-refine] [--no-depth] [--flips 1|2|4]
+                    [--no-spine-pass]
 
 Seeds are ``seed .. seed + count - 1``; ranges the model trained or validated
 on (edge.segment.seeds) are refused. ``--bundles``: frame bundles with
@@ -37,7 +38,7 @@ The summary's keys (``--json`` adds ``per_scene``, one row per scene):
                                     keypoint_mm_median, curve_mm_median
     truth_one_px                    the control: the truth masks eroded and dilated by 1 px:
                                     success_rate, keypoint_mm_median, curve_mm_median
-    tolerance_mm, model, refine_edges, use_depth, flips, seeds, size, segment_ms_median, wall_s
+    tolerance_mm, model, refine_edges, use_depth, flips, spine_pass, seeds, size, segment_ms_median, wall_s
                                     (--bundles: bundles, the folders, instead of seeds, size,
                                     segment_ms_median and wall_s)
 """
@@ -51,7 +52,7 @@ from pathlib import Path
 
 from edge.files import write_json_atomic
 from edge.errors import EdgeError
-from edge.segment.infer import DEFAULT_FLIPS
+from edge.segment.infer import DEFAULT_FLIPS, DEFAULT_SPINE_PASS
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -70,6 +71,8 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="the network's body alone, without the height above the table the cell uses by default")
     p.add_argument("--flips", type=int, default=DEFAULT_FLIPS, choices=(1, 2, 4),
                    help="average the segment pass over its mirror images where the ribs and spine are (the cell's [segmenter] flips; default %(default)s)")
+    p.add_argument("--no-spine-pass", dest="spine_pass", action="store_false", default=DEFAULT_SPINE_PASS,
+                   help="the segment pass's spine alone, without the strip network's second look (the cell's [segmenter] spine_pass)")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -143,11 +146,12 @@ def gate(row: dict, confidence: dict[str, float] | None) -> dict:
 
 
 def _init_worker(model: str | None, threads: int, size: tuple[int, int], refine_edges: bool = True,
-                 use_depth: bool = True, flips: int = DEFAULT_FLIPS) -> None:
+                 use_depth: bool = True, flips: int = DEFAULT_FLIPS, spine_pass: bool = DEFAULT_SPINE_PASS) -> None:
     from edge.segment import Segmenter, load_default
 
     # no gate inside: the masks are scored either way, the gate's verdict is recorded beside them
-    opts = {"intra_op_threads": threads, "min_confidence": {}, "refine_edges": refine_edges, "flips": flips}
+    opts = {"intra_op_threads": threads, "min_confidence": {}, "refine_edges": refine_edges, "flips": flips,
+            "spine_pass": spine_pass}
     _worker["seg"] = Segmenter(model, **opts) if model else load_default(**opts)
     _worker["size"] = size
     _worker["use_depth"] = use_depth
@@ -169,7 +173,8 @@ def _eval_seed(seed: int) -> dict:
 
 
 def evaluate_bundles(model: str | None, folders, *, threads: int = 2, refine_edges: bool = True,
-                     use_depth: bool = True, flips: int = DEFAULT_FLIPS, progress=None) -> tuple[list[dict], dict]:
+                     use_depth: bool = True, flips: int = DEFAULT_FLIPS, spine_pass: bool = DEFAULT_SPINE_PASS,
+                     progress=None) -> tuple[list[dict], dict]:
     """Rows and summary (edge.segment.evaluate.summarise) of a model on labelled bundles, segmented as the
     cell does and scored by ``score_bundles``, with the confidence gate's verdict beside each row.
 
@@ -179,7 +184,7 @@ def evaluate_bundles(model: str | None, folders, *, threads: int = 2, refine_edg
     """
     from edge.segment.evaluate import score_bundles, summarise
 
-    _init_worker(model, threads, (0, 0), refine_edges, use_depth, flips)
+    _init_worker(model, threads, (0, 0), refine_edges, use_depth, flips, spine_pass)
     seg = _worker["seg"]
     confidence = []
 
@@ -192,7 +197,8 @@ def evaluate_bundles(model: str | None, folders, *, threads: int = 2, refine_edg
     rows = [gate(r, c) for r, c in zip(rows, confidence)]
     summary = summarise(rows)
     summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges,
-                   use_depth=use_depth, flips=seg.flips, bundles=[str(f) for f in folders])
+                   use_depth=use_depth, flips=seg.flips, spine_pass=seg.spine_sha256 is not None,
+                   bundles=[str(f) for f in folders])
     return rows, summary
 
 
@@ -206,7 +212,8 @@ def _progress_line(row: dict) -> str:
 def _run_bundles(args: argparse.Namespace) -> int:
     try:
         rows, summary = evaluate_bundles(args.model, args.bundles, threads=args.threads, refine_edges=args.refine_edges,
-                                         use_depth=args.use_depth, flips=args.flips, progress=None if args.quiet else lambda line: print(line, flush=True))
+                                         use_depth=args.use_depth, flips=args.flips, spine_pass=args.spine_pass,
+                                         progress=None if args.quiet else lambda line: print(line, flush=True))
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
         return 2
@@ -217,7 +224,7 @@ def _report(what: str, summary: dict, rows: list[dict], json_path: str | None) -
     model = summary["model"]
     print(f"\n{what}, model {Path(model['file']).name} ({model['sha256'][:12]}), "
           f"edge refinement {'on' if summary['refine_edges'] else 'off'}, depth {'on' if summary['use_depth'] else 'off'}, "
-          f"flips {summary['flips']}")
+          f"flips {summary['flips']}, spine pass {'on' if summary['spine_pass'] else 'off'}")
     print(table(summary))
     if json_path:
         write_json_atomic(json_path, {**summary, "per_scene": rows})
@@ -246,7 +253,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         size = _size(args.size)
-        _init_worker(args.model, args.threads, size, args.refine_edges, args.use_depth, args.flips)  # also checks the model before any worker starts
+        _init_worker(args.model, args.threads, size, args.refine_edges, args.use_depth, args.flips,
+                     args.spine_pass)  # also checks the model before any worker starts
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
         return 2
@@ -261,7 +269,7 @@ def run(args: argparse.Namespace) -> int:
         from multiprocessing import get_context
 
         pool = get_context("spawn").Pool(args.workers, _init_worker, (args.model, args.threads, size, args.refine_edges,
-                                                                      args.use_depth, args.flips))
+                                                                      args.use_depth, args.flips, args.spine_pass))
         results = pool.imap(_eval_seed, seeds)
     try:
         for row in results:
@@ -275,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
     summary = summarise(rows)
     seg_ms = sorted(r["segment_ms"] for r in rows)
     summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges,
-                   use_depth=args.use_depth, flips=seg.flips, seeds=[args.seed, args.seed + args.count - 1],
+                   use_depth=args.use_depth, flips=seg.flips, spine_pass=seg.spine_sha256 is not None, seeds=[args.seed, args.seed + args.count - 1],
                    size=list(size), segment_ms_median=seg_ms[len(seg_ms) // 2], wall_s=round(time.monotonic() - t0, 1))
     return _report(f"{args.count} scenes, seeds {args.seed}..{args.seed + args.count - 1}, {size[0]}x{size[1]}",
                    summary, rows, args.json)

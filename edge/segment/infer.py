@@ -10,7 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from edge.bundle import CameraIntrinsics, FrameBundle
-from edge.segment import height
+from edge.segment import height, spine_strip
+from edge.segment.spine_pass import merge as merge_strip
+from edge.segment.spine_pass import strip_lead, strip_of_logits
 from edge.segment import preprocess as pp
 from edge.segment.errors import SegmentError
 from edge.segment.model_file import read_verified
@@ -30,6 +32,14 @@ def _shipped() -> tuple[str, str]:
 def default_model_path() -> Path:
     """models/<the shipped file> in the checkout (or the installed tree)."""
     return Path(__file__).resolve().parents[2] / "models" / _shipped()[0]
+
+
+def _shipped_spine() -> tuple[Path, str]:
+    try:
+        from edge.segment.shipped import SPINE_FILE, SPINE_SHA256
+    except ImportError:
+        raise SegmentError("model_missing", "no spine-pass model is recorded in this build (edge/segment/shipped.py)") from None
+    return Path(__file__).resolve().parents[2] / "models" / SPINE_FILE, SPINE_SHA256
 
 
 def load_default(**options) -> "Segmenter":
@@ -100,6 +110,7 @@ FLIP_AXES = {1: (), 2: ((3,),), 4: ((3,), (2,), (2, 3))}
 # ribs 95.0 -> 95.6 %, curves 27 -> 47 %; on 200 own scenes every figure up a little
 # (models/README.md); 6-8 ms at 1280x720. The cell's default too ([segmenter] flips).
 DEFAULT_FLIPS = 2
+DEFAULT_SPINE_PASS = False
 
 
 def unsure_classes(confidence: dict[str, float], minimum: dict[str, float]) -> dict[str, float]:
@@ -120,10 +131,14 @@ class Segmenter:
     of the crop where the ribs and spine are, mirrored in u / in u, v and both
     (the planner does not care which way the carcass lies; each flip costs one
     more pass of the network on that window).
+    ``spine_pass``: True: the shipped strip network (models/, hash-checked) looks
+    again at the spine band the segment pass found (edge.segment.spine_pass);
+    (path, sha256 or None): that strip network instead (evaluation); False: none.
     """
 
     def __init__(self, model_path: str | Path, *, expected_sha256: str | None = None, intra_op_threads: int = 2,
-                 min_confidence: dict[str, float] | None = None, refine_edges: bool = True, flips: int = DEFAULT_FLIPS):
+                 min_confidence: dict[str, float] | None = None, refine_edges: bool = True, flips: int = DEFAULT_FLIPS,
+                 spine_pass: bool | tuple[str | Path, str | None] = DEFAULT_SPINE_PASS):
         if not isinstance(intra_op_threads, int) or intra_op_threads < 1:
             raise ValueError(f"intra_op_threads must be a positive int, got {intra_op_threads!r}")
         self.min_confidence = dict(MIN_CONFIDENCE if min_confidence is None else min_confidence)
@@ -147,6 +162,15 @@ class Segmenter:
         self.intra_op_threads = intra_op_threads
         self._beside = ThreadPoolExecutor(max_workers=1, thread_name_prefix="segment-table")
         self._check_output()
+        self.spine_path = self.spine_sha256 = self._spine = None
+        if spine_pass:
+            self.spine_path, want = _shipped_spine() if spine_pass is True else (Path(spine_pass[0]), spine_pass[1])
+            spine_data, self.spine_sha256 = read_verified(self.spine_path, want)
+            self._spine = _session(spine_data, self.spine_path, intra_op_threads)
+            self._spine_input = self._spine.get_inputs()[0].name
+            out = self._run_spine(np.zeros((1, 3, spine_strip.STRIP_HEIGHT_PX, 64), np.float32))
+            if out.ndim != 4 or out.shape[1] != 2:
+                raise SegmentError("model_invalid", f"{self.spine_path}: output shape {out.shape}, expected (1, 2, h, w)")
 
     def _check_output(self) -> None:
         out = self._run(np.zeros((1, 3, 64, 64), np.float32))
@@ -158,6 +182,12 @@ class Segmenter:
             return self._sess.run(None, {self._input: x})[0]
         except Exception as exc:
             raise SegmentError("inference_failed", f"onnxruntime failed: {exc}") from None
+
+    def _run_spine(self, x: np.ndarray) -> np.ndarray:
+        try:
+            return self._spine.run(None, {self._spine_input: x})[0]
+        except Exception as exc:
+            raise SegmentError("inference_failed", f"onnxruntime failed on the spine pass: {exc}") from None
 
     def _segment_pass(self, x: np.ndarray) -> np.ndarray:
         """(4, h, w) logits of the crop; with flips, averaged over the mirror images of the
@@ -206,13 +236,19 @@ class Segmenter:
         box = pp.crop_box(*found)
         logits = self._segment_pass(pp.to_input(pp.extract(img, box)))
         self.last_confidence = pp.region_confidence(logits)
-        adjust = None
+        strip = strip_of_logits(logits, box) if self._spine is not None else None
+        verdict = strip_lead(self._run_spine, img, strip) if strip is not None else None
+        plane = None
         if table is not None:
-            self.last_table = plane = table.result()
-            if plane is not None:  # else no table in view: the network alone
-                def adjust(leads, x0, y0, step):
-                    height.fuse_on_grid(leads, depth_mm, camera, plane, x0, y0, step)
-        return pp.labels_from_logits(logits, box, (W, H), img if self.refine_edges else None, adjust)
+            self.last_table = plane = table.result()  # None: no table in view, the network alone
+
+        def adjust(leads, x0, y0, step):
+            if strip is not None:  # before the height: that has the last word on body or not
+                merge_strip(leads, strip, verdict, x0, y0, step)
+            if plane is not None:
+                height.fuse_on_grid(leads, depth_mm, camera, plane, x0, y0, step)
+        return pp.labels_from_logits(logits, box, (W, H), img if self.refine_edges else None,
+                                     adjust if strip is not None or plane is not None else None)
 
     def segment(self, color_bgr: np.ndarray, depth_mm: np.ndarray | None = None,
                 camera: CameraIntrinsics | None = None) -> dict[str, np.ndarray]:

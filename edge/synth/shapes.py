@@ -11,7 +11,8 @@ a few pixels, not by centimetres.
   with a clear notch on the ventral edge between 0.30 and 0.42 of the length
   (inside the spec's [L/4, L/2] window); the neck tapers at the right.
 - spine: a band just inside the dorsal edge from the rump to the neck, with
-  rounded ends (P4, P5) and one ventral bulge of a vertebral body (P6); in a
+  rounded ends (P4, P5) and one ventral bulge of a vertebral body (P6), often
+  deeper towards one or both ends (lumbar and cervical vertebrae); in a
   share of carcasses (FLUSH_SPINE_SHARE) the back fat is trimmed and the split
   chine lies on the dorsal edge itself.
 - ribs: below the spine with a small gap, posterior edge bulging (P1), an
@@ -100,6 +101,24 @@ def _edge_at(outline: np.ndarray, u: float, ventral: bool) -> float:
     return float(v.max() if ventral else v.min())
 
 
+def _end_growth(rng: np.random.Generator, s: np.ndarray, tau0: float) -> np.ndarray:
+    """Extra band thickness towards the spine's ends (units of L), at s = 0 (posterior) and 1 (anterior).
+
+    The vertebral bodies are not one size along the column: the lumbar ones are
+    longer and deeper than the thoracic, and the cervical ones at the neck larger
+    again, so the sawn band deepens ventrally over its last 8-25 % at either end,
+    both or neither. Drawn from a stream of its own (``rng`` spawned by the
+    caller), so every other shape of a seed is the one it was without it.
+    """
+    extra = np.zeros_like(s)
+    for at_end, share in ((s, 0.5), (1.0 - s, 0.4)):  # distance from the posterior / anterior end
+        if rng.random() < share:
+            reach = rng.uniform(0.08, 0.25)
+            ramp = np.clip(1.0 - at_end / reach, 0.0, 1.0)
+            extra += rng.uniform(0.3, 1.0) * tau0 * (0.5 - 0.5 * np.cos(np.pi * ramp))
+    return extra
+
+
 def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy:
     """One half-carcass of a breed, canonical mm. Shape parameters drawn from rng."""
     (len_lo, len_hi), (dep_lo, dep_hi), (leg_lo, leg_hi) = BREEDS[breed]
@@ -184,7 +203,7 @@ def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy
     bump = rng.uniform(0.35, 0.70) * tau0
     wb = rng.uniform(0.04, 0.09) / (us1 - us0)
     tau = tau0 * (1 + 0.08 * np.sin(2 * np.pi * (s * rng.uniform(0.6, 1.4) + rng.uniform(0, 1))))
-    tau = tau + bump * np.exp(-0.5 * ((s - sb) / wb) ** 2)
+    tau = tau + bump * np.exp(-0.5 * ((s - sb) / wb) ** 2) + _end_growth(rng.spawn(1)[0], s, tau0)
     top = np.column_stack([su, stop])
     bot = np.column_stack([su, stop + tau])[::-1]
     r0, r1 = tau[0] / 2, tau[-1] / 2

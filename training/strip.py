@@ -1,0 +1,253 @@
+"""Train the spine pass's strip network (edge.segment.spine_pass) on the CPU.
+
+    python -m training.strip --out data/run_strip [--scenes 1200] [--steps 8000] \
+        [--export models/spine_strip.onnx]      (make train-spine: the shipped run)
+
+Strips are cut from the project's synthetic scenes (training seeds, never the
+samples or site captures) around their **truth** spine, with the segment
+pass's errors simulated so that the network learns to correct them, not to
+trust them: the band's ends trimmed by up to a fifth of its length (a band
+ended early), the strip run on past them by up to twice the runtime's reach
+(more of the rump and neck beyond a band's end), a share of its pixels dropped, the strip's scale off by up to
+10 %, and in training the centre line shifted across by up to 12 strip px.
+The network is a SepUNet of its own widths with two classes (not spine,
+spine); loss cross-entropy + soft Dice on the spine; AdamW, warm-up + cosine,
+EMA with BatchNorm re-estimated; validation IoU of the spine inside the strip
+on validation seeds. The strips are cached as one .npz per seed range under
+``data/strip_cache/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from multiprocessing import get_context
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from edge.segment import preprocess as pp
+from edge.segment import spine_strip as ss
+from edge.segment.seeds import TRAIN_SEEDS, VAL_SEEDS
+from training import augment, nets
+from training.export import REPO, check, export, normalise, record
+
+WIDTHS = (16, 24, 48, 64)
+STRIPS_PER_SCENE = 2
+MAX_TRIM_FRAC = 0.2  # of the band's length, at each end
+MAX_SHIFT_PX = 12  # the centre line's error across the band, strip px
+CUT_VERSION = 2  # in the cache's name: bumped whenever cut_strips changes
+
+
+def cut_strips(color: np.ndarray, spine: np.ndarray, body: np.ndarray, rng: np.random.Generator,
+               count: int = STRIPS_PER_SCENE) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(colour strip, spine label 0/1) pairs around a scene's truth spine, the segment pass's errors simulated."""
+    ys, xs = np.nonzero(spine)
+    bys, bxs = np.nonzero(body)
+    if xs.size < ss.MIN_SPINE_PIXELS or bxs.size == 0:
+        return []
+    box = pp.crop_box(bxs.min(), bys.min(), bxs.max() - bxs.min() + 1, bys.max() - bys.min() + 1)
+    whole = ss.fit_strip(xs, ys, 1.0)
+    (ox, oy), (ax, ay) = whole.origin, whole.along
+    s = (xs - ox) * ax + (ys - oy) * ay
+    lo, hi = float(s.min()), float(s.max())
+    out = []
+    for _ in range(count):
+        step = box.w / (ss.STRIP_SCALE * pp.SEGMENT_SIZE[0]) * rng.uniform(0.9, 1.1)
+        trim = rng.uniform(-0.2, 1.0, 2).clip(0, None) * rng.uniform(0, MAX_TRIM_FRAC, 2)  # often none
+        keep = (s >= lo + trim[0] * (hi - lo)) & (s <= hi - trim[1] * (hi - lo))
+        keep &= rng.random(s.size) < rng.uniform(0.3, 1.0)
+        # run on further past the ends than the runtime does, so more of what lies beyond a band's end is seen
+        strip = ss.fit_strip(xs[keep], ys[keep], step, reach_frac=rng.uniform(ss.END_REACH_FRAC, 2 * ss.END_REACH_FRAC))
+        if strip is None:
+            continue
+        map_x, map_y = ss.frame_maps(strip)
+        img = cv2.remap(color, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        lab = cv2.remap(spine.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT) > 0.5
+        out.append((img, lab.astype(np.uint8)))
+    return out
+
+
+def _scene_strips(seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    from edge.synth import generate_scene
+
+    b = generate_scene(seed, with_depth=False)
+    return cut_strips(b.color_bgr, b.truth["spine"], b.truth["body"], np.random.default_rng([seed, 0x5714]))
+
+
+def strip_cache(root: Path, first_seed: int, count: int, workers: int, log) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The strips of ``count`` scenes from ``first_seed``, rendered once into ``root``."""
+    from edge.synth import GENERATOR_VERSION
+
+    path = root / f"strips{CUT_VERSION}_{GENERATOR_VERSION.split()[-1]}_{first_seed}_{count}.npz"
+    if not path.exists():
+        t0 = time.time()
+        with get_context("fork").Pool(workers) as pool:
+            per_scene = pool.map(_scene_strips, range(first_seed, first_seed + count), chunksize=8)
+        pairs = [p for scene in per_scene for p in scene]
+        root.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **{f"i{k}": im for k, (im, _) in enumerate(pairs)}, **{f"l{k}": lb for k, (_, lb) in enumerate(pairs)})
+        tmp.rename(path)
+        log(f"cache {path.name}: {len(pairs)} strips of {count} scenes in {time.time() - t0:.0f} s")
+    z = np.load(path)
+    return [(z[f"i{k}"], z[f"l{k}"]) for k in range(len(z.files) // 2)]
+
+
+def _window(rng: np.random.Generator, img: np.ndarray, lab: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """A training window of ``width`` along the strip, shifted across, mirrored, recoloured."""
+    h, w = lab.shape
+    if w > width:
+        x = int(rng.integers(0, w - width + 1))
+        img, lab = img[:, x : x + width], lab[:, x : x + width]
+    else:
+        img = cv2.copyMakeBorder(img, 0, 0, 0, width - w, cv2.BORDER_REPLICATE)
+        lab = np.pad(lab, ((0, 0), (0, width - w)), constant_values=augment.IGNORE)
+    dy = int(rng.integers(-MAX_SHIFT_PX, MAX_SHIFT_PX + 1))
+    if dy:
+        m = np.float32([[1, 0, 0], [0, 1, dy]])
+        img = cv2.warpAffine(img, m, (width, h), borderMode=cv2.BORDER_REPLICATE)
+        lab = cv2.warpAffine(lab, m, (width, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                             borderValue=augment.IGNORE)
+    if rng.random() < 0.5:
+        img, lab = img[:, ::-1], lab[:, ::-1]
+    if rng.random() < 0.5:
+        img, lab = img[::-1], lab[::-1]
+    return augment.photometric(rng, np.ascontiguousarray(img), np.ascontiguousarray(lab))
+
+
+def _batch(rng, strips, n: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
+    pairs = [_window(rng, *strips[int(rng.integers(len(strips)))], width) for _ in range(n)]
+    x = torch.from_numpy(np.stack([im.transpose(2, 0, 1) for im, _ in pairs]).astype(np.float32))
+    return normalise(x), torch.from_numpy(np.stack([lb for _, lb in pairs]).astype(np.int64))
+
+
+def loss_of(logits: torch.Tensor, lab: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy + soft Dice of the spine, on the logits resized to the labels."""
+    logits = F.interpolate(logits, size=lab.shape[-2:], mode="bilinear", align_corners=False)
+    ce = F.cross_entropy(logits, lab, ignore_index=augment.IGNORE)
+    valid = (lab != augment.IGNORE).float()
+    prob = torch.softmax(logits, 1)[:, 1] * valid
+    truth = (lab == 1).float() * valid
+    dice = 1 - (2 * (prob * truth).sum((1, 2)) + 1) / (prob.sum((1, 2)) + truth.sum((1, 2)) + 1)
+    return ce + dice.mean()
+
+
+def spine_iou(model: torch.nn.Module, strips) -> float:
+    """Pooled IoU of the spine over whole strips (padded to the network's multiple)."""
+    model.eval()
+    inter = union = 0
+    with torch.no_grad():
+        for img, lab in strips:
+            w = img.shape[1]
+            pad = -(-w // ss.STRIP_MULTIPLE_PX) * ss.STRIP_MULTIPLE_PX
+            x = cv2.copyMakeBorder(img, 0, 0, 0, pad - w, cv2.BORDER_REPLICATE)
+            t = normalise(torch.from_numpy(x.transpose(2, 0, 1)[None].astype(np.float32)))
+            lg = F.interpolate(model(t), size=x.shape[:2], mode="bilinear", align_corners=False)[0, :, :, :w]
+            pred, truth = (lg[1] > lg[0]).numpy(), lab == 1
+            inter += int((pred & truth).sum())
+            union += int((pred | truth).sum())
+    return inter / max(union, 1)
+
+
+def _ema_model(ema: dict, rng, strips, args) -> torch.nn.Module:
+    """The EMA weights with BatchNorm statistics re-estimated on training batches."""
+    m = nets.SepUNet(widths=WIDTHS, num_classes=2)
+    m.load_state_dict(ema)
+    m.train()
+    for mod in m.modules():
+        if isinstance(mod, torch.nn.BatchNorm2d):
+            mod.reset_running_stats()
+            mod.momentum = None  # a plain mean over the batches below
+    with torch.no_grad():
+        for _ in range(20):
+            m(_batch(rng, strips, args.batch, args.window)[0])
+    return m.eval()
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--cache-root", type=Path, default=Path("data/strip_cache"))
+    p.add_argument("--scenes", type=int, default=1200)
+    p.add_argument("--scene-seed", type=int, default=1_109_000)
+    p.add_argument("--val-scenes", type=int, default=40)
+    p.add_argument("--steps", type=int, default=8000)
+    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--window", type=int, default=256, help="strip px along the band per training sample")
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--seed", type=int, default=5)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--workers", type=int, default=2, help="processes rendering the scenes")
+    p.add_argument("--export", type=Path, help="write the ONNX model here")
+    args = p.parse_args(argv)
+    if args.scene_seed not in TRAIN_SEEDS or args.scene_seed + args.scenes - 1 not in TRAIN_SEEDS:
+        p.error(f"--scene-seed: the scenes must lie in the training seeds {TRAIN_SEEDS.start}..{TRAIN_SEEDS.stop - 1}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    logf = open(args.out / "train.log", "a", buffering=1)
+
+    def log(msg: str) -> None:
+        line = f"{time.strftime('%H:%M:%S')} {msg}"
+        print(line, flush=True)
+        logf.write(line + "\n")
+
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.threads)
+    log(f"args {vars(args)}")
+    strips = strip_cache(args.cache_root, args.scene_seed, args.scenes, args.workers, log)
+    val = strip_cache(args.cache_root, VAL_SEEDS.start + 500, args.val_scenes, args.workers, log)
+    rng = np.random.default_rng(args.seed)
+    net = nets.SepUNet(widths=WIDTHS, num_classes=2)
+    log(f"{len(strips)} training strips, {len(val)} validation; {nets.count_parameters(net)} parameters")
+    opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
+    ema = {k: v.detach().clone() for k, v in net.state_dict().items()}
+    best, t0 = -1.0, time.time()
+    for step in range(1, args.steps + 1):
+        lr = args.lr * min(1.0, step / 50) * 0.5 * (1 + math.cos(math.pi * step / args.steps))
+        for g in opt.param_groups:
+            g["lr"] = lr
+        net.train()
+        x, y = _batch(rng, strips, args.batch, args.window)
+        loss = loss_of(net(x), y)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        with torch.no_grad():
+            for k, v in net.state_dict().items():
+                if v.dtype.is_floating_point:
+                    ema[k].mul_(0.995).add_(v, alpha=0.005)
+                else:
+                    ema[k].copy_(v)
+        if step % 100 == 0:
+            log(f"step {step}/{args.steps} loss {loss.item():.4f} lr {lr:.2e} {time.time() - t0:.0f} s")
+        if step % 1000 == 0 or step == args.steps:
+            model = _ema_model(ema, rng, strips, args)
+            iou = spine_iou(model, val)
+            log(f"step {step}: validation spine IoU in the strip {iou:.4f} (EMA)")
+            if iou > best:
+                best = iou
+                torch.save({"widths": WIDTHS, "model": model.state_dict(), "step": step, "val_iou": iou},
+                           args.out / "final.pt")
+    if args.export:
+        ckpt = torch.load(args.out / "final.pt", map_location="cpu")
+        model = nets.SepUNet(widths=tuple(ckpt["widths"]), num_classes=2)
+        model.load_state_dict(ckpt["model"])
+        model.eval()
+        export(model, args.export, height=ss.STRIP_HEIGHT_PX, width=512)
+        diff = check(model, args.export)
+        log(f"exported {args.export} (step {ckpt['step']}, validation IoU {ckpt['val_iou']:.4f}), "
+            f"max |onnx - torch| {diff:.2e}")
+        if diff > 1e-3:
+            return 1
+        if args.export.resolve().parent == (REPO / "models").resolve():  # the shipped one: its hash recorded
+            log(f"sha256 {record(args.export, 'SPINE')} recorded in edge/segment/shipped.py")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
