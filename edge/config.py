@@ -73,9 +73,10 @@ class SegmenterSection:
     flips: int = _opt(2, "average the segment pass over its mirror images where the ribs and spine are: 1 = none, "
                       "2 = mirrored in u, 4 = in u, v and both (each flip one more pass of the network on that window)",
                       choices=(1, 2, 4))
-    spine_pass: bool = _opt(False, "look again at the spine band with the shipped strip network "
-                            "(models/spine_strip.onnx, edge.segment.spine_pass) and weigh its verdict with the segment "
-                            "pass's there; false = the segment pass's spine alone")
+    spine_pass: str = _opt("auto", "look again at the spine band with the shipped strip network (models/spine_strip.onnx, "
+                           "edge.segment.spine_pass) and weigh its verdict with the segment pass's there: auto = with the "
+                           "shipped segment model only (a model_path from edge finetune has learnt its plant's spine), "
+                           "on = with any model, off = never", choices=("auto", "on", "off"))
     use_depth: bool = _opt(True, "take the carcass's outline from its height above the table (depth.png and the camera's "
                            "intrinsics, edge.segment.height); false = the network's outline alone")
 

@@ -32,7 +32,7 @@ from edge.segment import eval_cmd
 from edge.segment.finetune_cmd import DEFAULT_BASE
 from edge.planner.types import CURVES, KEYPOINTS
 from edge.segment.evaluate import CLASSES, TOLERANCE_MM
-from edge.segment.infer import DEFAULT_FLIPS, DEFAULT_SPINE_PASS, default_model_path
+from edge.segment.infer import DEFAULT_FLIPS, default_model_path
 from edge.segment.model_file import sha256_of_file, write_sidecar
 from training import export, train
 
@@ -274,7 +274,8 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
               f"(`edge.segment.evaluate`): a plan is within {TOLERANCE_MM:.0f} mm when all key points and curves are; "
               "curves and key points are also counted one by one; a bundle whose truth masks the planner itself refuses "
               "is not counted. Segmented as the cell does by default (edges refined, the body from the depth, "
-              f"flips {DEFAULT_FLIPS}, spine pass {'on' if DEFAULT_SPINE_PASS else 'off'}); a bundle that the cell's confidence gate "
+              f"flips {DEFAULT_FLIPS}, the spine pass on for the shipped model and off for the adapted one, as "
+              "`[segmenter] spine_pass = \"auto\"` has it); a bundle that the cell's confidence gate "
               "would refuse counts as a miss (nothing would be cut). Curves are compared in x-y of the robot base "
               "frame, key points in 3-D (CUTTING.md's Conditioning). The controls plan the truth masks eroded, and "
               "dilated, by one pixel and compare them the same way: about the best that the criterion lets any "

@@ -72,7 +72,7 @@ class MaskSource:
             try:
                 seg = importlib.import_module("edge.segment")
                 opts = {"intra_op_threads": cfg.intra_op_threads, "refine_edges": cfg.refine_edges, "flips": cfg.flips,
-                        "spine_pass": cfg.spine_pass, "min_confidence": {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}}
+                        "spine_pass": seg.SPINE_PASS_SETTINGS[cfg.spine_pass], "min_confidence": {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}}
                 if cfg.model_path:
                     # checked again on the bytes loaded: the file may have changed since the config was read
                     self._segmenter = seg.Segmenter(cfg.model_path, expected_sha256=expected_model_sha256(cfg), **opts)

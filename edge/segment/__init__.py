@@ -18,7 +18,7 @@ Fault codes (SegmentError.code):
 from __future__ import annotations
 
 from edge.segment.errors import SegmentError
-from edge.segment.infer import Segmenter, default_model_path, load_default
+from edge.segment.infer import SPINE_PASS_SETTINGS, Segmenter, default_model_path, load_default
 from edge.segment.model_file import sha256_of_file
 
-__all__ = ["Segmenter", "SegmentError", "default_model_path", "load_default", "sha256_of_file"]
+__all__ = ["SPINE_PASS_SETTINGS", "Segmenter", "SegmentError", "default_model_path", "load_default", "sha256_of_file"]

@@ -1,9 +1,9 @@
 """`edge eval-model`: the model's IoU and full-pipeline success on fresh synthetic scenes or labelled bundles.
 
     edge eval-model --count 500 --seed 5000000 [--json FILE] [--model ONNX] [--size 1280x720] [--no-refine]
-                    [--no-depth] [--flips 1|2|4] [--no-spine-pass]
+                    [--no-depth] [--flips 1|2|4] [--spine-pass auto|on|off]
     edge eval-model --bundles DIR... [--json FILE] [--model ONNX] [--no-refine] [--no-depth] [--flips 1|2|4]
-                    [--no-spine-pass]
+                    [--spine-pass auto|on|off]
 
 Seeds are ``seed .. seed + count - 1``; ranges the model trained or validated
 on (edge.segment.seeds) are refused. ``--bundles``: frame bundles with
@@ -53,6 +53,7 @@ from pathlib import Path
 from edge.files import write_json_atomic
 from edge.errors import EdgeError
 from edge.segment.infer import DEFAULT_FLIPS, DEFAULT_SPINE_PASS
+from edge.segment.infer import SPINE_PASS_SETTINGS as SPINE_PASS
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -71,8 +72,9 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="the network's body alone, without the height above the table the cell uses by default")
     p.add_argument("--flips", type=int, default=DEFAULT_FLIPS, choices=(1, 2, 4),
                    help="average the segment pass over its mirror images where the ribs and spine are (the cell's [segmenter] flips; default %(default)s)")
-    p.add_argument("--no-spine-pass", dest="spine_pass", action="store_false", default=DEFAULT_SPINE_PASS,
-                   help="the segment pass's spine alone, without the strip network's second look (the cell's [segmenter] spine_pass)")
+    p.add_argument("--spine-pass", default="auto", choices=tuple(SPINE_PASS),
+                   help="the strip network's second look at the spine (the cell's [segmenter] spine_pass): auto = with "
+                        "the shipped segment model only (default), on, off")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -146,7 +148,7 @@ def gate(row: dict, confidence: dict[str, float] | None) -> dict:
 
 
 def _init_worker(model: str | None, threads: int, size: tuple[int, int], refine_edges: bool = True,
-                 use_depth: bool = True, flips: int = DEFAULT_FLIPS, spine_pass: bool = DEFAULT_SPINE_PASS) -> None:
+                 use_depth: bool = True, flips: int = DEFAULT_FLIPS, spine_pass: bool | None = DEFAULT_SPINE_PASS) -> None:
     from edge.segment import Segmenter, load_default
 
     # no gate inside: the masks are scored either way, the gate's verdict is recorded beside them
@@ -173,7 +175,7 @@ def _eval_seed(seed: int) -> dict:
 
 
 def evaluate_bundles(model: str | None, folders, *, threads: int = 2, refine_edges: bool = True,
-                     use_depth: bool = True, flips: int = DEFAULT_FLIPS, spine_pass: bool = DEFAULT_SPINE_PASS,
+                     use_depth: bool = True, flips: int = DEFAULT_FLIPS, spine_pass: bool | None = DEFAULT_SPINE_PASS,
                      progress=None) -> tuple[list[dict], dict]:
     """Rows and summary (edge.segment.evaluate.summarise) of a model on labelled bundles, segmented as the
     cell does and scored by ``score_bundles``, with the confidence gate's verdict beside each row.
@@ -212,7 +214,7 @@ def _progress_line(row: dict) -> str:
 def _run_bundles(args: argparse.Namespace) -> int:
     try:
         rows, summary = evaluate_bundles(args.model, args.bundles, threads=args.threads, refine_edges=args.refine_edges,
-                                         use_depth=args.use_depth, flips=args.flips, spine_pass=args.spine_pass,
+                                         use_depth=args.use_depth, flips=args.flips, spine_pass=SPINE_PASS[args.spine_pass],
                                          progress=None if args.quiet else lambda line: print(line, flush=True))
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
@@ -254,7 +256,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         size = _size(args.size)
         _init_worker(args.model, args.threads, size, args.refine_edges, args.use_depth, args.flips,
-                     args.spine_pass)  # also checks the model before any worker starts
+                     SPINE_PASS[args.spine_pass])  # also checks the model before any worker starts
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
         return 2
@@ -269,7 +271,8 @@ def run(args: argparse.Namespace) -> int:
         from multiprocessing import get_context
 
         pool = get_context("spawn").Pool(args.workers, _init_worker, (args.model, args.threads, size, args.refine_edges,
-                                                                      args.use_depth, args.flips, args.spine_pass))
+                                                                      args.use_depth, args.flips,
+                                                                      SPINE_PASS[args.spine_pass]))
         results = pool.imap(_eval_seed, seeds)
     try:
         for row in results:

@@ -110,7 +110,8 @@ FLIP_AXES = {1: (), 2: ((3,),), 4: ((3,), (2,), (2, 3))}
 # ribs 95.0 -> 95.6 %, curves 27 -> 47 %; on 200 own scenes every figure up a little
 # (models/README.md); 6-8 ms at 1280x720. The cell's default too ([segmenter] flips).
 DEFAULT_FLIPS = 2
-DEFAULT_SPINE_PASS = False
+DEFAULT_SPINE_PASS = None  # auto: with the shipped segment model (Segmenter's spine_pass)
+SPINE_PASS_SETTINGS = {"auto": None, "on": True, "off": False}  # [segmenter] spine_pass, --spine-pass -> Segmenter's
 
 
 def unsure_classes(confidence: dict[str, float], minimum: dict[str, float]) -> dict[str, float]:
@@ -133,12 +134,15 @@ class Segmenter:
     more pass of the network on that window).
     ``spine_pass``: True: the shipped strip network (models/, hash-checked) looks
     again at the spine band the segment pass found (edge.segment.spine_pass);
-    (path, sha256 or None): that strip network instead (evaluation); False: none.
+    (path, sha256 or None): that strip network instead (evaluation); False: none;
+    None (auto): True with the shipped segment model, False with any other (a
+    model adapted by ``edge finetune`` has learnt its plant's spine, and the
+    generic strip network lost it 1.7 points of spine IoU on that plant).
     """
 
     def __init__(self, model_path: str | Path, *, expected_sha256: str | None = None, intra_op_threads: int = 2,
                  min_confidence: dict[str, float] | None = None, refine_edges: bool = True, flips: int = DEFAULT_FLIPS,
-                 spine_pass: bool | tuple[str | Path, str | None] = DEFAULT_SPINE_PASS):
+                 spine_pass: bool | tuple[str | Path, str | None] | None = None):
         if not isinstance(intra_op_threads, int) or intra_op_threads < 1:
             raise ValueError(f"intra_op_threads must be a positive int, got {intra_op_threads!r}")
         self.min_confidence = dict(MIN_CONFIDENCE if min_confidence is None else min_confidence)
@@ -163,6 +167,8 @@ class Segmenter:
         self._beside = ThreadPoolExecutor(max_workers=1, thread_name_prefix="segment-table")
         self._check_output()
         self.spine_path = self.spine_sha256 = self._spine = None
+        if spine_pass is None:  # auto: the strip network belongs to the shipped segment model
+            spine_pass = self.sha256 == _shipped()[1]
         if spine_pass:
             self.spine_path, want = _shipped_spine() if spine_pass is True else (Path(spine_pass[0]), spine_pass[1])
             spine_data, self.spine_sha256 = read_verified(self.spine_path, want)

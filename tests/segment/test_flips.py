@@ -19,8 +19,9 @@ def test_four_flips_make_the_labels_mirror_with_the_image(segmenter, image):
     """Averaged over the four mirror images of the ribs' and spine's window, the network's answer
     depends far less on which way the carcass lies: mirroring the photo mirrors the labels, above
     all where the bones are (outside the window only the first pass speaks)."""
-    seg4 = Segmenter(segmenter.path, flips=4, min_confidence={})
-    plain = Segmenter(segmenter.path, flips=1, min_confidence={})
+    # the spine pass (not mirrored) apart: this is about the segment pass's flips
+    seg4 = Segmenter(segmenter.path, flips=4, min_confidence={}, spine_pass=False)
+    plain = Segmenter(segmenter.path, flips=1, min_confidence={}, spine_pass=False)
     for axis in (0, 1):
         mirrored = np.ascontiguousarray(np.flip(image, axis))
         a, b = seg4.labels(image), np.flip(seg4.labels(mirrored), axis)

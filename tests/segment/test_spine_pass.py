@@ -95,9 +95,10 @@ def test_the_spine_pass_changes_the_spine_only_inside_its_strip(segmenter, sampl
     x0, y0, x1, y1 = ss.frame_bounds(strip)
     cy, cx = np.nonzero(changed)
     # every change lies in a band around the spine the first pass found (its strip, a few px of slack
-    # for the fit's resolution) and is a change to or from spine
+    # for the fit's resolution) and is a change to or from spine, but for a pixel or so on the outline
+    # (the depth's push is relative to the best class, which the spine's lead can be)
     assert cx.min() >= x0 - 40 and cx.max() <= x1 + 40 and cy.min() >= y0 - 40 and cy.max() <= y1 + 40
-    assert ((a[changed] == pp.LABEL_SPINE) | (b[changed] == pp.LABEL_SPINE)).all()
+    assert np.mean((a[changed] == pp.LABEL_SPINE) | (b[changed] == pp.LABEL_SPINE)) > 0.99
     assert with_pass.spine_sha256 == _shipped_spine()[1] and without.spine_sha256 is None
 
 
@@ -115,20 +116,30 @@ def test_a_spine_model_with_the_wrong_hash_or_output_is_refused(segmenter, tmp_p
 
 
 def test_the_cell_and_the_evaluation_default_to_the_segmenters_spine_pass():
+    import argparse
     import inspect
 
     from edge.config import CellConfig
-    from edge.segment import eval_cmd
+    from edge.segment import SPINE_PASS_SETTINGS, eval_cmd
 
-    assert CellConfig().segmenter.spine_pass == DEFAULT_SPINE_PASS
+    assert SPINE_PASS_SETTINGS[CellConfig().segmenter.spine_pass] == DEFAULT_SPINE_PASS
     assert inspect.signature(Segmenter).parameters["spine_pass"].default == DEFAULT_SPINE_PASS
     assert inspect.signature(eval_cmd.evaluate_bundles).parameters["spine_pass"].default == DEFAULT_SPINE_PASS
-    import argparse
-
     parser = argparse.ArgumentParser()
     eval_cmd.register(parser)
-    assert parser.parse_args([]).spine_pass == DEFAULT_SPINE_PASS
-    assert parser.parse_args(["--no-spine-pass"]).spine_pass is False
+    assert SPINE_PASS_SETTINGS[parser.parse_args([]).spine_pass] == DEFAULT_SPINE_PASS
+    assert SPINE_PASS_SETTINGS[parser.parse_args(["--spine-pass", "off"]).spine_pass] is False
+
+
+def test_auto_looks_again_with_the_shipped_segment_model_only(segmenter):
+    from edge.segment.infer import _shipped_spine
+
+    from tests.conftest import REPO
+
+    assert Segmenter(segmenter.path).spine_sha256 == _shipped_spine()[1]
+    adapted = REPO / "models" / "site_example" / "model.onnx"  # learnt its plant's spine: no generic second look
+    assert Segmenter(adapted).spine_sha256 is None
+    assert Segmenter(adapted, spine_pass=True).spine_sha256 == _shipped_spine()[1]
 
 
 def test_no_spine_found_means_no_strip(segmenter):

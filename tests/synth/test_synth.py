@@ -232,3 +232,21 @@ def test_edge_synth_writes_readable_bundles(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         edge_main(["synth", "--out", str(tmp_path / "x"), "--size", "640x480"])
     assert exc.value.code == 2
+
+
+def test_the_spine_deepens_towards_its_ends_in_the_stated_shares():
+    """Generator 1.7: extra thickness only near the band's ends (at most a quarter of its length in),
+    never more than the band's base thickness, at the posterior end in about half the carcasses and
+    at the anterior end in about 40 %."""
+    from edge.synth.shapes import _end_growth
+
+    s = np.linspace(0.0, 1.0, 120)
+    n, posterior, anterior = 600, 0, 0
+    for k in range(n):
+        extra = _end_growth(np.random.default_rng(k), s, 0.04)
+        assert (extra >= 0).all() and extra.max() <= 0.04 + 1e-12
+        assert np.allclose(extra[(s > 0.26) & (s < 0.74)], 0.0)
+        posterior += extra[0] > 0
+        anterior += extra[-1] > 0
+    for seen, share in ((posterior, 0.5), (anterior, 0.4)):
+        assert abs(seen / n - share) < 3 * np.sqrt(share * (1 - share) / n)
