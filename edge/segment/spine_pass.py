@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from edge.segment import preprocess as pp
+from edge.segment import refine
 from edge.segment import spine_strip as ss
 
 BLEND_STRIP_PX = 8  # strip px over which the strip's verdict fades out towards its edges
@@ -32,8 +33,7 @@ RunNet = Callable[[np.ndarray], np.ndarray]  # (1, 3, h, w) float32 BGR -> (1, 2
 def strip_of_logits(logits: np.ndarray, box: pp.Box) -> ss.Strip | None:
     """The strip around the spine cells of the segment pass's (K, h, w) logits of ``box``; None without a spine."""
     _, lh, lw = logits.shape
-    labels = np.argmax(logits, axis=0)
-    cy, cx = np.nonzero(labels == pp.LABEL_SPINE)
+    cy, cx = np.nonzero(refine.argmax_labels(logits) == pp.LABEL_SPINE)
     sx, sy = box.w / lw, box.h / lh  # frame px per logit cell
     xs = box.x0 + (cx + 0.5) * sx - 0.5
     ys = box.y0 + (cy + 0.5) * sy - 0.5
@@ -67,9 +67,9 @@ def merge(leads: list[np.ndarray], strip: ss.Strip, lead_half: np.ndarray,
     j0, j1 = max(0, int(np.floor((fy0 - y0) / step[1]))), min(gh, int(np.ceil((fy1 - y0) / step[1])) + 1)
     if i1 <= i0 or j1 <= j0:
         return
-    gx = (x0 + step[0] * np.arange(i0, i1, dtype=np.float64))[None, :]
-    gy = (y0 + step[1] * np.arange(j0, j1, dtype=np.float64))[:, None]
-    si, sj = ss.strip_coords(strip, np.broadcast_to(gx, (j1 - j0, i1 - i0)), np.broadcast_to(gy, (j1 - j0, i1 - i0)))
+    gx = x0 + step[0] * np.arange(i0, i1, dtype=np.float64)
+    gy = y0 + step[1] * np.arange(j0, j1, dtype=np.float64)
+    si, sj = ss.grid_strip_coords(strip, gx, gy)
     weight = _edge_weight(si, sj, strip.size)
     weight *= np.float32(VERDICT_WEIGHT)
     # strip px -> cells of the network's half-resolution output (pixel-centre convention)

@@ -103,6 +103,23 @@ def strip_coords(strip: Strip, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarr
     return i.astype(np.float32), j.astype(np.float32)
 
 
+def grid_strip_coords(strip: Strip, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """strip_coords of every point of the grid ``xs`` (columns) x ``ys`` (rows), as (len(ys), len(xs))
+    float32: along and across the axis the distances are sums of a column's and a row's part."""
+    (ox, oy), (ax, ay), (nx, ny) = strip.origin, strip.along, strip.across
+    dx, dy = np.asarray(xs, np.float64) - ox, np.asarray(ys, np.float64) - oy
+    s = (dy[:, None] * ay + dx[None, :] * ax).astype(np.float32)
+    t = (dy[:, None] * ny + dx[None, :] * nx).astype(np.float32)
+    c0, c1, c2 = (np.float32(c) for c in strip.bend)
+    t -= c0 + s * (c1 + s * c2)
+    i = s - np.float32(strip.s0)
+    i *= np.float32(1.0 / strip.step_px)
+    i -= np.float32(0.5)
+    t *= np.float32(1.0 / strip.step_px)
+    t += np.float32(strip.size[1] / 2 - 0.5)
+    return i, t
+
+
 def frame_bounds(strip: Strip) -> tuple[float, float, float, float]:
     """(x0, y0, x1, y1): the frame rectangle the strip covers (to its pixels' outer edges).
 

@@ -60,3 +60,14 @@ def test_the_frame_bounds_hold_every_strip_pixel():
     x0, y0, x1, y1 = ss.frame_bounds(strip)
     assert x0 <= mx.min() and mx.max() <= x1 and y0 <= my.min() and my.max() <= y1
     assert mx.min() - x0 < 2 * strip.step_px and x1 - mx.max() < 2 * strip.step_px
+
+
+def test_the_grid_form_of_the_inverse_agrees_with_the_pointwise_one():
+    xs, ys, _ = _band(-15.0, 20.0)
+    strip = ss.fit_strip(xs, ys, step_px=1.1)
+    gx, gy = np.arange(300, 980, 1.7), np.arange(150, 560, 2.3)
+    i, j = ss.grid_strip_coords(strip, gx, gy)
+    mx, my = np.meshgrid(gx, gy)
+    i0, j0 = ss.strip_coords(strip, mx, my)
+    assert i.shape == (len(gy), len(gx)) and i.dtype == np.float32
+    assert np.abs(i - i0).max() < 2e-3 and np.abs(j - j0).max() < 2e-3
