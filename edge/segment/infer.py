@@ -167,6 +167,9 @@ class Segmenter:
         self._beside = ThreadPoolExecutor(max_workers=1, thread_name_prefix="segment-table")
         self._check_output()
         self.spine_path = self.spine_sha256 = self._spine = None
+        if not (spine_pass is None or isinstance(spine_pass, bool) or
+                (isinstance(spine_pass, tuple) and len(spine_pass) == 2)):
+            raise ValueError(f"spine_pass must be None, a bool or (path, sha256), got {spine_pass!r}")
         if spine_pass is None:  # auto: the strip network belongs to the shipped segment model
             spine_pass = self.sha256 == _shipped()[1]
         if spine_pass:
@@ -242,11 +245,11 @@ class Segmenter:
         box = pp.crop_box(*found)
         logits = self._segment_pass(pp.to_input(pp.extract(img, box)))
         self.last_confidence = pp.region_confidence(logits)
+        plane = None
+        if table is not None:  # waited for first: no work left running if the spine pass raises
+            self.last_table = plane = table.result()  # None: no table in view, the network alone
         strip = strip_of_logits(logits, box) if self._spine is not None else None
         verdict = strip_lead(self._run_spine, img, strip) if strip is not None else None
-        plane = None
-        if table is not None:
-            self.last_table = plane = table.result()  # None: no table in view, the network alone
 
         def adjust(leads, x0, y0, step):
             if strip is not None:  # before the height: that has the last word on body or not

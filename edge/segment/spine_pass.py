@@ -7,7 +7,8 @@ is cut around the band the segment pass found, run on past its ends, at twice
 that pass's resolution; the strip network gives every strip pixel the lead of
 spine over not-spine. Inside the strip the spine's lead moves halfway
 (VERDICT_WEIGHT) to the best other class's plus that verdict; towards the
-strip's edges it blends back to the segment pass's own leads. Pure functions over arrays: the network is a callable.
+strip's edges it blends back to the segment pass's own leads. Pure functions
+over arrays: the network is a callable.
 """
 
 from __future__ import annotations

@@ -113,6 +113,8 @@ def test_a_spine_model_with_the_wrong_hash_or_output_is_refused(segmenter, tmp_p
     with pytest.raises(SegmentError) as exc:
         Segmenter(segmenter.path, spine_pass=(tmp_path / "none.onnx", None))
     assert exc.value.code == "model_missing"
+    with pytest.raises(ValueError):
+        Segmenter(segmenter.path, spine_pass="on")  # the config's word, not the Segmenter's
 
 
 def test_the_cell_and_the_evaluation_default_to_the_segmenters_spine_pass():
