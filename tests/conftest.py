@@ -41,6 +41,7 @@ def sample_bundles(samples_dir: Path) -> list[Path]:
 MAY_SKIP_IN_CI = (
     "tests/segment/test_losses.py",     # training losses: torch
     "tests/segment/test_finetune.py",   # fine-tuning: torch
+    "tests/segment/test_strip_training.py",  # the spine pass's training: torch
 )
 
 

@@ -36,6 +36,7 @@ from edge.segment import spine_strip as ss
 from edge.segment.seeds import TRAIN_SEEDS, VAL_SEEDS
 from training import augment, nets
 from training.export import REPO, check, export, normalise, record
+from training.train import start_run
 
 WIDTHS = (16, 24, 48, 64)
 STRIPS_PER_SCENE = 2
@@ -188,17 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.scene_seed not in TRAIN_SEEDS or args.scene_seed + args.scenes - 1 not in TRAIN_SEEDS:
         p.error(f"--scene-seed: the scenes must lie in the training seeds {TRAIN_SEEDS.start}..{TRAIN_SEEDS.stop - 1}")
-    args.out.mkdir(parents=True, exist_ok=True)
-    logf = open(args.out / "train.log", "a", buffering=1)
-
-    def log(msg: str) -> None:
-        line = f"{time.strftime('%H:%M:%S')} {msg}"
-        print(line, flush=True)
-        logf.write(line + "\n")
-
-    torch.manual_seed(args.seed)
-    torch.set_num_threads(args.threads)
-    log(f"args {vars(args)}")
+    log = start_run(args)
     strips = strip_cache(args.cache_root, args.scene_seed, args.scenes, args.workers, log)
     val = strip_cache(args.cache_root, VAL_SEEDS.start + 500, args.val_scenes, args.workers, log)
     rng = np.random.default_rng(args.seed)

@@ -161,8 +161,9 @@ def main(argv: list[str] | None = None) -> int:
     return run(parse(argv))
 
 
-def run(args: argparse.Namespace) -> int:
-    """Train (or with --finalise-only pick the final weights) as ``args`` (from ``parse``) say; the exit status."""
+def start_run(args: argparse.Namespace):
+    """The run folder made, torch seeded and threaded as ``args`` say (out, seed, threads), the
+    arguments logged; the log function (stdout and ``out/train.log``, time-stamped)."""
     args.out.mkdir(parents=True, exist_ok=True)
     logf = open(args.out / "train.log", "a", buffering=1)
 
@@ -174,6 +175,12 @@ def run(args: argparse.Namespace) -> int:
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     log(f"args {vars(args)}")
+    return log
+
+
+def run(args: argparse.Namespace) -> int:
+    """Train (or with --finalise-only pick the final weights) as ``args`` (from ``parse``) say; the exit status."""
+    log = start_run(args)
 
     caches, weights = [], []
     if not args.no_synth:
