@@ -36,7 +36,7 @@ from edge.segment import spine_strip as ss
 from edge.segment.seeds import TRAIN_SEEDS, VAL_SEEDS
 from training import augment, nets
 from training.export import REPO, check, export, normalise, record
-from training.train import start_run
+from training.train import EMA, recalibrate_bn, start_run
 
 WIDTHS = (16, 24, 48, 64)
 STRIPS_PER_SCENE = 2
@@ -156,19 +156,12 @@ def spine_iou(model: torch.nn.Module, strips) -> float:
     return inter / max(union, 1)
 
 
-def _ema_model(ema: dict, rng, strips, args) -> torch.nn.Module:
-    """The EMA weights with BatchNorm statistics re-estimated on training batches."""
+def _ema_model(ema: EMA, rng, strips, args) -> torch.nn.Module:
+    """The EMA weights with BatchNorm statistics re-estimated on 20 training batches."""
     m = nets.SepUNet(widths=WIDTHS, num_classes=2)
-    m.load_state_dict(ema)
-    m.train()
-    for mod in m.modules():
-        if isinstance(mod, torch.nn.BatchNorm2d):
-            mod.reset_running_stats()
-            mod.momentum = None  # a plain mean over the batches below
-    with torch.no_grad():
-        for _ in range(20):
-            m(_batch(rng, strips, args.batch, args.window)[0])
-    return m.eval()
+    m.load_state_dict(ema.state)
+    recalibrate_bn(m, (_batch(rng, strips, args.batch, args.window)[0] for _ in range(20)))
+    return m
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -196,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     net = nets.SepUNet(widths=WIDTHS, num_classes=2)
     log(f"{len(strips)} training strips, {len(val)} validation; {nets.count_parameters(net)} parameters")
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
-    ema = {k: v.detach().clone() for k, v in net.state_dict().items()}
+    ema = EMA(net, 0.995)
     best, t0 = -1.0, time.time()
     for step in range(1, args.steps + 1):
         lr = args.lr * min(1.0, step / 50) * 0.5 * (1 + math.cos(math.pi * step / args.steps))
@@ -208,12 +201,7 @@ def main(argv: list[str] | None = None) -> int:
         opt.zero_grad()
         loss.backward()
         opt.step()
-        with torch.no_grad():
-            for k, v in net.state_dict().items():
-                if v.dtype.is_floating_point:
-                    ema[k].mul_(0.995).add_(v, alpha=0.005)
-                else:
-                    ema[k].copy_(v)
+        ema.update(net)
         if step % 100 == 0:
             log(f"step {step}/{args.steps} loss {loss.item():.4f} lr {lr:.2e} {time.time() - t0:.0f} s")
         if step % 1000 == 0 or step == args.steps:

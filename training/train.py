@@ -21,6 +21,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 import torch
@@ -276,17 +277,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 @torch.no_grad()
-def recalibrate_bn(model: torch.nn.Module, stream: Stream, start: int, batches: int, batch: int) -> None:
-    """Re-estimate BatchNorm statistics for (EMA-averaged) weights: averaged weights and
-    averaged statistics do not match, which costs accuracy until the learning rate is tiny."""
+def recalibrate_bn(model: torch.nn.Module, batches: Iterable[torch.Tensor]) -> None:
+    """Re-estimate BatchNorm statistics for (EMA-averaged) weights from ``batches`` of normalised
+    inputs: averaged weights and averaged statistics do not match, which costs accuracy until the
+    learning rate is tiny."""
     bns = [m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
     for bn in bns:
         bn.reset_running_stats()
         bn.momentum = None  # cumulative average over the batches below
     model.train()
-    for b in range(batches):
-        items = [stream[start + b * batch + i] for i in range(batch)]
-        x = normalise(torch.stack([it[0] for it in items]).float())
+    for x in batches:
         model(x)
     for bn in bns:
         bn.momentum = 0.1
@@ -303,7 +303,8 @@ def finalise(args: argparse.Namespace, caches: list[data.Cache], weights: list[f
     ema.load_state_dict(ck["ema"])
     # Full-resolution samples from a stream index range no training step used.
     stream = Stream(caches, weights, args.seed + 1, args.full_frac, 10**9)
-    recalibrate_bn(ema, stream, 0, args.bn_batches, args.batch)
+    recalibrate_bn(ema, (normalise(torch.stack([stream[b * args.batch + i][0] for i in range(args.batch)]).float())
+                         for b in range(args.bn_batches)))
     candidates = {"live": live, "ema_bn_recalibrated": ema}
     scores = {}
     if val is not None:
