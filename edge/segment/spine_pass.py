@@ -70,7 +70,7 @@ def merge(leads: list[np.ndarray], strip: ss.Strip, lead_half: np.ndarray,
         return
     gx = x0 + step[0] * np.arange(i0, i1, dtype=np.float64)
     gy = y0 + step[1] * np.arange(j0, j1, dtype=np.float64)
-    si, sj = ss.grid_strip_coords(strip, gx, gy)
+    si, sj = ss.strip_coords(strip, gx[None, :], gy[:, None])
     weight = _edge_weight(si, sj, strip.size)
     weight *= np.float32(VERDICT_WEIGHT)
     # strip px -> cells of the network's half-resolution output (pixel-centre convention)

@@ -80,20 +80,24 @@ def _bend(strip: Strip, s: np.ndarray) -> np.ndarray:
     return c0 + s * (c1 + s * c2)
 
 
+def _to_frame(strip: Strip, s: np.ndarray, off: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frame x and y of the points at ``s`` along the axis and ``off`` across it (broadcast)."""
+    (ox, oy), (ax, ay), (nx, ny) = strip.origin, strip.along, strip.across
+    return ox + s * ax + off * nx, oy + s * ay + off * ny
+
+
 def frame_maps(strip: Strip) -> tuple[np.ndarray, np.ndarray]:
     """float32 (height, width) maps of every strip pixel's frame x and y (for cv2.remap from the frame)."""
     w, h = strip.size
     s = strip.s0 + (np.arange(w, dtype=np.float64) + 0.5) * strip.step_px
     t = (np.arange(h, dtype=np.float64) + 0.5 - h / 2) * strip.step_px
-    off = t[:, None] + _bend(strip, s)[None, :]
-    (ox, oy), (ax, ay), (nx, ny) = strip.origin, strip.along, strip.across
-    map_x = ox + s[None, :] * ax + off * nx
-    map_y = oy + s[None, :] * ay + off * ny
+    map_x, map_y = _to_frame(strip, s[None, :], t[:, None] + _bend(strip, s)[None, :])
     return map_x.astype(np.float32), map_y.astype(np.float32)
 
 
 def strip_coords(strip: Strip, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Strip pixel coordinates (i, j), float32, of frame points (the inverse of frame_maps)."""
+    """Strip pixel coordinates (i, j), float32, of frame points (the inverse of frame_maps); ``xs`` and
+    ``ys`` broadcast, so a row of columns and a column of rows give a whole grid."""
     (ox, oy), (ax, ay), (nx, ny) = strip.origin, strip.along, strip.across
     dx, dy = np.asarray(xs, np.float64) - ox, np.asarray(ys, np.float64) - oy
     s = dx * ax + dy * ay
@@ -103,35 +107,13 @@ def strip_coords(strip: Strip, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarr
     return i.astype(np.float32), j.astype(np.float32)
 
 
-def grid_strip_coords(strip: Strip, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """strip_coords of every point of the grid ``xs`` (columns) x ``ys`` (rows), as (len(ys), len(xs))
-    float32: along and across the axis the distances are sums of a column's and a row's part."""
-    (ox, oy), (ax, ay), (nx, ny) = strip.origin, strip.along, strip.across
-    dx, dy = np.asarray(xs, np.float64) - ox, np.asarray(ys, np.float64) - oy
-    s = (dy[:, None] * ay + dx[None, :] * ax).astype(np.float32)
-    t = (dy[:, None] * ny + dx[None, :] * nx).astype(np.float32)
-    c0, c1, c2 = (np.float32(c) for c in strip.bend)
-    t -= c0 + s * (c1 + s * c2)
-    i = s - np.float32(strip.s0)
-    i *= np.float32(1.0 / strip.step_px)
-    i -= np.float32(0.5)
-    t *= np.float32(1.0 / strip.step_px)
-    t += np.float32(strip.size[1] / 2 - 0.5)
-    return i, t
-
-
 def frame_bounds(strip: Strip) -> tuple[float, float, float, float]:
     """(x0, y0, x1, y1): the frame rectangle the strip covers (to its pixels' outer edges).
 
     Across the band the mapping is linear, so its extremes lie on the first and
     last rows; those rows are mapped at their outer edges, every column."""
     w, h = strip.size
-    s = strip.s0 + (np.arange(w + 1, dtype=np.float64)) * strip.step_px
-    (ox, oy), (ax, ay), (nx, ny) = strip.origin, strip.along, strip.across
-    xs, ys = [], []
-    for t in (-h / 2 * strip.step_px, h / 2 * strip.step_px):
-        off = t + _bend(strip, s)
-        xs.append(ox + s * ax + off * nx)
-        ys.append(oy + s * ay + off * ny)
-    xs, ys = np.concatenate(xs), np.concatenate(ys)
+    s = strip.s0 + np.arange(w + 1, dtype=np.float64) * strip.step_px
+    t = np.array([-h / 2, h / 2])[:, None] * strip.step_px
+    xs, ys = _to_frame(strip, s[None, :], t + _bend(strip, s)[None, :])
     return float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())

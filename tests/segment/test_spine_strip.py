@@ -66,7 +66,7 @@ def test_the_grid_form_of_the_inverse_agrees_with_the_pointwise_one():
     xs, ys, _ = _band(-15.0, 20.0)
     strip = ss.fit_strip(xs, ys, step_px=1.1)
     gx, gy = np.arange(300, 980, 1.7), np.arange(150, 560, 2.3)
-    i, j = ss.grid_strip_coords(strip, gx, gy)
+    i, j = ss.strip_coords(strip, gx[None, :], gy[:, None])
     mx, my = np.meshgrid(gx, gy)
     i0, j0 = ss.strip_coords(strip, mx, my)
     assert i.shape == (len(gy), len(gx)) and i.dtype == np.float32
