@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from edge.bundle import CameraIntrinsics, FrameBundle
-from edge.segment import height, spine_strip
+from edge.segment import height, refine, spine_strip
 from edge.segment.spine_pass import merge as merge_strip
-from edge.segment.spine_pass import strip_lead, strip_of_logits
+from edge.segment.spine_pass import strip_lead, strip_of_labels
 from edge.segment import preprocess as pp
 from edge.segment.errors import SegmentError
 from edge.segment.model_file import read_verified
@@ -244,11 +244,12 @@ class Segmenter:
             return np.zeros((H, W), np.uint8)  # no carcass: the planner reports region_missing
         box = pp.crop_box(*found)
         logits = self._segment_pass(pp.to_input(pp.extract(img, box)))
-        self.last_confidence = pp.region_confidence(logits)
+        winners = refine.argmax_and_max(logits)  # the confidence's and the spine pass's
+        self.last_confidence = pp.region_confidence(logits, winners)
         plane = None
         if table is not None:  # waited for first: no work left running if the spine pass raises
             self.last_table = plane = table.result()  # None: no table in view, the network alone
-        strip = strip_of_logits(logits, box) if self._spine is not None else None
+        strip = strip_of_labels(winners[0], box) if self._spine is not None else None
         verdict = strip_lead(self._run_spine, img, strip) if strip is not None else None
 
         def adjust(leads, x0, y0, step):
@@ -256,8 +257,7 @@ class Segmenter:
                 merge_strip(leads, strip, verdict, x0, y0, step)
             if plane is not None:
                 height.fuse_on_grid(leads, depth_mm, camera, plane, x0, y0, step)
-        return pp.labels_from_logits(logits, box, (W, H), img if self.refine_edges else None,
-                                     adjust if strip is not None or plane is not None else None)
+        return pp.labels_from_logits(logits, box, (W, H), img if self.refine_edges else None, adjust)
 
     def segment(self, color_bgr: np.ndarray, depth_mm: np.ndarray | None = None,
                 camera: CameraIntrinsics | None = None) -> dict[str, np.ndarray]:

@@ -203,14 +203,15 @@ def masks_from_labels(labels: np.ndarray) -> dict[str, np.ndarray]:
     return {"body": labels != LABEL_BACKGROUND, "ribs": labels == LABEL_RIBS, "spine": labels == LABEL_SPINE}
 
 
-def region_confidence(logits: np.ndarray) -> dict[str, float]:
+def region_confidence(logits: np.ndarray, winners: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, float]:
     """Mean soft-max probability of the winning class over the pixels each class wins (model resolution).
 
     'ribs' and 'spine' are what the planner's key points hang on; a class that
-    wins no pixel has confidence 0.
+    wins no pixel has confidence 0. ``winners``: refine.argmax_and_max(logits),
+    when the caller has it.
     """
     planes = [np.asarray(p, np.float32) for p in logits]
-    win, top = refine.argmax_and_max(planes)
+    win, top = refine.argmax_and_max(planes) if winners is None else winners
     # the winner's probability is 1 / sum(exp(z - z_winner)): no full soft-max needed
     total = np.zeros_like(top)
     for p in planes:

@@ -19,7 +19,6 @@ import cv2
 import numpy as np
 
 from edge.segment import preprocess as pp
-from edge.segment import refine
 from edge.segment import spine_strip as ss
 
 BLEND_STRIP_PX = 8  # strip px over which the strip's verdict fades out towards its edges
@@ -31,10 +30,11 @@ VERDICT_WEIGHT = 0.5
 RunNet = Callable[[np.ndarray], np.ndarray]  # (1, 3, h, w) float32 BGR -> (1, 2, h/2, w/2) logits
 
 
-def strip_of_logits(logits: np.ndarray, box: pp.Box) -> ss.Strip | None:
-    """The strip around the spine cells of the segment pass's (K, h, w) logits of ``box``; None without a spine."""
-    _, lh, lw = logits.shape
-    cy, cx = np.nonzero(refine.argmax_labels(logits) == pp.LABEL_SPINE)
+def strip_of_labels(labels_low: np.ndarray, box: pp.Box) -> ss.Strip | None:
+    """The strip around the spine cells of the segment pass's (h, w) class labels of ``box`` (its
+    logits' arg-max); None without a spine."""
+    lh, lw = labels_low.shape
+    cy, cx = np.nonzero(labels_low == pp.LABEL_SPINE)
     sx, sy = box.w / lw, box.h / lh  # frame px per logit cell
     xs = box.x0 + (cx + 0.5) * sx - 0.5
     ys = box.y0 + (cy + 0.5) * sy - 0.5
