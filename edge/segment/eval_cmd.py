@@ -198,10 +198,14 @@ def evaluate_bundles(model: str | None, folders, *, threads: int = 2, refine_edg
     rows = score_bundles(folders, segment_fn, progress=None if progress is None else lambda r: progress(_progress_line(r)))
     rows = [gate(r, c) for r, c in zip(rows, confidence)]
     summary = summarise(rows)
-    summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges,
-                   use_depth=use_depth, flips=seg.flips, spine_pass=seg.spine_sha256 is not None,
-                   bundles=[str(f) for f in folders])
+    summary.update(_settings(seg, use_depth), bundles=[str(f) for f in folders])
     return rows, summary
+
+
+def _settings(seg, use_depth: bool) -> dict:
+    """How the masks were made, for the summary: the model and the Segmenter's options."""
+    return {"model": {"file": str(seg.path), "sha256": seg.sha256}, "refine_edges": seg.refine_edges,
+            "use_depth": use_depth, "flips": seg.flips, "spine_pass": seg.spine_sha256 is not None}
 
 
 def _progress_line(row: dict) -> str:
@@ -285,8 +289,7 @@ def run(args: argparse.Namespace) -> int:
             pool.join()
     summary = summarise(rows)
     seg_ms = sorted(r["segment_ms"] for r in rows)
-    summary.update(model={"file": str(seg.path), "sha256": seg.sha256}, refine_edges=seg.refine_edges,
-                   use_depth=args.use_depth, flips=seg.flips, spine_pass=seg.spine_sha256 is not None, seeds=[args.seed, args.seed + args.count - 1],
-                   size=list(size), segment_ms_median=seg_ms[len(seg_ms) // 2], wall_s=round(time.monotonic() - t0, 1))
+    summary.update(_settings(seg, args.use_depth), seeds=[args.seed, args.seed + args.count - 1], size=list(size),
+                   segment_ms_median=seg_ms[len(seg_ms) // 2], wall_s=round(time.monotonic() - t0, 1))
     return _report(f"{args.count} scenes, seeds {args.seed}..{args.seed + args.count - 1}, {size[0]}x{size[1]}",
                    summary, rows, args.json)

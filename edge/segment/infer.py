@@ -202,7 +202,7 @@ class Segmenter:
         """(4, h, w) logits of the crop; with flips, averaged over the mirror images of the
         window where the first pass found ribs or spine (pp.flip_window), mirrored back first."""
         logits = self._run(x)[0]
-        window = pp.flip_window(np.argmax(logits, axis=0)) if self.flips > 1 else None
+        window = pp.flip_window(refine.argmax_labels(logits)) if self.flips > 1 else None
         if window is None:
             return logits
         y0, y1, x0, x1 = window
