@@ -93,15 +93,14 @@ def _session(data: bytes, path: Path, intra_op_threads: int):
 
 
 # Below these mean probabilities (preprocess.region_confidence) the masks are
-# refused (segmentation_unsure). Re-measured for the shipped model (round 9,
-# locate pass at 384 px): on 500 held-out scenes of the project's generator
-# (1.6) the lowest were ribs 0.970, spine 0.937; on the other generator's
-# three samples ribs >= 0.984, spine >= 0.939; a red ellipse without bones
-# (tests/segment/test_quality.py), whose masks the planner's area checks let
-# through with an earlier model, gives ribs 0.965, spine 0.665 (refused on
-# the spine). With the mirrored pass (DEFAULT_FLIPS) the lowest on 200 own
-# scenes and the samples were ribs 0.970, spine 0.938. The cell's defaults
-# ([segmenter] in edge/config.py) are these numbers (tests/segment/test_gate.py).
+# refused (segmentation_unsure). Re-measured for the shipped model (round 13,
+# the mirrored pass and the spine pass on): on 200 held-out scenes of the
+# project's generator (1.7) the lowest were ribs 0.971, spine 0.930; on the
+# other generator's three samples ribs >= 0.988, spine >= 0.945; a red ellipse
+# without bones (tests/segment/test_quality.py), whose masks the planner's area
+# checks let through with an earlier model, gives ribs 0.860 and no spine
+# (refused on the ribs; round 9 gave ribs 0.965, spine 0.665). The cell's
+# defaults ([segmenter] in edge/config.py) are these numbers (tests/segment/test_gate.py).
 MIN_CONFIDENCE = {"ribs": 0.95, "spine": 0.88}
 # The extra passes of flip averaging: axes of the (1, 3, H, W) input mirrored in
 # each. The logits come at half the input's size, so mirroring them back is exact.
@@ -137,7 +136,7 @@ class Segmenter:
     (path, sha256 or None): that strip network instead (evaluation); False: none;
     None (auto): True with the shipped segment model, False with any other (a
     model adapted by ``edge finetune`` has learnt its plant's spine, and the
-    generic strip network lost it 1.7 points of spine IoU on that plant).
+    generic strip network lost it 2.3 points of spine IoU on that plant).
     """
 
     def __init__(self, model_path: str | Path, *, expected_sha256: str | None = None, intra_op_threads: int = 2,

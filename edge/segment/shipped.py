@@ -1,6 +1,6 @@
 """The shipped models: written by training.export.record (`--record`, `make train-spine`)."""
 
 MODEL_FILE = "segment_sepunet.onnx"
-MODEL_SHA256 = "32e21e43a3ac5735fc5c760dca21c9fd0df885610deba71b60bb99fffd3c9b4e"
+MODEL_SHA256 = "b92c1b7210d25b3ffff7a5f95243c380de4fcd568edd4fc72adc9c21b3bb7168"
 SPINE_FILE = "spine_strip.onnx"
-SPINE_SHA256 = "885897ee56823c134d7825eb1459d277f45fa7f661db991ffb774009c7d2cb4d"
+SPINE_SHA256 = "67a7c77c71bbcbee753ea5fe77409a75c7984077f814b2f6eecb18cb47b88aa2"

@@ -3,7 +3,7 @@
 The segment pass finds the band; its ends are where it errs on carcasses it
 was not trained on (a thick lumbar end left out, a band ended early), and the
 spine's ends are key points P4 and P5. The strip (edge.segment.spine_strip)
-is cut around the band the segment pass found, run on past its ends, at twice
+is cut around the band the segment pass found, run on past its ends, at 1.5 times
 that pass's resolution; the strip network gives every strip pixel the lead of
 spine over not-spine. Inside the strip the spine's lead moves halfway
 (VERDICT_WEIGHT) to the best other class's plus that verdict; towards the

@@ -2,7 +2,7 @@
 
 The spine is a long, thin band (20-40 px thick at 1280x720 in a crop about
 1 000 px wide), so the segment pass sees it through a few logit cells. The
-strip follows the band's centre line, fitted to a spine mask, at twice the
+strip follows the band's centre line, fitted to a spine mask, at 1.5 times the
 segment pass's resolution and straightened, so a small network can look at it
 closely (edge.segment.spine_pass). Frame point p and strip pixel (i, j):
 
@@ -20,9 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-STRIP_HEIGHT_PX = 128  # strip pixels across the band: a thick end (80 px) and the centre line's error fit
+STRIP_HEIGHT_PX = 96  # strip pixels across the band: a thick end (60 px) and the centre line's error fit
 STRIP_MULTIPLE_PX = 16  # the strip network downsamples by 16
-STRIP_SCALE = 2.0  # strip pixels per segment-pass input pixel
+# Strip pixels per segment-pass input pixel. 2.0 (and 128 px across, the same frame
+# coverage) scored the same on own scenes and cost 2 ms more at 1280x720 (models/README.md).
+STRIP_SCALE = 1.5
 # Beyond the mask's ends the strip runs on by this share of the band's length (and
 # at least this many frame px of 1280x720-scale), where a first pass ends the band early.
 END_REACH_FRAC = 0.15
