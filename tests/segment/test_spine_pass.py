@@ -149,4 +149,8 @@ def test_no_spine_found_means_no_strip(segmenter):
     seg = Segmenter(segmenter.path, min_confidence={}, spine_pass=True)
     assert (seg.labels(grey) == 0).all()
     cv2.circle(grey, (320, 180), 80, (60, 60, 200), -1)  # a red disc: carcass-like, no band
-    seg.labels(grey)  # runs whether or not the first pass finds a spine in it
+    labels = seg.labels(grey)
+    without = Segmenter(segmenter.path, min_confidence={}, spine_pass=False).labels(grey)
+    # the first pass finds carcass and no spine on it, so there is no strip and nothing changes
+    assert (without == pp.LABEL_CARCASS).any() and not (without == pp.LABEL_SPINE).any()
+    assert np.array_equal(labels, without)
