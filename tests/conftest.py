@@ -42,6 +42,7 @@ MAY_SKIP_IN_CI = (
     "tests/segment/test_losses.py",     # training losses: torch
     "tests/segment/test_finetune.py",   # fine-tuning: torch
     "tests/segment/test_strip_training.py",  # the spine pass's training: torch
+    "tests/segment/test_export.py",     # the ONNX export: torch and onnx
 )
 
 

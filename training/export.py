@@ -6,6 +6,10 @@ The exported graph takes the colour image as float32 NCHW **BGR in 0..255**
 the graph, so the runtime only resizes and casts.
 
     python -m training.export CHECKPOINT.pt models/segment_sepunet.onnx
+    python -m training.export models/spine_strip.pt models/spine_strip.onnx   (the strip network)
+
+The decoder's upsampling is exported as a constant factor of two (SepUNet.upsample_by_two),
+the same interpolation at those sizes, which onnxruntime runs in its blocked layout.
 
 Writes the weights inside the file (``external_data=False``: one file ships),
 checks it with onnx.checker, compares onnxruntime's output against torch on a
@@ -56,15 +60,34 @@ def normalise(bgr: torch.Tensor) -> torch.Tensor:
 
 
 def load_checkpoint(path: Path) -> tuple[nn.Module, dict]:
+    """The network in eval mode and the checkpoint: a segment network's (``network`` named) or the
+    spine pass's strip network's (training.strip: ``widths``, two classes)."""
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    net = nets.build(ckpt["network"])
+    if "network" not in ckpt and "widths" in ckpt:
+        ckpt = {**ckpt, "network": "sepunet (strip)"}
+        net = nets.SepUNet(widths=tuple(ckpt["widths"]), num_classes=2)
+    else:
+        net = nets.build(ckpt["network"])
     net.load_state_dict(ckpt["model"])
     net.eval()
     return net, ckpt
 
 
 def export(net: nn.Module, out: Path, *, height: int = 288, width: int = 512) -> None:
+    if height % 16 or width % 16:
+        raise ValueError(f"export size {width}x{height}: sides must be multiples of 16")
     model = Normalised(net).eval()
+    by_two = [m for m in model.modules() if hasattr(m, "upsample_by_two")]
+    for m in by_two:
+        m.upsample_by_two = True
+    try:
+        _export(model, out, height, width)
+    finally:
+        for m in by_two:
+            m.upsample_by_two = False
+
+
+def _export(model: nn.Module, out: Path, height: int, width: int) -> None:
     example = torch.rand(1, 3, height, width) * 255.0
     out.parent.mkdir(parents=True, exist_ok=True)
     dims = {"bgr": {2: torch.export.Dim("height", min=64, max=2176), 3: torch.export.Dim("width", min=64, max=3840)}}
@@ -141,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
         print("model over 20 MB", file=sys.stderr)
         return 1
     if args.record:
-        print(f"sha256 {record(args.out)} recorded in {SHIPPED_PY.relative_to(REPO)}")
+        kind = "SPINE" if "widths" in ckpt else "MODEL"
+        print(f"sha256 {record(args.out, kind)} recorded in {SHIPPED_PY.relative_to(REPO)} as {kind}")
     return 0
 
 

@@ -78,9 +78,17 @@ class SepUNet(nn.Module):
         self.dec1 = SepConv(w2 + w1, w2)
         self.head = nn.Sequential(SepConv(w2, w2), nn.Conv2d(w2, num_classes, 1))
 
-    @staticmethod
-    def _up_cat(x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
-        x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+    # Exported graphs (training.export) upsample by a constant factor of two, which is the same
+    # interpolation when the input's sides are multiples of 16 (the export's contract) and lets
+    # onnxruntime keep the decoder in its blocked layout (a 512x288 pass 10.4 -> 7.9 ms on 2 cores);
+    # training takes other sizes (384x216) and upsamples to the skip's size.
+    upsample_by_two = False
+
+    def _up_cat(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
+        if self.upsample_by_two:
+            x = F.interpolate(x, scale_factor=2.0, mode="bilinear", align_corners=False)
+        else:
+            x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
         return torch.cat([x, skip], dim=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

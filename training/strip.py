@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import shutil
 import sys
 import time
 from multiprocessing import get_context
@@ -225,6 +226,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         if args.export.resolve().parent == (REPO / "models").resolve():  # the shipped one: its hash recorded
             log(f"sha256 {record(args.export, 'SPINE')} recorded in edge/segment/shipped.py")
+            shutil.copyfile(args.out / "final.pt", args.export.with_suffix(".pt"))  # re-exportable later
     return 0
 
 

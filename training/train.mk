@@ -8,6 +8,7 @@
 #                       renders 1.7 for all of them, so a rerun gives a model of the same recipe, not these
 #                       exact weights
 #   make train-spine    the spine pass's strip network (training/strip.py, generator 1.7)
+#   make export-models  the shipped networks exported again from models/*.pt, their hashes recorded
 PYTHON ?= python3
 VENV ?= .venv
 BIN ?= $(VENV)/bin
@@ -16,7 +17,7 @@ TRAIN_SEED ?= 20261213
 SEGMENT_MODEL ?= models/segment_sepunet.onnx
 TRAIN_ARGS ?=  # e.g. TRAIN_ARGS="--steps 6000 --scenes 3000" for a longer run than the 45-minute recipe
 
-.PHONY: train train-compare train-venv train-spine
+.PHONY: train train-compare train-venv train-spine export-models
 
 train-venv:
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,6 +34,12 @@ train-compare: train-venv
 # 20 minutes on 2 cores; exports models/spine_strip.onnx and records its hash in edge/segment/shipped.py.
 train-spine: train-venv
 	$(BIN)/python -m training.strip --out data/run_strip --steps 8000 --export models/spine_strip.onnx
+
+# The shipped networks exported again from their weights (models/*.pt) and their hashes recorded: what a
+# change to training/export.py needs; the networks and their outputs stay the same.
+export-models: train-venv
+	$(BIN)/python -m training.export models/segment_sepunet.pt models/segment_sepunet.onnx --record
+	$(BIN)/python -m training.export models/spine_strip.pt models/spine_strip.onnx --record
 
 # The fine-tuning rounds behind the shipped model, each from the previous round's weights at a lower peak lr,
 # full resolution, warm-up 30, cosine, on a cache of its own:
