@@ -162,7 +162,7 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
              "--steps", str(RESERVE_STEPS), "--time-budget-s", str(args.minutes * 60), "--batch", str(args.batch),
              "--lr", str(args.lr), "--warmup", str(args.warmup), "--ema", str(args.ema), "--low-res-frac", "0",
              "--seed", str(args.seed), "--threads", str(args.threads), "--val-every", str(RESERVE_STEPS),
-             "--bn-batches", str(args.bn_batches), "--loss", args.loss,
+             "--bn-batches", str(args.bn_batches), "--loss", args.loss, "--freeze", args.freeze,
              "--export", str(work / "model.onnx")]
     t_train = time.monotonic()
     rc = train.run(train.parse(targv))
@@ -185,7 +185,7 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
         "model": {"file": model.name, "sha256": digest},
         "minutes_budget": args.minutes, "train_s": round(train_s, 1), "total_s": round(time.monotonic() - t_start, 1),
         "steps": int(final["step"]), "samples": int(final["step"]) * args.batch, "final_pick": final.get("chosen"),
-        "lr": args.lr, "batch": args.batch, "warmup": args.warmup, "ema": args.ema, "seed": args.seed, "loss": args.loss,
+        "lr": args.lr, "batch": args.batch, "warmup": args.warmup, "ema": args.ema, "seed": args.seed, "loss": args.loss, "freeze": args.freeze,
         "note": args.note, "load_average": round(os.getloadavg()[0], 1),
     }
     _write_results(args.out, facts, before, after)
@@ -256,8 +256,9 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
         f"{f['train_s'] / 60:.1f} min with the final pick and export, {f['total_s'] / 60:.1f} min for the whole command"
         + (f"; load average {f['load_average']} on this 2-core machine" if "load_average" in f else "") + " |",
         f"| recipe | `training.train` on the bundles only: AdamW peak lr {f['lr']:g}, warm-up {f['warmup']}, cosine on the "
-        f"wall clock, EMA {f['ema']}, final pick `{f['final_pick']}` (live vs EMA with BatchNorm re-estimated, on the "
-        f"training bundles), seed {f['seed']}, loss `{f.get('loss', 'ce_dice')}` (`training/losses.py`), full resolution "
+        f"wall clock, EMA {f['ema']}, final pick `{f['final_pick']}` (live vs EMA, the EMA's BatchNorm re-estimated unless frozen, on the "
+        f"training bundles), seed {f['seed']}, loss `{f.get('loss', 'ce_dice')}` (`training/losses.py`), "
+        f"frozen from the base: `{f.get('freeze', 'none')}`, full resolution "
         f"(512×288), the project's augmentation (`training/augment.py`) |",
     ]
     if f["command"]:

@@ -31,6 +31,9 @@ from training import augment, data, losses, nets
 from training.export import normalise
 
 REPO = Path(__file__).resolve().parents[1]
+# What --freeze keeps from --init: the statistics of every BatchNorm, and with "low" the weights of the
+# named stages too (SepUNet's stem and enc2, at 1/2 and 1/4 of the input: most of a step's backward).
+FREEZE = {"none": (), "bn": (), "low": ("stem", "enc2")}
 LOW_RES = (384, 216)  # early-phase input: ~2x faster steps; the last phase runs at the runtime's 512x288
 
 
@@ -154,6 +157,9 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
                         "edge finetune); --steps is then only an upper bound")
     p.add_argument("--resume", action="store_true")
     p.add_argument("--bn-batches", type=int, default=40, help="batches for re-estimating the EMA's BatchNorm statistics")
+    p.add_argument("--freeze", default="none", choices=tuple(FREEZE),
+                   help="none; bn: BatchNorm statistics kept from --init (their scale and shift still learn); low: bn "
+                        "and the first two stages' weights fixed (no backward through the full-resolution layers)")
     p.add_argument("--finalise-only", action="store_true", help="skip training: pick and export the final weights from last.pt")
     p.add_argument("--export", type=Path, help="export the final EMA weights to this ONNX file")
     return p.parse_args(argv)
@@ -210,7 +216,9 @@ def run(args: argparse.Namespace) -> int:
         init = torch.load(args.init, map_location="cpu", weights_only=False)
         model.load_state_dict(init["model"])
         log(f"initialised from {args.init}")
-    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    for name in FREEZE[args.freeze]:
+        getattr(model, name).requires_grad_(False)
+    opt = torch.optim.AdamW([q for q in model.parameters() if q.requires_grad], lr=args.lr, weight_decay=args.weight_decay)
     ema = EMA(model, args.ema)
     step = 0
     last = args.out / "last.pt"
@@ -238,7 +246,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     seen0 = step
     run_loss = None
-    model.train()
+    set_training(model, args.freeze)
     for img, lab in loader:
         for g in opt.param_groups:
             if args.time_budget_s:
@@ -278,6 +286,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 @torch.no_grad()
+def set_training(model: torch.nn.Module, freeze: str) -> None:
+    """Training mode, with every BatchNorm in eval mode (its statistics fixed) unless ``freeze`` is 'none'."""
+    model.train()
+    if freeze != "none":
+        for m in model.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.eval()
+
+
 def recalibrate_bn(model: torch.nn.Module, batches: Iterable[torch.Tensor]) -> None:
     """Re-estimate BatchNorm statistics for (EMA-averaged) weights from ``batches`` of normalised
     inputs: averaged weights and averaged statistics do not match, which costs accuracy until the
@@ -302,11 +319,16 @@ def finalise(args: argparse.Namespace, caches: list[data.Cache], weights: list[f
     live.load_state_dict(ck["model"])
     ema = nets.build(args.network)
     ema.load_state_dict(ck["ema"])
-    # Full-resolution samples from a stream index range no training step used.
-    stream = Stream(caches, weights, args.seed + 1, args.full_frac, 10**9)
-    recalibrate_bn(ema, (normalise(torch.stack([stream[b * args.batch + i][0] for i in range(args.batch)]).float())
-                         for b in range(args.bn_batches)))
-    candidates = {"live": live, "ema_bn_recalibrated": ema}
+    if getattr(args, "freeze", "none") == "none":
+        # Full-resolution samples from a stream index range no training step used.
+        stream = Stream(caches, weights, args.seed + 1, args.full_frac, 10**9)
+        recalibrate_bn(ema, (normalise(torch.stack([stream[b * args.batch + i][0] for i in range(args.batch)]).float())
+                             for b in range(args.bn_batches)))
+        candidates = {"live": live, "ema_bn_recalibrated": ema}
+    else:  # the statistics were never trained: the EMA's are the live model's, and re-estimating them would undo that
+        live.eval()
+        ema.eval()
+        candidates = {"live": live, "ema": ema}
     scores = {}
     if val is not None:
         for name, net in candidates.items():

@@ -18,6 +18,7 @@ REPO = Path(__file__).resolve().parents[2]
 DEFAULT_BASE = REPO / "models" / "segment_sepunet.pt"  # the shipped model's weights
 # training.losses.LOSSES's names, written out: this module must not import torch (tests/segment/test_losses.py)
 LOSS_NAMES = ("ce_dice", "ce_lovasz", "ce_dice_ends")
+FREEZE_NAMES = ("none", "bn", "low")  # training.train.FREEZE's, likewise
 
 
 def _finetune_module():
@@ -55,6 +56,9 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="batches for re-estimating BatchNorm (20 x 8 samples: enough for a few dozen bundles)")
     p.add_argument("--loss", default="ce_dice", choices=LOSS_NAMES,
                    help="training loss (training/losses.py; ce_dice_ends weighs the regions' ends)")
+    p.add_argument("--freeze", default="none", choices=FREEZE_NAMES,
+                   help="keep from the base: bn = the BatchNorm statistics, low = those and the first two stages' "
+                        "weights (a cheaper step: more samples in the same minutes)")
     p.add_argument("--seed", type=int, default=20261218)
     p.add_argument("--threads", type=int, default=2)
 

@@ -41,6 +41,29 @@ def test_finetune_from_shipped_weights_on_a_labelled_capture(tmp_path, sample_bu
     assert metrics["carcass"] > 0.8
 
 
+@pytest.mark.parametrize("freeze", ["bn", "low"])
+def test_frozen_parts_keep_the_base_and_the_rest_learns(tmp_path, sample_bundles, freeze):
+    base = train.REPO / "models" / "segment_sepunet.pt"
+    out = tmp_path / "ft"
+    rc = train.main(["--out", str(out), "--cache-root", str(tmp_path / "cache"), "--no-synth",
+                     "--bundles", str(sample_bundles[1]), "--init", str(base), "--steps", "3", "--batch", "2",
+                     "--warmup", "1", "--lr", "1e-3", "--workers", "0", "--low-res-frac", "0", "--val-every", "1000",
+                     "--freeze", freeze])
+    assert rc == 0
+    before = torch.load(base, map_location="cpu", weights_only=False)["model"]
+    final = torch.load(out / "final.pt", map_location="cpu", weights_only=False)
+    assert final["chosen"] in ("live", "ema")  # no BatchNorm re-estimation when the statistics are frozen
+    after = final["model"]
+    stats = [k for k in before if k.endswith(("running_mean", "running_var"))]
+    assert stats and all(torch.equal(before[k], after[k]) for k in stats)
+    frozen = train.FREEZE[freeze]
+    for k in before:
+        if k in stats or not before[k].is_floating_point():
+            continue
+        same = torch.equal(before[k], after[k])
+        assert same == k.startswith(frozen), k  # frozen stages unchanged, everything else moved
+
+
 def test_split_holds_out_a_spread_quarter_whatever_the_order():
     from pathlib import Path
 
