@@ -31,7 +31,8 @@ train-compare: train-venv
 	$(BIN)/python -m training.compare --out data/compare
 
 # The spine pass's strip network (training/strip.py): 1 200 scenes of the generator, 8 000 steps, about
-# 20 minutes on 2 cores; exports models/spine_strip.onnx and records its hash in edge/segment/shipped.py.
+# 20 minutes on 2 cores; exports models/spine_strip.onnx, records its hash in edge/segment/shipped.py and
+# keeps the weights as models/spine_strip.pt (for make export-models).
 train-spine: train-venv
 	$(BIN)/python -m training.strip --out data/run_strip --steps 8000 --export models/spine_strip.onnx
 

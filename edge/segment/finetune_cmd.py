@@ -56,9 +56,11 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="batches for re-estimating BatchNorm (20 x 8 samples: enough for a few dozen bundles)")
     p.add_argument("--loss", default="ce_dice", choices=LOSS_NAMES,
                    help="training loss (training/losses.py; ce_dice_ends weighs the regions' ends)")
-    p.add_argument("--freeze", default="none", choices=FREEZE_NAMES,
-                   help="keep from the base: bn = the BatchNorm statistics, low = those and the first two stages' "
-                        "weights (a cheaper step: more samples in the same minutes)")
+    # bn by default: on the site captures the same figures as none from a quarter more samples in the
+    # minutes (no statistics to learn from batches of 8, none to re-estimate at the end; models/README.md)
+    p.add_argument("--freeze", default="bn", choices=FREEZE_NAMES,
+                   help="keep from the base: none; bn (default) = the BatchNorm statistics; low = those and the first "
+                        "two stages' weights (cheaper still, and worse at the spine's ends on the site captures)")
     p.add_argument("--seed", type=int, default=20261218)
     p.add_argument("--threads", type=int, default=2)
 
