@@ -77,14 +77,14 @@ def export(net: nn.Module, out: Path, *, height: int = 288, width: int = 512) ->
     if height % 16 or width % 16:
         raise ValueError(f"export size {width}x{height}: sides must be multiples of 16")
     model = Normalised(net).eval()
-    by_two = [m for m in model.modules() if hasattr(m, "upsample_by_two")]
+    by_two = {m: m.upsample_by_two for m in model.modules() if hasattr(m, "upsample_by_two")}
     for m in by_two:
         m.upsample_by_two = True
     try:
         _export(model, out, height, width)
     finally:
-        for m in by_two:
-            m.upsample_by_two = False
+        for m, was in by_two.items():
+            m.upsample_by_two = was
 
 
 def _export(model: nn.Module, out: Path, height: int, width: int) -> None:

@@ -185,7 +185,8 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
         "model": {"file": model.name, "sha256": digest},
         "minutes_budget": args.minutes, "train_s": round(train_s, 1), "total_s": round(time.monotonic() - t_start, 1),
         "steps": int(final["step"]), "samples": int(final["step"]) * args.batch, "final_pick": final.get("chosen"),
-        "lr": args.lr, "batch": args.batch, "warmup": args.warmup, "ema": args.ema, "seed": args.seed, "loss": args.loss, "freeze": args.freeze,
+        "lr": args.lr, "batch": args.batch, "warmup": args.warmup, "ema": args.ema, "seed": args.seed, "loss": args.loss,
+        "freeze": args.freeze,
         "note": args.note, "load_average": round(os.getloadavg()[0], 1),
     }
     _write_results(args.out, facts, before, after)

@@ -216,6 +216,10 @@ def run(args: argparse.Namespace) -> int:
         init = torch.load(args.init, map_location="cpu", weights_only=False)
         model.load_state_dict(init["model"])
         log(f"initialised from {args.init}")
+    missing = [n for n in FREEZE[args.freeze] if not hasattr(model, n)]
+    if missing:
+        log(f"--freeze {args.freeze}: network {args.network} has no {', '.join(missing)}")
+        return 2
     for name in FREEZE[args.freeze]:
         getattr(model, name).requires_grad_(False)
     opt = torch.optim.AdamW([q for q in model.parameters() if q.requires_grad], lr=args.lr, weight_decay=args.weight_decay)

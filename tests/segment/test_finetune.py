@@ -64,6 +64,20 @@ def test_frozen_parts_keep_the_base_and_the_rest_learns(tmp_path, sample_bundles
         assert same == k.startswith(frozen), k  # frozen stages unchanged, everything else moved
 
 
+def test_edge_finetune_offers_the_freezes_training_knows():
+    from edge.segment.finetune_cmd import FREEZE_NAMES
+
+    assert FREEZE_NAMES == tuple(train.FREEZE)
+
+
+def test_a_freeze_the_network_has_no_stages_for_is_refused(tmp_path, sample_bundles):
+    rc = train.main(["--out", str(tmp_path / "ft"), "--cache-root", str(tmp_path / "cache"), "--no-synth",
+                     "--bundles", str(sample_bundles[1]), "--network", "deeplabv3plus_r18", "--steps", "1",
+                     "--workers", "0", "--freeze", "low"])
+    assert rc == 2
+    assert "has no enc2" in (tmp_path / "ft" / "train.log").read_text()
+
+
 def test_split_holds_out_a_spread_quarter_whatever_the_order():
     from pathlib import Path
 
