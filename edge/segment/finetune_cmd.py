@@ -54,11 +54,8 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ema", type=float, default=0.99, help="EMA decay (shorter than the recipe's: a short run)")
     p.add_argument("--bn-batches", type=int, default=20,
                    help="batches for re-estimating BatchNorm (20 x 8 samples: enough for a few dozen bundles)")
-    # ce_dice_ends by default: on the site captures it located P4 closer on four of six carcasses and one more
-    # key point and curve in each of two runs (models/README.md); the key points sit at the regions' ends
-    p.add_argument("--loss", default="ce_dice_ends", choices=LOSS_NAMES,
-                   help="training loss (training/losses.py): ce_dice_ends (default) weighs the ribs' and spine's "
-                        "ends, ce_dice is the generic recipe's")
+    p.add_argument("--loss", default="ce_dice", choices=LOSS_NAMES,
+                   help="training loss (training/losses.py; ce_dice_ends weighs the regions' ends)")
     # bn by default: on the site captures the same figures as none from a quarter more samples in the
     # minutes (no statistics to learn from batches of 8, none to re-estimate at the end; models/README.md)
     p.add_argument("--freeze", default="bn", choices=FREEZE_NAMES,

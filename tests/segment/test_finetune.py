@@ -120,7 +120,7 @@ def test_edge_finetune_end_to_end_on_a_tiny_budget(tmp_path, tiny_plant, capsys)
     assert facts["held_out"] == [str(tiny_plant[1])] and facts["steps"] >= 1
     assert facts["model"]["sha256"] == digest
     assert facts["freeze"] == "bn" and facts["final_pick"] in ("live", "ema")  # the default keeps the statistics
-    assert facts["loss"] == "ce_dice_ends"
+    assert facts["loss"] == "ce_dice"
     assert facts["after"]["held_out"]["summary"]["scenes"] == 1
     card = (out / "card.md").read_text()
     assert digest in card and facts["base"]["sha256"] in card and "three synthetic captures" in card
