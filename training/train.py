@@ -139,7 +139,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--lr", type=float, default=4e-3)
     p.add_argument("--weight-decay", type=float, default=1e-4)
     p.add_argument("--loss", default="ce_dice", choices=tuple(losses.LOSSES),
-                   help="ce_dice (every round up to 11), ce_lovasz (the Lovasz IoU surrogate on body/ribs/spine) "
+                   help="ce_dice (every shipped round), ce_lovasz (the Lovasz IoU surrogate on body/ribs/spine) "
                         "or ce_dice_ends (ce_dice with the ribs' and spine's ends weighted)")
     p.add_argument("--warmup", type=int, default=100)
     p.add_argument("--ema", type=float, default=0.995)
@@ -289,7 +289,6 @@ def run(args: argparse.Namespace) -> int:
     return finalise(args, caches, weights, val, log)
 
 
-@torch.no_grad()
 def set_training(model: torch.nn.Module, freeze: str) -> None:
     """Training mode, with every BatchNorm in eval mode (its statistics fixed) unless ``freeze`` is 'none'."""
     model.train()
@@ -299,6 +298,7 @@ def set_training(model: torch.nn.Module, freeze: str) -> None:
                 m.eval()
 
 
+@torch.no_grad()
 def recalibrate_bn(model: torch.nn.Module, batches: Iterable[torch.Tensor]) -> None:
     """Re-estimate BatchNorm statistics for (EMA-averaged) weights from ``batches`` of normalised
     inputs: averaged weights and averaged statistics do not match, which costs accuracy until the
@@ -323,15 +323,13 @@ def finalise(args: argparse.Namespace, caches: list[data.Cache], weights: list[f
     live.load_state_dict(ck["model"])
     ema = nets.build(args.network)
     ema.load_state_dict(ck["ema"])
-    if getattr(args, "freeze", "none") == "none":
+    if args.freeze == "none":
         # Full-resolution samples from a stream index range no training step used.
         stream = Stream(caches, weights, args.seed + 1, args.full_frac, 10**9)
         recalibrate_bn(ema, (normalise(torch.stack([stream[b * args.batch + i][0] for i in range(args.batch)]).float())
                              for b in range(args.bn_batches)))
         candidates = {"live": live, "ema_bn_recalibrated": ema}
     else:  # the statistics were never trained: the EMA's are the live model's, and re-estimating them would undo that
-        live.eval()
-        ema.eval()
         candidates = {"live": live, "ema": ema}
     scores = {}
     if val is not None:

@@ -56,8 +56,8 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="batches for re-estimating BatchNorm (20 x 8 samples: enough for a few dozen bundles)")
     p.add_argument("--loss", default="ce_dice", choices=LOSS_NAMES,
                    help="training loss (training/losses.py; ce_dice_ends weighs the regions' ends)")
-    # bn by default: on the site captures the same figures as none from a quarter more samples in the
-    # minutes (no statistics to learn from batches of 8, none to re-estimate at the end; models/README.md)
+    # bn by default for its cost: a quarter more samples in the minutes, the same site figures as none at the
+    # same seed (no statistics to learn from batches of 8, none to re-estimate at the end; models/README.md)
     p.add_argument("--freeze", default="bn", choices=FREEZE_NAMES,
                    help="keep from the base: none; bn (default) = the BatchNorm statistics; low = those and the first "
                         "two stages' weights (cheaper still, and worse at the spine's ends on the site captures)")
