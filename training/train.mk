@@ -2,12 +2,13 @@
 #   make train          the recipe: render the cache, train SepUNet with a fixed seed, export,
 #                       record the SHA-256 (about 45 min on 2 cores; resumes an interrupted run)
 #   make train-compare  the short-budget comparison against DeepLab v3+ / ResNet-18 (models/README.md)
-#   make train-finetune, train-finetune-looks, -looks2 … -looks7: the rounds behind the shipped model
+#   make train-finetune, train-finetune-looks, -looks2 … -looks8: the rounds behind the shipped model
 #                       (rounds 1-2 ran with generator 1.0, round 3 with 1.1, round 4 with 1.2, round 6 with 1.3,
-#                       rounds 7 and 8 with 1.5, round 9 with 1.6, round 13 with 1.7; rounds 5, 10, 11 and 12 were not shipped): today's code
-#                       renders 1.7 for all of them, so a rerun gives a model of the same recipe, not these
-#                       exact weights
-#   make train-spine    the spine pass's strip network (training/strip.py, generator 1.7)
+#                       rounds 7 and 8 with 1.5, round 9 with 1.6, round 13 with 1.7, round 14 with 1.8; rounds 5,
+#                       10, 11 and 12 were not shipped): today's code renders 1.8 for all of them, so a rerun gives a
+#                       model of the same recipe, not these exact weights
+#   make train-spine    the spine pass's strip network (training/strip.py; shipped from generator 1.7, whose spine
+#                       1.8 draws the same)
 #   make export-models  the shipped networks exported again from models/*.pt, their hashes recorded
 PYTHON ?= python3
 VENV ?= .venv
@@ -51,7 +52,7 @@ define finetune
 	cp $(1)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
 endef
 .PHONY: train-finetune train-finetune-looks train-finetune-looks2 train-finetune-looks3 train-finetune-looks4 \
-  train-finetune-looks5 train-finetune-looks6 train-finetune-looks7
+  train-finetune-looks5 train-finetune-looks6 train-finetune-looks7 train-finetune-looks8
 
 # Round 2: the recipe's scenes again (the run used --time-budget-s 2000 on a loaded machine and stopped at step
 # 1739; the step count is fixed here so that it is repeatable).
@@ -93,8 +94,14 @@ LOOKS6_OUT ?= data/run_ft9
 train-finetune-looks6: train-venv
 	$(call finetune,$(LOOKS6_OUT),$(LOOKS5_OUT)/final.pt,1000,1106000,1700,1.0e-3,29)
 
-# Round 13, the shipped weights: 1 000 scenes of generator 1.7 (the spine band deeper towards its ends), at a
+# Round 13: 1 000 scenes of generator 1.7 (the spine band deeper towards its ends), at a
 # lower peak lr than round 9's (the step from 1.6 to 1.7 is one change of shape, not a new look).
 LOOKS7_OUT ?= data/run_ft13
 train-finetune-looks7: train-venv
 	$(call finetune,$(LOOKS7_OUT),$(LOOKS6_OUT)/final.pt,1000,1108000,1700,6e-4,41)
+
+# Round 14, the shipped weights: 1 000 scenes of generator 1.8 (the rib region ends along its last and first
+# ribs), round 13's recipe.
+LOOKS8_OUT ?= data/run_ft14
+train-finetune-looks8: train-venv
+	$(call finetune,$(LOOKS8_OUT),$(LOOKS7_OUT)/final.pt,1000,1111000,1700,6e-4,42)

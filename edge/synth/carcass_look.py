@@ -184,11 +184,11 @@ def _paint_ribs(rng, p, anatomy, ribs, albedo, spec, relief, fat_col, meat, mm, 
 
 
 def _edge_ribs(polygon_mm: np.ndarray, width_mm: float) -> list[np.ndarray]:
-    """The region's anterior (P2 -> P3) and posterior (ventral corner -> bulge -> top) edges, inset by half a bone.
+    """The region's anterior (P2 -> P3) and posterior (ventral corner -> top) edges, inset by half a bone.
 
     Relies on how shapes.draw_anatomy builds the rib polygon: 40 points of
-    the top edge, 11 of the anterior edge, 11 of the ventral edge, 19 of the
-    posterior bulge.
+    the top edge, 11 of the anterior edge (the first rib), 11 of the ventral
+    edge, 19 of the posterior edge (the last rib).
     """
     if len(polygon_mm) != 81:  # built some other way: no edge bones rather than bones in the wrong place
         return []

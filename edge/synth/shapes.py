@@ -15,9 +15,11 @@ a few pixels, not by centimetres.
   deeper towards one or both ends (lumbar and cervical vertebrae); in a
   share of carcasses (FLUSH_SPINE_SHARE) the back fat is trimmed and the split
   chine lies on the dorsal edge itself.
-- ribs: below the spine with a small gap, posterior edge bulging (P1), an
-  acute antero-dorsal corner (P2) and a ventral tip (P3), so the Γ3 and Γ5
-  rays from P1 and P2 run up into the spine.
+- ribs: below the spine with a small gap, bounded caudally and cranially by
+  the last and first rib bones (so both ends follow the ribs' slant), P3 a
+  ventral tip at the first rib's end; the Γ3 and Γ5 rays from P1 and P2 run
+  up into the spine. Where the ribs stand square to the spine, P1 and P2 are
+  touch points on a flat stretch, as on a real carcass.
 """
 
 from __future__ import annotations
@@ -216,40 +218,59 @@ def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy
     def spine_bottom(u):
         return np.interp(u, su, stop + tau)
 
-    # --- ribs below the spine.
+    # --- ribs below the spine: the inner face of the rib cage. It ends where the last rib (caudally) and the
+    # first rib (cranially) are, and the ribs are near-parallel bones, so both ends run along the ribs' own
+    # slant and curve: straight-ish edges, not bulges. Dorsally a small gap below the vertebral bodies (the rib
+    # heads lie under the hypaxial muscles there), ventrally the line where the belly flap was cut.
     gap = rng.uniform(0.002, 0.018)
     ur0 = rng.uniform(0.44, 0.52)
     ur1 = rng.uniform(0.74, us1 - 0.06)  # room for the Γ5 ray to meet the spine before its end
-    slant = rng.uniform(0.07, 0.12)  # anterior edge runs back from P2 down to P3 (20-30° off vertical)
-    up3 = ur1 - slant
+    rng.uniform(0.07, 0.12)  # drawn and unused: keeps every later draw of a seed where it was
     flap = rng.uniform(0.065, 0.11) * depth
-    vb = _edge_at(body, up3, ventral=True) - flap
     rise = rng.uniform(0.035, 0.07) * depth  # P3 a clear ventral tip
-    ud = ur0 + rng.uniform(0.01, 0.04)
-    vd = min(vb - rise, _edge_at(body, ud, ventral=True) - 0.04 * depth)
-    top_u = np.linspace(ur0 + 0.012, ur1, 40)
-    rtop = np.column_stack([top_u, spine_bottom(top_u) + gap])
-    p2 = rtop[-1]
-    p3 = np.array([up3, vb])
-    bulge = rng.uniform(0.008, 0.02)
-    mid_v = 0.5 * (rtop[0, 1] + vd) + J(0.01)
-    ribs = np.vstack([
-        rtop,
-        np.linspace(p2, p3, 12)[1:],
-        np.linspace(p3, (ud, vd), 12)[1:],
-        catmull_rom_closed(np.array([(ud, vd), (ur0 - bulge, mid_v), rtop[0]]), 10)[1:20],
-    ])
+    rng.uniform(0.01, 0.04), rng.uniform(0.008, 0.02), J(0.01)  # drawn and unused, as above
 
     # rib bones: dorsal end on the rib top edge, slanting forward as they go down
     n_ribs = int(rng.integers(7, 13))
-    tilt = np.deg2rad(rng.uniform(-4.0, 22.0))
+    tilt = np.tan(np.deg2rad(rng.uniform(-4.0, 22.0)))
+    jitter = rng.normal(0, 0.004, n_ribs)
+    curves = [rng.uniform(-0.01, 0.02) for _ in range(n_ribs)]
+    edge_curve = float(np.mean(curves))  # the first and last ribs bend like the rest
+    tt = np.linspace(0.0, 1.0, 12)
+
+    def along_rib(u_top: float, length: float, t: np.ndarray) -> np.ndarray:
+        v_top = float(spine_bottom(u_top)) + gap
+        return np.column_stack([u_top + tilt * length * t + edge_curve * np.sin(np.pi * t), v_top + length * t])
+
+    # P3, the first rib's ventral end, sits a flap's width inside the ventral outline; the forward slant
+    # must leave it short of the neck, so a steep first rib starts further back
+    v1 = float(spine_bottom(ur1)) + gap
+    h1 = _edge_at(body, ur1, ventral=True) - flap - v1
+    ur1 = float(min(ur1, us1 - 0.03 - max(tilt, 0.0) * h1))
+    v1 = float(spine_bottom(ur1)) + gap
+    for _ in range(2):  # the outline's depth where the slanted rib meets it
+        h1 = _edge_at(body, ur1 + tilt * h1, ventral=True) - flap - v1
+    p3 = along_rib(ur1, h1, tt)[-1]
+    v0 = float(spine_bottom(ur0)) + gap
+    h0 = p3[1] - rise - v0
+    for _ in range(2):  # the last rib's ventral end: above P3, and inside the flank
+        h0 = min(p3[1] - rise, _edge_at(body, ur0 + tilt * h0, ventral=True) - 0.04 * depth) - v0
+    q = along_rib(ur0, h0, tt)[-1]
+    tops = np.linspace(ur0 + 0.02, ur1 - 0.01, n_ribs) + jitter
+    top_u = np.linspace(ur0, ur1, 40)
+    rtop = np.column_stack([top_u, spine_bottom(top_u) + gap])
+    ribs = np.vstack([
+        rtop,
+        along_rib(ur1, h1, tt)[1:],  # anterior edge, the first rib: P2 down to P3
+        np.linspace(p3, q, 12)[1:],  # ventral edge, the flap's cut
+        along_rib(ur0, h0, np.linspace(1.0, 0.0, 21))[1:-1],  # posterior edge, the last rib: up to the top
+    ])
     rib_lines = []
-    for x in np.linspace(ur0 + 0.02, ur1 - 0.01, n_ribs) + rng.normal(0, 0.004, n_ribs):
+    for x, curve in zip(tops, curves):
         y0 = float(spine_bottom(x)) + gap
-        length = vb - y0 + 0.02
-        tt = np.linspace(0.0, 1.0, 10)
-        curve = rng.uniform(-0.01, 0.02)
-        pts = np.column_stack([x + np.tan(tilt) * length * tt + curve * np.sin(np.pi * tt), y0 + length * tt])
+        length = p3[1] - y0 + 0.02
+        t10 = np.linspace(0.0, 1.0, 10)
+        pts = np.column_stack([x + tilt * length * t10 + curve * np.sin(np.pi * t10), y0 + length * t10])
         rib_lines.append(pts * L)
 
     n_vert = int(rng.integers(11, 19))
