@@ -3,9 +3,10 @@
 Canonical frame: ``u`` along the carcass from the hind shank (u = 0, left) to
 the neck (u = length, right), ``v`` downwards from the dorsal edge; the cut
 face looks at the camera. Every shape is drawn so that every rule of the spec
-is well defined and *stable*: each key point is a localised tip or corner
-(not the middle of a long flat edge), so a few pixels of mask noise move it by
-a few pixels, not by centimetres.
+is well defined and *stable*: each key point is a localised tip or corner, or
+(the ribs' ends) a touch point on a flat stretch, which CUTTING v2 places in
+the middle of the stretch, so a few pixels of mask noise move it by a few
+pixels, not by centimetres.
 
 - body: a smooth closed outline; hind leg lobe at the left, below the waist,
   with a clear notch on the ventral edge between 0.30 and 0.42 of the length
