@@ -100,8 +100,12 @@ LOOKS7_OUT ?= data/run_ft13
 train-finetune-looks7: train-venv
 	$(call finetune,$(LOOKS7_OUT),$(LOOKS6_OUT)/final.pt,1000,1108000,1700,6e-4,41)
 
-# Round 14, the shipped weights: 1 000 scenes of generator 1.8 (the rib region ends along its last and first
-# ribs), round 13's recipe.
+# Round 14, the shipped weights: two runs of round 13's recipe from round 13's weights, each on 1 000 scenes of
+# generator 1.8 of its own (the rib region ends along its last and first ribs), and the mean of their weights.
 LOOKS8_OUT ?= data/run_ft14
+LOOKS8B_OUT ?= data/run_ft14b
 train-finetune-looks8: train-venv
 	$(call finetune,$(LOOKS8_OUT),$(LOOKS7_OUT)/final.pt,1000,1111000,1700,6e-4,42)
+	$(call finetune,$(LOOKS8B_OUT),$(LOOKS7_OUT)/final.pt,1000,1112000,1700,6e-4,43)
+	$(BIN)/python -m training.soup $(LOOKS8_OUT)/final.pt $(LOOKS8B_OUT)/final.pt --out $(SEGMENT_MODEL:.onnx=.pt)
+	$(BIN)/python -m training.export $(SEGMENT_MODEL:.onnx=.pt) $(SEGMENT_MODEL) --record

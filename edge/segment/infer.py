@@ -97,10 +97,10 @@ def _session(data: bytes, path: Path, intra_op_threads: int):
 # Below these mean probabilities (preprocess.region_confidence) the masks are
 # refused (segmentation_unsure). Re-measured for the shipped model (round 14,
 # the mirrored pass and the spine pass on): on 200 held-out scenes of the
-# project's generator (1.8) the lowest were ribs 0.966, spine 0.941; on the
-# other generator's three samples ribs >= 0.987, spine >= 0.948; a red ellipse
+# project's generator (1.8) the lowest were ribs 0.956, spine 0.939; on the
+# other generator's three samples ribs >= 0.987, spine >= 0.949; a red ellipse
 # without bones (tests/segment/test_quality.py), whose masks the planner's area
-# checks let through with an earlier model, gives ribs 0.849 and no spine
+# checks let through with an earlier model, gives ribs 0.882 and no spine
 # (refused on the ribs; round 9 gave ribs 0.965, spine 0.665). The cell's
 # defaults ([segmenter] in edge/config.py) are these numbers (tests/segment/test_gate.py).
 MIN_CONFIDENCE = {"ribs": 0.95, "spine": 0.88}

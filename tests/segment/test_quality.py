@@ -16,7 +16,7 @@ from edge.segment.seeds import overlaps_reserved
 # Regression floors under what the model card reports for this model (they flag
 # a broken model or pipeline, not the last percent; the targets are in the card).
 # The project's generator, held-out seeds: the mean over the four scenes, and each one (for the shipped
-# model the 5th percentile of 200 held-out scenes of generator 1.8 is 82.3 % spine and the worst 66.0 %,
+# model the 5th percentile of 200 held-out scenes of generator 1.8 is 82.8 % spine and the worst 64.6 %,
 # so a per-scene floor must sit lower than the mean's).
 FLOOR_MEAN = {"body": 0.96, "ribs": 0.90, "spine": 0.85}
 FLOOR = {"body": 0.93, "ribs": 0.80, "spine": 0.70}
