@@ -2,8 +2,8 @@
 
     python -m training.soup data/run_ft14/final.pt data/run_ft14b/final.pt --out models/segment_sepunet.pt
 
-Two runs of the same recipe from the same weights differ where the scenes leave the network free
-(the spine band's ends); their mean keeps what both learnt and halves what either made up. Every
+Two runs of the same recipe from the same weights differ where the scenes leave the network free;
+their mean keeps what both learnt and halves what either made up. Every
 floating tensor is averaged, BatchNorm's running statistics included; integer tensors (BatchNorm's
 batch counters) are taken from the first run. Runs of different networks, or of different shapes,
 are refused: their mean means nothing.

@@ -239,20 +239,22 @@ def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy
     edge_curve = float(np.mean(curves))  # the first and last ribs bend like the rest
     tt = np.linspace(0.0, 1.0, 12)
 
-    def along_rib(u_top: float, length: float, t: np.ndarray) -> np.ndarray:
-        v_top = float(spine_bottom(u_top)) + gap
-        return np.column_stack([u_top + tilt * length * t + edge_curve * np.sin(np.pi * t), v_top + length * t])
+    def rib_top(u_top: float) -> float:
+        return float(spine_bottom(u_top)) + gap
+
+    def along_rib(u_top: float, length: float, t: np.ndarray, curve: float = edge_curve) -> np.ndarray:
+        """Points of a rib's line from its dorsal end at u_top, ``length`` deep, at fractions ``t``."""
+        return np.column_stack([u_top + tilt * length * t + curve * np.sin(np.pi * t), rib_top(u_top) + length * t])
 
     # P3, the first rib's ventral end, sits a flap's width inside the ventral outline; the forward slant
     # must leave it short of the neck, so a steep first rib starts further back
-    v1 = float(spine_bottom(ur1)) + gap
-    h1 = _edge_at(body, ur1, ventral=True) - flap - v1
+    h1 = _edge_at(body, ur1, ventral=True) - flap - rib_top(ur1)
     ur1 = float(min(ur1, us1 - 0.03 - max(tilt, 0.0) * h1))
-    v1 = float(spine_bottom(ur1)) + gap
+    v1 = rib_top(ur1)
     for _ in range(2):  # the outline's depth where the slanted rib meets it
         h1 = _edge_at(body, ur1 + tilt * h1, ventral=True) - flap - v1
     p3 = along_rib(ur1, h1, tt)[-1]
-    v0 = float(spine_bottom(ur0)) + gap
+    v0 = rib_top(ur0)
     h0 = p3[1] - rise - v0
     for _ in range(2):  # the last rib's ventral end: above P3, and inside the flank
         h0 = min(p3[1] - rise, _edge_at(body, ur0 + tilt * h0, ventral=True) - 0.04 * depth) - v0
@@ -266,13 +268,8 @@ def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy
         np.linspace(p3, q, 12)[1:],  # ventral edge, the flap's cut
         along_rib(ur0, h0, np.linspace(1.0, 0.0, 21))[1:-1],  # posterior edge, the last rib: up to the top
     ])
-    rib_lines = []
-    for x, curve in zip(tops, curves):
-        y0 = float(spine_bottom(x)) + gap
-        length = p3[1] - y0 + 0.02
-        t10 = np.linspace(0.0, 1.0, 10)
-        pts = np.column_stack([x + tilt * length * t10 + curve * np.sin(np.pi * t10), y0 + length * t10])
-        rib_lines.append(pts * L)
+    t10 = np.linspace(0.0, 1.0, 10)
+    rib_lines = [along_rib(x, p3[1] - rib_top(x) + 0.02, t10, curve) * L for x, curve in zip(tops, curves)]
 
     n_vert = int(rng.integers(11, 19))
     cuts = np.sort(np.clip(np.linspace(0, 1, n_vert + 1)[1:-1] + rng.normal(0, 0.008, n_vert - 1), 0.01, 0.99))

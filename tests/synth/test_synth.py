@@ -256,11 +256,10 @@ def test_the_spine_deepens_towards_its_ends_in_the_stated_shares():
         assert abs(seen / n - share) < 3 * np.sqrt(share * (1 - share) / n)
 
 
-
 def _direction_deg(points: np.ndarray) -> float:
     """Angle from the canonical ventral direction (+v) of a line fitted through points, degrees, + forward."""
-    du, dv = np.polyfit(points[:, 1], points[:, 0], 1)[0], 1.0
-    return float(np.degrees(np.arctan2(du, dv)))
+    du_per_dv = np.polyfit(points[:, 1], points[:, 0], 1)[0]
+    return float(np.degrees(np.arctan(du_per_dv)))
 
 
 def test_the_rib_region_ends_along_its_last_and_first_ribs():
