@@ -250,6 +250,7 @@ def _paint_spine(rng, p, anatomy, spine, damage, albedo, spec, relief, mm, to_gr
         spine_col += (canal_col - spine_col) * (dark.astype(np.float32) / 255.0 * rng.uniform(0.6, 1.0))[..., None]
     if look == "split":
         _split_spine(rng, spine_col, axis, tau, bone_col, mm, to_grid, h, w)
+    _stained_ends(rng.spawn(1)[0], p, spine_col, axis, tau, np.asarray(anatomy.vertebra_cuts, float), mm, to_grid, h, w)
     if rng.random() < 0.3:  # glossy pale bulges of bone inside the band
         blobs = np.clip((fbm(rng, (h, w), 6 * mm, octaves=2) - rng.uniform(0.6, 1.4)) * 2.0, 0, 1)
         white = jitter_colour(rng, (0.85, 0.90, 0.94), 0.06)
@@ -262,6 +263,42 @@ def _paint_spine(rng, p, anatomy, spine, damage, albedo, spec, relief, mm, to_gr
     if damage.any():  # torn meat and blood where bone is missing
         albedo[damage] = blood
         relief[damage] -= dip
+
+
+def _stained_ends(rng, p, spine_col, axis, tau, cuts, mm, to_grid, h, w) -> None:
+    """Sometimes a blood-stained last vertebra at either end of the band (in place).
+
+    The column ends where the carcass was cut from the hind leg and from the
+    neck: there the saw went across a vertebra, not along the column, so the
+    end vertebra is cut spongy bone soaked with blood and smeared with meat,
+    dark red rather than bone-coloured, while it is still spine. Over 0.5 to
+    1.5 vertebrae from the end (the column's own disc spacing), at each end
+    independently. Drawn from a stream of its own (``rng`` spawned by the
+    caller), so every other draw of a seed is the one it was without it.
+    """
+    spacing = float(np.mean(np.diff(cuts))) if len(cuts) > 1 else 0.05
+    s_axis = np.linspace(0, 1, len(axis))
+    for end, share in ((0, 0.4), (1, 0.35)):  # posterior (the leg's cut), anterior (the neck's)
+        if rng.random() >= share:
+            continue
+        reach = rng.uniform(0.5, 1.5) * spacing
+        sel = s_axis <= reach if end == 0 else s_axis >= 1 - reach
+        part = axis[sel] if end == 0 else axis[sel][::-1]  # from the end inwards
+        th = (tau[sel] if end == 0 else tau[sel][::-1]) + 4.0
+        if len(part) < 2:
+            continue
+        out = part[0] - part[1]
+        out = out / max(np.hypot(*out), 1e-9) * (0.8 * float(th[0]) + 6.0)  # past the rounded cap
+        top = np.vstack([part[0] + out - (0, 4.0), part - np.column_stack([np.zeros(len(part)), np.full(len(part), 4.0)])])
+        bot = np.vstack([part[0] + out + (0, th[0]), part + np.column_stack([np.zeros(len(part)), th])])
+        mask = np.zeros((h, w), np.uint8)
+        cv2.fillPoly(mask, [to_grid(np.vstack([top, bot[::-1]]))], 255, cv2.LINE_AA, 4)
+        soft = cv2.GaussianBlur(mask.astype(np.float32) / 255.0, (0, 0), max(0.8, rng.uniform(2.0, 8.0) * mm))
+        blood = jitter_colour(rng, (0.08, 0.07, 0.35), 0.3)
+        stain = blood + (np.asarray(p.meat_bgr, np.float32) - blood) * np.float32(rng.uniform(0.0, 0.7))
+        mottle = 0.85 + 0.15 * np.clip(fbm(rng, (h, w), 3 * mm, octaves=2), -2, 2)
+        weight = soft * np.float32(rng.uniform(0.45, 0.9))
+        spine_col += (stain * mottle[..., None] - spine_col) * weight[..., None]
 
 
 def _split_spine(rng, spine_col, axis, tau, bone_col, mm, to_grid, h, w) -> None:

@@ -46,6 +46,39 @@ def test_split_spine_draws_a_dark_red_canal_line_inside_the_band():
     assert len(rows) and rows.min() >= 10 + 0.3 * 20 - 4 and rows.max() <= 10 + 0.7 * 20 + 4
 
 
+def test_stained_ends_darken_at_most_one_and_a_half_vertebrae_at_either_end_sometimes():
+    """Generator 1.9: the last vertebra at the leg's or the neck's cut, blood-stained: darker and redder
+    than the bone, within 1.5 vertebrae (plus the soft edge) of the band's end, at the stated shares."""
+    from types import SimpleNamespace
+
+    h, w = 60, 260
+    axis = np.column_stack([np.linspace(30, 229, 100), np.full(100, 20.0)])  # 200 mm, posterior at the left
+    tau = np.full(100, 20.0)
+    cuts = np.linspace(0, 1, 11)[1:-1]  # ten vertebrae of 20 mm
+    bone = np.array([0.7, 0.8, 0.85], np.float32)
+    p = SimpleNamespace(meat_bgr=(0.25, 0.25, 0.6))
+    to_grid = lambda q: np.round(np.asarray(q) * 16).astype(np.int32)  # noqa: E731 - 1 cell per mm
+    n, seen = 300, {0: 0, 1: 0}
+    for seed in range(n):
+        col = np.broadcast_to(bone, (h, w, 3)).copy()
+        look._stained_ends(np.random.default_rng(1000 + seed), p, col, axis, tau, cuts, 1.0, to_grid, h, w)
+        changed = np.abs(col - bone).max(axis=2) > 0.02
+        xs = np.nonzero(changed.any(axis=0))[0]
+        posterior, anterior = xs[xs < 130], xs[xs >= 130]
+        # the soft edge's blur is at most 8 mm (3 sigma 24): past 1.5 vertebrae (30 mm) by no more than that
+        assert np.all(posterior <= 30 + 30 + 24) and np.all(anterior >= 229 - 30 - 24)
+        assert not changed[:, 130].any()  # the middle of the band is never touched
+        for end, xs_end in ((0, posterior), (1, anterior)):
+            if len(xs_end):
+                seen[end] += 1
+                x = 30 if end == 0 else 229
+                stained = col[20:40, x]
+                assert stained.mean() < bone.mean() - 0.1  # darker than bone
+                assert (stained[:, 2] - stained[:, :2].mean(axis=1)).mean() > 0.1  # and red
+    for end, share in ((0, 0.4), (1, 0.35)):
+        assert abs(seen[end] / n - share) < 3 * np.sqrt(share * (1 - share) / n)
+
+
 def test_fat_beside_the_spine_lies_on_the_body_against_the_band():
     spine = np.zeros((80, 200), bool)
     spine[20:30, 20:180] = True
