@@ -2,13 +2,13 @@
 #   make train          the recipe: render the cache, train SepUNet with a fixed seed, export,
 #                       record the SHA-256 (about 45 min on 2 cores; resumes an interrupted run)
 #   make train-compare  the short-budget comparison against DeepLab v3+ / ResNet-18 (models/README.md)
-#   make train-finetune, train-finetune-looks, -looks2 … -looks8: the rounds behind the shipped model
+#   make train-finetune, train-finetune-looks, -looks2 … -looks9: the rounds behind the shipped model
 #                       (rounds 1-2 ran with generator 1.0, round 3 with 1.1, round 4 with 1.2, round 6 with 1.3,
-#                       rounds 7 and 8 with 1.5, round 9 with 1.6, round 13 with 1.7, round 14 with 1.8; rounds 5,
-#                       10, 11 and 12 were not shipped): today's code renders 1.8 for all of them, so a rerun gives a
+#                       rounds 7 and 8 with 1.5, round 9 with 1.6, round 13 with 1.7, round 14 with 1.8, round 15
+#                       with 1.9; rounds 5, 10, 11 and 12 were not shipped): today's code renders 1.9 for all of them, so a rerun gives a
 #                       model of the same recipe, not these exact weights
 #   make train-spine    the spine pass's strip network (training/strip.py; shipped from generator 1.7, whose spine
-#                       1.8 draws the same)
+#                       1.8 draws the same and 1.9 with its end vertebrae sometimes stained)
 #   make export-models  the shipped networks exported again from models/*.pt, their hashes recorded
 PYTHON ?= python3
 VENV ?= .venv
@@ -52,7 +52,7 @@ define finetune
 	cp $(1)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
 endef
 .PHONY: train-finetune train-finetune-looks train-finetune-looks2 train-finetune-looks3 train-finetune-looks4 \
-  train-finetune-looks5 train-finetune-looks6 train-finetune-looks7 train-finetune-looks8
+  train-finetune-looks5 train-finetune-looks6 train-finetune-looks7 train-finetune-looks8 train-finetune-looks9
 
 # Round 2: the recipe's scenes again (the run used --time-budget-s 2000 on a loaded machine and stopped at step
 # 1739; the step count is fixed here so that it is repeatable).
@@ -100,12 +100,22 @@ LOOKS7_OUT ?= data/run_ft13
 train-finetune-looks7: train-venv
 	$(call finetune,$(LOOKS7_OUT),$(LOOKS6_OUT)/final.pt,1000,1108000,1700,6e-4,41)
 
-# Round 14, the shipped weights: two runs of round 13's recipe from round 13's weights, each on 1 000 scenes of
-# generator 1.8 of its own (the rib region ends along its last and first ribs), and the mean of their weights.
+# Round 14: two runs of round 13's recipe from round 13's weights, each on 1 000 scenes of generator 1.8 of its
+# own (the rib region ends along its last and first ribs), and the mean of their weights (kept beside the runs,
+# since round 15 starts from it).
 LOOKS8_OUT ?= data/run_ft14
 LOOKS8B_OUT ?= data/run_ft14b
+LOOKS8_SOUP ?= $(LOOKS8_OUT)/soup.pt
 train-finetune-looks8: train-venv
 	$(call finetune,$(LOOKS8_OUT),$(LOOKS7_OUT)/final.pt,1000,1111000,1700,6e-4,42)
 	$(call finetune,$(LOOKS8B_OUT),$(LOOKS7_OUT)/final.pt,1000,1112000,1700,6e-4,43)
-	$(BIN)/python -m training.soup $(LOOKS8_OUT)/final.pt $(LOOKS8B_OUT)/final.pt --out $(SEGMENT_MODEL:.onnx=.pt)
+	$(BIN)/python -m training.soup $(LOOKS8_OUT)/final.pt $(LOOKS8B_OUT)/final.pt --out $(LOOKS8_SOUP)
+	cp $(LOOKS8_SOUP) $(SEGMENT_MODEL:.onnx=.pt)
+	$(BIN)/python -m training.export $(SEGMENT_MODEL:.onnx=.pt) $(SEGMENT_MODEL) --record
+
+# Round 15, the shipped weights: round 13's recipe from round 14's weights on 1 000 scenes of generator 1.9 (the
+# spine's end vertebrae sometimes blood-stained, where the column was sawn across).
+LOOKS9_OUT ?= data/run_ft15
+train-finetune-looks9: train-venv
+	$(call finetune,$(LOOKS9_OUT),$(LOOKS8_SOUP),1000,1113000,1700,6e-4,44)
 	$(BIN)/python -m training.export $(SEGMENT_MODEL:.onnx=.pt) $(SEGMENT_MODEL) --record

@@ -103,8 +103,8 @@ class EMA:
     @torch.no_grad()
     def update(self, model: torch.nn.Module) -> None:
         for k, v in model.state_dict().items():
-            if v.dtype.is_floating_point:
-                self.state[k].mul_(self.decay).add_(v.detach(), alpha=1 - self.decay)
+            if v.dtype.is_floating_point:  # lerp: a value that does not move (a frozen weight) stays exact
+                self.state[k].lerp_(v.detach(), 1 - self.decay)
             else:
                 self.state[k].copy_(v)
 
