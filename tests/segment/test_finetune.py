@@ -41,6 +41,22 @@ def test_finetune_from_shipped_weights_on_a_labelled_capture(tmp_path, sample_bu
     assert metrics["carcass"] > 0.8
 
 
+def test_the_weights_average_keeps_a_value_that_does_not_move_exact():
+    # a frozen weight or BatchNorm statistic must come out of the EMA bit for bit, whichever pick wins
+    net = torch.nn.Sequential(torch.nn.Conv2d(3, 4, 3), torch.nn.BatchNorm2d(4))
+    with torch.no_grad():
+        net[1].running_var.uniform_(0.1, 3.0)
+    ema = train.EMA(net, 0.995)
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    with torch.no_grad():
+        net[0].bias.add_(1.0)
+    for _ in range(50):
+        ema.update(net)
+    assert torch.equal(ema.state["1.running_var"], before["1.running_var"])
+    assert torch.equal(ema.state["0.weight"], before["0.weight"])
+    assert not torch.equal(ema.state["0.bias"], before["0.bias"])  # what moved is averaged
+
+
 @pytest.mark.parametrize("freeze", ["bn", "low"])
 def test_frozen_parts_keep_the_base_and_the_rest_learns(tmp_path, sample_bundles, freeze):
     base = train.REPO / "models" / "segment_sepunet.pt"
