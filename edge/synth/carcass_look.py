@@ -238,12 +238,12 @@ def _paint_spine(rng, p, anatomy, spine, damage, albedo, spec, relief, mm, to_gr
         nrm = nrm if nrm[1] > 0 else -nrm
         seg = np.array([axis[i] - nrm * 5, axis[i] + nrm * (tau[i] + 5)])
         cv2.polylines(lines, [to_grid(seg)], False, groove, max(1, int(rng.uniform(1.0, 3.0) * mm)), cv2.LINE_AA, 4)
-    canal = axis + np.column_stack([np.zeros(len(axis)), tau * rng.uniform(0.2, 0.5)])
+    canal = _ventral(axis, tau * rng.uniform(0.2, 0.5))
     cv2.polylines(lines, [to_grid(canal)], False, 160, max(1, int(rng.uniform(2.0, 5.0) * mm)), cv2.LINE_AA, 4)
     disc_col = jitter_colour(rng, (0.30, 0.28, 0.62), 0.2)
     spine_col += (disc_col - spine_col) * (lines.astype(np.float32) / 255.0)[..., None]
     if look == "blocks":  # a mid-line groove and a dark canal line along the band
-        mid = axis + np.column_stack([np.zeros(len(axis)), tau * rng.uniform(0.35, 0.65)])
+        mid = _ventral(axis, tau * rng.uniform(0.35, 0.65))
         dark = np.zeros((h, w), np.uint8)
         cv2.polylines(dark, [to_grid(mid)], False, 255, max(1, int(rng.uniform(1.5, 4.0) * mm)), cv2.LINE_AA, 4)
         canal_col = jitter_colour(rng, (0.10, 0.10, 0.45), 0.25)
@@ -282,15 +282,15 @@ def _stained_ends(rng, p, spine_col, axis, tau, cuts, mm, to_grid, h, w) -> None
         if rng.random() >= share:
             continue
         reach = rng.uniform(0.5, 1.5) * spacing
-        sel = s_axis <= reach if end == 0 else s_axis >= 1 - reach
-        part = axis[sel] if end == 0 else axis[sel][::-1]  # from the end inwards
-        th = (tau[sel] if end == 0 else tau[sel][::-1]) + 4.0
+        at = np.nonzero(s_axis <= reach if end == 0 else s_axis >= 1 - reach)[0]
+        at = at if end == 0 else at[::-1]  # from the end inwards
+        part, th = axis[at], tau[at] + 4.0
         if len(part) < 2:
             continue
         out = part[0] - part[1]
         out = out / max(np.hypot(*out), 1e-9) * (0.8 * float(th[0]) + 6.0)  # past the rounded cap
-        top = np.vstack([part[0] + out - (0, 4.0), part - np.column_stack([np.zeros(len(part)), np.full(len(part), 4.0)])])
-        bot = np.vstack([part[0] + out + (0, th[0]), part + np.column_stack([np.zeros(len(part)), th])])
+        line = np.vstack([part[0] + out, part])  # the band's dorsal edge from past its end inwards
+        top, bot = _ventral(line, -4.0), _ventral(line, np.r_[th[0], th])
         mask = np.zeros((h, w), np.uint8)
         cv2.fillPoly(mask, [to_grid(np.vstack([top, bot[::-1]]))], 255, cv2.LINE_AA, 4)
         soft = cv2.GaussianBlur(mask.astype(np.float32) / 255.0, (0, 0), max(0.8, rng.uniform(2.0, 8.0) * mm))
@@ -301,16 +301,21 @@ def _stained_ends(rng, p, spine_col, axis, tau, cuts, mm, to_grid, h, w) -> None
         spine_col += (stain * mottle[..., None] - spine_col) * weight[..., None]
 
 
+def _ventral(line: np.ndarray, by_mm) -> np.ndarray:
+    """The (N, 2) line in mm moved ventrally (+v) by ``by_mm``, one number or one per point."""
+    return line + np.column_stack([np.zeros(len(line)), np.broadcast_to(by_mm, len(line))])
+
+
 def _split_spine(rng, spine_col, axis, tau, bone_col, mm, to_grid, h, w) -> None:
     """The ``split`` look (in place): processes beyond a wide canal line, speckled bodies before it."""
     at = rng.uniform(0.3, 0.7)
-    canal = axis + np.column_stack([np.zeros(len(axis)), tau * at])
+    canal = _ventral(axis, tau * at)
     # the far side: a polygon from the canal line to past the band's other edge
     far = np.zeros((h, w), np.uint8)
     if rng.random() < 0.5:  # processes on the ventral side
-        edge = axis + np.column_stack([np.zeros(len(axis)), tau + 8.0])
+        edge = _ventral(axis, tau + 8.0)
     else:
-        edge = axis - np.column_stack([np.zeros(len(axis)), np.full(len(axis), 8.0)])
+        edge = _ventral(axis, -8.0)
     cv2.fillPoly(far, [to_grid(np.vstack([canal, edge[::-1]]))], 255, cv2.LINE_AA, 4)
     grey = np.float32(rng.uniform(0.3, 0.8))
     proc_col = jitter_colour(rng, bone_col * (1 - grey) + grey * np.mean(bone_col) * rng.uniform(0.7, 1.0), 0.1)
