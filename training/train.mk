@@ -118,4 +118,3 @@ train-finetune-looks8: train-venv
 LOOKS9_OUT ?= data/run_ft15
 train-finetune-looks9: train-venv
 	$(call finetune,$(LOOKS9_OUT),$(LOOKS8_SOUP),1000,1113000,1700,6e-4,44)
-	$(BIN)/python -m training.export $(SEGMENT_MODEL:.onnx=.pt) $(SEGMENT_MODEL) --record
