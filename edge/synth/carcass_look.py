@@ -153,14 +153,15 @@ def _paint_ends(rng, carcass, albedo, spec, canon_to_grid, length_mm, mm) -> Non
 def _paint_ribs(rng, p, anatomy, ribs, albedo, spec, relief, fat_col, meat, mm, to_grid) -> None:
     """Pale rib bones between darker intercostal meat, sometimes under a membrane (in place).
 
-    Often the region's posterior and anterior edges are bones themselves (the
-    region ends where the first and last ribs are); then the intercostal meat
-    may look like any other meat, so the bones, not a tint, mark the region.
+    The region's posterior and anterior edges are bones themselves: the rib
+    cage ends at its last and first ribs, and no rib tissue lies beyond them.
+    The intercostal meat may look like any other meat, so the bones, not a
+    tint, mark the region.
     """
     h, w = ribs.shape
-    edge_bones = rng.random() < 0.6
+    rng.random()  # drawn and unused: keeps every later draw of a seed where it was
     inter = meat * np.float32(rng.uniform(0.55, 0.95))
-    tint = np.float32(rng.uniform(0.0, 0.6) if edge_bones else rng.uniform(0.3, 0.6))
+    tint = np.float32(rng.uniform(0.0, 0.6))
     albedo[ribs] = albedo[ribs] * (1 - tint) + inter * tint
     bone = np.zeros((h, w), np.uint8)
     n = len(anatomy.rib_lines)
@@ -168,9 +169,7 @@ def _paint_ribs(rng, p, anatomy, ribs, albedo, spec, relief, fat_col, meat, mm, 
     # from thin bright lines (a trimmed rack) to wide bones under meat
     width_mm = spacing * rng.uniform(0.10, 0.55)
     width = max(1, int(round(width_mm * mm)))
-    lines = list(anatomy.rib_lines)
-    if edge_bones:
-        lines += _edge_ribs(anatomy.ribs, width_mm)
+    lines = list(anatomy.rib_lines) + _edge_ribs(anatomy.ribs, width_mm)
     for line in lines:
         cv2.polylines(bone, [to_grid(line)], False, 255, width, cv2.LINE_AA, 4)
     bone_f = (bone.astype(np.float32) / 255.0) * ribs

@@ -15,7 +15,7 @@ import numpy as np
 
 from edge.synth.shapes import BREEDS
 
-GENERATOR_VERSION = "edge.synth 1.9"  # 1.1: three spine looks, thinner rib bones; 1.2: thinner spines, denser blocks;
+GENERATOR_VERSION = "edge.synth 1.10"  # 1.1: three spine looks, thinner rib bones; 1.2: thinner spines, denser blocks;
 # 1.3: a fourth spine look (split by a wide canal line), pale shank and neck ends, ribs closer to the spine;
 # 1.4: dull (grey-brown) spine bone, pale bulges inside the band, fat patches against it;
 # 1.5: the rib region's first and last bones on its edges (often), the intercostal tint optional then
@@ -23,6 +23,7 @@ GENERATOR_VERSION = "edge.synth 1.9"  # 1.1: three spine looks, thinner rib bone
 # 1.7: the spine band deeper towards its lumbar and/or cervical end (larger vertebral bodies there)
 # 1.8: the rib region ends along its last and first rib bones (their slant and curve), not in a drawn bulge
 # 1.9: sometimes a blood-stained last vertebra at either end of the spine band (the cuts from the leg and neck)
+# 1.10: the rib region's first and last bones always on its edges (the rib cage ends at them)
 DAMAGED_SHARE = 0.15
 TABLES = ("stainless", "plastic", "white", "belt")
 

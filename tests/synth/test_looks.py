@@ -136,3 +136,35 @@ def test_a_trimmed_back_puts_the_spine_on_the_dorsal_edge_and_a_covered_one_insi
     assert np.all(flush < 0.006), flush.max()
     # a covered back: 1..2.2 % of the length of fat and meat over the band, never on it
     assert np.all(covered > 0.007), covered.min()
+
+
+def test_the_rib_regions_front_and_back_edges_are_always_bone():
+    """Generator 1.10: the rib cage ends at its first and last ribs, so a bone runs just inside the
+    region's anterior and posterior edges on every carcass (the label's edge is never an invisible line)."""
+    from types import SimpleNamespace
+
+    import cv2
+
+    from edge.synth.shapes import BREEDS, draw_anatomy
+
+    p = SimpleNamespace(bone_bgr=(0.8, 0.85, 0.9), rib_contrast=1.0)
+    for seed in range(24):
+        a = draw_anatomy(np.random.default_rng(seed), sorted(BREEDS)[seed % len(BREEDS)], False)
+        offset = -a.ribs.min(axis=0) + 10.0
+        poly = a.ribs + offset
+        h, w = int(poly[:, 1].max()) + 12, int(poly[:, 0].max()) + 12
+        ribs = np.zeros((h, w), np.uint8)
+        cv2.fillPoly(ribs, [np.round(poly * 16).astype(np.int32)], 1, cv2.LINE_8, 4)
+        ribs = ribs.astype(bool)
+        albedo = np.full((h, w, 3), 0.3, np.float32)
+        relief = np.zeros((h, w), np.float32)
+        meat = np.array([0.2, 0.2, 0.5], np.float32)
+        look._paint_ribs(np.random.default_rng(100 + seed), p, a, ribs, albedo, np.zeros((h, w), np.float32),
+                         relief, np.array([0.8, 0.9, 0.95], np.float32), meat, 1.0,
+                         lambda q: np.round((np.asarray(q) + offset) * 16).astype(np.int32))
+        bone = (np.abs(albedo - 0.3).max(axis=2) > 0.15) & ribs
+        near_bone = cv2.dilate(bone.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        # the middle of each edge (its ends touch the top and the ventral cut): 11 anterior, 19 posterior points
+        for name, pts in (("anterior", poly[42:48]), ("posterior", poly[64:78])):
+            hits = [near_bone[int(round(y)), int(round(x))] for x, y in pts]
+            assert all(hits), (seed, name, hits)
