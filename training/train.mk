@@ -2,10 +2,11 @@
 #   make train          the recipe: render the cache, train SepUNet with a fixed seed, export,
 #                       record the SHA-256 (about 45 min on 2 cores; resumes an interrupted run)
 #   make train-compare  the short-budget comparison against DeepLab v3+ / ResNet-18 (models/README.md)
-#   make train-finetune, train-finetune-looks, -looks2 … -looks9: the rounds behind the shipped model
+#   make train-finetune, train-finetune-looks, -looks2 … -looks10: the rounds behind the shipped model
 #                       (rounds 1-2 ran with generator 1.0, round 3 with 1.1, round 4 with 1.2, round 6 with 1.3,
 #                       rounds 7 and 8 with 1.5, round 9 with 1.6, round 13 with 1.7, round 14 with 1.8, round 15
-#                       with 1.9; rounds 5, 10, 11 and 12 were not shipped): today's code renders 1.9 for all of them, so a rerun gives a
+#                       with 1.9, round 16 with 1.10; rounds 5, 10, 11 and 12 were not shipped): today's code renders
+#                       1.10 for all of them, so a rerun gives a
 #                       model of the same recipe, not these exact weights
 #   make train-spine    the spine pass's strip network (training/strip.py; shipped from generator 1.7, whose spine
 #                       1.8 draws the same and 1.9 with its end vertebrae sometimes stained)
@@ -52,7 +53,8 @@ define finetune
 	cp $(1)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
 endef
 .PHONY: train-finetune train-finetune-looks train-finetune-looks2 train-finetune-looks3 train-finetune-looks4 \
-  train-finetune-looks5 train-finetune-looks6 train-finetune-looks7 train-finetune-looks8 train-finetune-looks9
+  train-finetune-looks5 train-finetune-looks6 train-finetune-looks7 train-finetune-looks8 train-finetune-looks9 \
+  train-finetune-looks10
 
 # Round 2: the recipe's scenes again (the run used --time-budget-s 2000 on a loaded machine and stopped at step
 # 1739; the step count is fixed here so that it is repeatable).
@@ -113,8 +115,18 @@ train-finetune-looks8: train-venv
 	cp $(LOOKS8_SOUP) $(SEGMENT_MODEL:.onnx=.pt)
 	$(BIN)/python -m training.export $(SEGMENT_MODEL:.onnx=.pt) $(SEGMENT_MODEL) --record
 
-# Round 15, the shipped weights: round 13's recipe from round 14's weights on 1 000 scenes of generator 1.9 (the
-# spine's end vertebrae sometimes blood-stained, where the column was sawn across).
+# Round 15: round 13's recipe from round 14's weights on 1 000 scenes of generator 1.9 (the spine's end
+# vertebrae sometimes blood-stained, where the column was sawn across).
 LOOKS9_OUT ?= data/run_ft15
 train-finetune-looks9: train-venv
 	$(call finetune,$(LOOKS9_OUT),$(LOOKS8_SOUP),1000,1113000,1700,6e-4,44)
+
+# Round 16, the shipped weights: two runs of round 13's recipe from round 15's weights, each on 1 000 scenes of
+# generator 1.10 of its own (the rib region's first and last bones always on its edges), and the mean of the two.
+LOOKS10_OUT ?= data/run_ft16
+LOOKS10B_OUT ?= data/run_ft16b
+train-finetune-looks10: train-venv
+	$(call finetune,$(LOOKS10_OUT),$(LOOKS9_OUT)/final.pt,1000,1116000,1700,6e-4,46)
+	$(call finetune,$(LOOKS10B_OUT),$(LOOKS9_OUT)/final.pt,1000,1117000,1700,6e-4,47)
+	$(BIN)/python -m training.soup $(LOOKS10_OUT)/final.pt $(LOOKS10B_OUT)/final.pt --out $(SEGMENT_MODEL:.onnx=.pt)
+	$(BIN)/python -m training.export $(SEGMENT_MODEL:.onnx=.pt) $(SEGMENT_MODEL) --record

@@ -16,9 +16,9 @@ from edge.segment.seeds import overlaps_reserved
 # Regression floors under what the model card reports for this model (they flag
 # a broken model or pipeline, not the last percent; the targets are in the card).
 # The project's generator, held-out seeds: the mean over the four scenes, and each one (for the shipped
-# model the 5th percentile of 200 held-out scenes of generator 1.9 is 81.1 % spine and the worst 54.6 %,
-# so a per-scene floor must sit lower than the mean's). These four scenes' spines, colour alone, are 0.71 / 0.94 /
-# 0.93 / 0.82 (generator 1.9 stains the first's end vertebrae), a mean of 0.850: the mean's floor sits under that.
+# model the 5th percentile of 200 held-out scenes of generator 1.10 is 80.0 % spine and the worst 56.3 %,
+# so a per-scene floor must sit lower than the mean's). These four scenes' spines, colour alone, are 0.73 / 0.94 /
+# 0.93 / 0.82 (generator 1.9 stains the first's end vertebrae), a mean of 0.852: the mean's floor sits under that.
 FLOOR_MEAN = {"body": 0.96, "ribs": 0.90, "spine": 0.82}
 FLOOR = {"body": 0.93, "ribs": 0.80, "spine": 0.70}
 # The spec samples come from another, independent generator: the model has
