@@ -47,9 +47,14 @@ export-models: train-venv
 # The fine-tuning rounds behind the shipped model, each from the previous round's weights at a lower peak lr,
 # full resolution, warm-up 30, cosine, on a cache of its own:
 #   $(call finetune,OUT,INIT,SCENES,FIRST_SEED,STEPS,PEAK_LR,SEED)
-define finetune
+# exports the run into models/ (its hash recorded); finetune_run trains only, for the runs of a round whose
+# shipped weights are the mean of several (exported once, after training.soup).
+define finetune_run
 	$(BIN)/python -m training.train --out $(1) --init $(2) --scenes $(3) --scene-seed $(4) --steps $(5) \
-	  --lr $(6) --warmup 30 --low-res-frac 0 --seed $(7) --resume --export $(SEGMENT_MODEL)
+	  --lr $(6) --warmup 30 --low-res-frac 0 --seed $(7) --resume
+endef
+define finetune
+	$(call finetune_run,$(1),$(2),$(3),$(4),$(5),$(6),$(7)) --export $(SEGMENT_MODEL)
 	cp $(1)/final.pt $(SEGMENT_MODEL:.onnx=.pt)
 endef
 .PHONY: train-finetune train-finetune-looks train-finetune-looks2 train-finetune-looks3 train-finetune-looks4 \
@@ -109,8 +114,8 @@ LOOKS8_OUT ?= data/run_ft14
 LOOKS8B_OUT ?= data/run_ft14b
 LOOKS8_SOUP ?= $(LOOKS8_OUT)/soup.pt
 train-finetune-looks8: train-venv
-	$(call finetune,$(LOOKS8_OUT),$(LOOKS7_OUT)/final.pt,1000,1111000,1700,6e-4,42)
-	$(call finetune,$(LOOKS8B_OUT),$(LOOKS7_OUT)/final.pt,1000,1112000,1700,6e-4,43)
+	$(call finetune_run,$(LOOKS8_OUT),$(LOOKS7_OUT)/final.pt,1000,1111000,1700,6e-4,42)
+	$(call finetune_run,$(LOOKS8B_OUT),$(LOOKS7_OUT)/final.pt,1000,1112000,1700,6e-4,43)
 	$(BIN)/python -m training.soup $(LOOKS8_OUT)/final.pt $(LOOKS8B_OUT)/final.pt --out $(LOOKS8_SOUP)
 	cp $(LOOKS8_SOUP) $(SEGMENT_MODEL:.onnx=.pt)
 	$(BIN)/python -m training.export $(SEGMENT_MODEL:.onnx=.pt) $(SEGMENT_MODEL) --record
@@ -126,7 +131,7 @@ train-finetune-looks9: train-venv
 LOOKS10_OUT ?= data/run_ft16
 LOOKS10B_OUT ?= data/run_ft16b
 train-finetune-looks10: train-venv
-	$(call finetune,$(LOOKS10_OUT),$(LOOKS9_OUT)/final.pt,1000,1116000,1700,6e-4,46)
-	$(call finetune,$(LOOKS10B_OUT),$(LOOKS9_OUT)/final.pt,1000,1117000,1700,6e-4,47)
+	$(call finetune_run,$(LOOKS10_OUT),$(LOOKS9_OUT)/final.pt,1000,1116000,1700,6e-4,46)
+	$(call finetune_run,$(LOOKS10B_OUT),$(LOOKS9_OUT)/final.pt,1000,1117000,1700,6e-4,47)
 	$(BIN)/python -m training.soup $(LOOKS10_OUT)/final.pt $(LOOKS10B_OUT)/final.pt --out $(SEGMENT_MODEL:.onnx=.pt)
 	$(BIN)/python -m training.export $(SEGMENT_MODEL:.onnx=.pt) $(SEGMENT_MODEL) --record
