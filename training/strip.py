@@ -44,6 +44,7 @@ STRIPS_PER_SCENE = 2
 MAX_TRIM_FRAC = 0.2  # of the band's length, at each end
 MAX_SHIFT_PX = 12  # the centre line's error across the band, strip px
 CUT_VERSION = 2  # in the cache's name: bumped whenever cut_strips changes
+END_MARGIN_PX = 16  # an end-placed window holds the band's end at least this far inside it
 
 
 def cut_strips(color: np.ndarray, spine: np.ndarray, body: np.ndarray, rng: np.random.Generator,
@@ -101,10 +102,23 @@ def strip_cache(root: Path, first_seed: int, count: int, workers: int, log) -> l
     return [(z[f"i{k}"], z[f"l{k}"]) for k in range(len(z.files) // 2)]
 
 
-def _window(rng: np.random.Generator, img: np.ndarray, lab: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """A training window of ``width`` along the strip, shifted across, mirrored, recoloured."""
+def _band_ends(lab: np.ndarray) -> tuple[int, int] | None:
+    """The first and last strip column with spine in the label, None without any."""
+    cols = np.nonzero((lab == 1).any(axis=0))[0]
+    return (int(cols[0]), int(cols[-1])) if cols.size else None
+
+
+def _window(rng: np.random.Generator, img: np.ndarray, lab: np.ndarray, width: int,
+            at_end: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """A training window of ``width`` along the strip, shifted across, mirrored, recoloured.
+    ``at_end``: placed so that one of the band's ends lies in it, at least END_MARGIN_PX inside."""
     h, w = lab.shape
-    if w > width:
+    ends = _band_ends(lab) if at_end and w > width else None
+    if ends is not None:
+        end = ends[int(rng.integers(2))]
+        x = int(np.clip(end - rng.integers(END_MARGIN_PX, width - END_MARGIN_PX), 0, w - width))
+        img, lab = img[:, x : x + width], lab[:, x : x + width]
+    elif w > width:
         x = int(rng.integers(0, w - width + 1))
         img, lab = img[:, x : x + width], lab[:, x : x + width]
     else:
@@ -123,8 +137,13 @@ def _window(rng: np.random.Generator, img: np.ndarray, lab: np.ndarray, width: i
     return augment.photometric(rng, np.ascontiguousarray(img), np.ascontiguousarray(lab))
 
 
-def _batch(rng, strips, n: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
-    pairs = [_window(rng, *strips[int(rng.integers(len(strips)))], width) for _ in range(n)]
+def _batch(rng, strips, n: int, width: int, end_share: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """``n`` windows of random strips; ``end_share`` of them (on average) hold one of the band's ends."""
+    pairs = []
+    for _ in range(n):
+        img, lab = strips[int(rng.integers(len(strips)))]
+        at_end = bool(end_share) and rng.random() < end_share  # no draw at 0: the recipe's windows as before
+        pairs.append(_window(rng, img, lab, width, at_end))
     x = torch.from_numpy(np.stack([im.transpose(2, 0, 1) for im, _ in pairs]).astype(np.float32))
     return normalise(x), torch.from_numpy(np.stack([lb for _, lb in pairs]).astype(np.int64))
 
@@ -175,12 +194,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=8000)
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--window", type=int, default=256, help="strip px along the band per training sample")
+    p.add_argument("--end-share", type=float, default=0.0,
+                   help="share of training windows placed on one of the band's ends (0: anywhere along the strip)")
     p.add_argument("--lr", type=float, default=2e-3)
     p.add_argument("--seed", type=int, default=5)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--workers", type=int, default=2, help="processes rendering the scenes")
     p.add_argument("--export", type=Path, help="write the ONNX model here")
     args = p.parse_args(argv)
+    if not 0.0 <= args.end_share <= 1.0:
+        p.error(f"--end-share: a share from 0 to 1, got {args.end_share}")
     if args.scene_seed not in TRAIN_SEEDS or args.scene_seed + args.scenes - 1 not in TRAIN_SEEDS:
         p.error(f"--scene-seed: the scenes must lie in the training seeds {TRAIN_SEEDS.start}..{TRAIN_SEEDS.stop - 1}")
     log = start_run(args)
@@ -197,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
         for g in opt.param_groups:
             g["lr"] = lr
         net.train()
-        x, y = _batch(rng, strips, args.batch, args.window)
+        x, y = _batch(rng, strips, args.batch, args.window, args.end_share)
         loss = loss_of(net(x), y)
         opt.zero_grad()
         loss.backward()

@@ -1,9 +1,9 @@
 """`edge eval-model`: the model's IoU and full-pipeline success on fresh synthetic scenes or labelled bundles.
 
     edge eval-model --count 500 --seed 5000000 [--json FILE] [--model ONNX] [--size 1280x720] [--no-refine]
-                    [--no-depth] [--flips 1|2|4] [--spine-pass auto|on|off]
+                    [--no-depth] [--flips 1|2|4] [--spine-pass auto|on|off] [--spine-model ONNX]
     edge eval-model --bundles DIR... [--json FILE] [--model ONNX] [--no-refine] [--no-depth] [--flips 1|2|4]
-                    [--spine-pass auto|on|off]
+                    [--spine-pass auto|on|off] [--spine-model ONNX]
 
 Seeds are ``seed .. seed + count - 1``; ranges the model trained or validated
 on (edge.segment.seeds) are refused. ``--bundles``: frame bundles with
@@ -38,7 +38,8 @@ The summary's keys (``--json`` adds ``per_scene``, one row per scene):
                                     keypoint_mm_median, curve_mm_median
     truth_one_px                    the control: the truth masks eroded and dilated by 1 px:
                                     success_rate, keypoint_mm_median, curve_mm_median
-    tolerance_mm, model, refine_edges, use_depth, flips, spine_pass, seeds, size, segment_ms_median, wall_s
+    tolerance_mm, model, refine_edges, use_depth, flips, spine_pass, spine_model (with the pass on: the
+                                    strip network's file and SHA-256), seeds, size, segment_ms_median, wall_s
                                     (--bundles: bundles, the folders, instead of seeds, size,
                                     segment_ms_median and wall_s)
 """
@@ -75,6 +76,9 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--spine-pass", default="auto", choices=tuple(SPINE_PASS),
                    help="the strip network's second look at the spine (the cell's [segmenter] spine_pass): auto = with "
                         "the shipped segment model only (default), on, off")
+    p.add_argument("--spine-model", metavar="ONNX",
+                   help="this strip network in the spine pass instead of the shipped one (its SHA-256 reported, not "
+                        "checked; implies --spine-pass on)")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -204,8 +208,20 @@ def evaluate_bundles(model: str | None, folders, *, threads: int = 2, refine_edg
 
 def _settings(seg, use_depth: bool) -> dict:
     """How the masks were made, for the summary: the model and the Segmenter's options."""
-    return {"model": {"file": str(seg.path), "sha256": seg.sha256}, "refine_edges": seg.refine_edges,
-            "use_depth": use_depth, "flips": seg.flips, "spine_pass": seg.spine_sha256 is not None}
+    out = {"model": {"file": str(seg.path), "sha256": seg.sha256}, "refine_edges": seg.refine_edges,
+           "use_depth": use_depth, "flips": seg.flips, "spine_pass": seg.spine_sha256 is not None}
+    if seg.spine_sha256 is not None:
+        out["spine_model"] = {"file": str(seg.spine_path), "sha256": seg.spine_sha256}
+    return out
+
+
+def _spine_pass(args: argparse.Namespace) -> bool | tuple[str, None] | None:
+    """The Segmenter's spine_pass from --spine-pass and --spine-model; ValueError for the two at odds."""
+    if args.spine_model is None:
+        return SPINE_PASS[args.spine_pass]
+    if args.spine_pass == "off":
+        raise ValueError("--spine-model needs the spine pass: not with --spine-pass off")
+    return (args.spine_model, None)
 
 
 def _progress_line(row: dict) -> str:
@@ -218,7 +234,7 @@ def _progress_line(row: dict) -> str:
 def _run_bundles(args: argparse.Namespace) -> int:
     try:
         rows, summary = evaluate_bundles(args.model, args.bundles, threads=args.threads, refine_edges=args.refine_edges,
-                                         use_depth=args.use_depth, flips=args.flips, spine_pass=SPINE_PASS[args.spine_pass],
+                                         use_depth=args.use_depth, flips=args.flips, spine_pass=_spine_pass(args),
                                          progress=None if args.quiet else lambda line: print(line, flush=True))
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
@@ -230,11 +246,18 @@ def _report(what: str, summary: dict, rows: list[dict], json_path: str | None) -
     model = summary["model"]
     print(f"\n{what}, model {Path(model['file']).name} ({model['sha256'][:12]}), "
           f"edge refinement {'on' if summary['refine_edges'] else 'off'}, depth {'on' if summary['use_depth'] else 'off'}, "
-          f"flips {summary['flips']}, spine pass {'on' if summary['spine_pass'] else 'off'}")
+          f"flips {summary['flips']}, spine pass {_spine_words(summary)}")
     print(table(summary))
     if json_path:
         write_json_atomic(json_path, {**summary, "per_scene": rows})
     return 0
+
+
+def _spine_words(summary: dict) -> str:
+    if not summary["spine_pass"]:
+        return "off"
+    spine = summary.get("spine_model")
+    return f"on ({Path(spine['file']).name}, {spine['sha256'][:12]})" if spine else "on"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -259,8 +282,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         size = _size(args.size)
+        spine_pass = _spine_pass(args)
         _init_worker(args.model, args.threads, size, args.refine_edges, args.use_depth, args.flips,
-                     SPINE_PASS[args.spine_pass])  # also checks the model before any worker starts
+                     spine_pass)  # also checks the model before any worker starts
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
         return 2
@@ -275,8 +299,7 @@ def run(args: argparse.Namespace) -> int:
         from multiprocessing import get_context
 
         pool = get_context("spawn").Pool(args.workers, _init_worker, (args.model, args.threads, size, args.refine_edges,
-                                                                      args.use_depth, args.flips,
-                                                                      SPINE_PASS[args.spine_pass]))
+                                                                      args.use_depth, args.flips, spine_pass))
         results = pool.imap(_eval_seed, seeds)
     try:
         for row in results:

@@ -85,3 +85,33 @@ def test_bundle_summary_keys_are_documented(tmp_path, sample_bundles):
     assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--json", str(out), "--quiet"]) == 0
     doc = json.loads(out.read_text())
     assert not [k for k in doc if k != "per_scene" and k not in eval_cmd.__doc__]
+
+
+def test_eval_model_runs_another_strip_network_in_the_spine_pass_and_names_it(tmp_path, capsys, sample_bundles):
+    import hashlib
+    import shutil
+
+    from edge.segment.infer import _shipped_spine
+
+    shipped, _ = _shipped_spine()
+    other = tmp_path / "candidate_strip.onnx"
+    shutil.copyfile(shipped, other)
+    out = tmp_path / "eval.json"
+    assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--spine-model", str(other), "--json", str(out),
+                 "--quiet"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["spine_pass"] is True  # on even with a model other than the shipped segment model's default
+    assert doc["spine_model"] == {"file": str(other), "sha256": hashlib.sha256(other.read_bytes()).hexdigest()}
+    assert "candidate_strip.onnx" in capsys.readouterr().out
+    # the same file as the shipped one gives the shipped pass's masks, so the same figures
+    main(["eval-model", "--bundles", str(sample_bundles[0]), "--spine-pass", "on", "--json", str(tmp_path / "on.json"),
+          "--quiet"])
+    assert json.loads((tmp_path / "on.json").read_text())["iou"] == doc["iou"]
+
+
+def test_eval_model_refuses_a_strip_network_with_the_spine_pass_off_or_missing(tmp_path, capsys, sample_bundles):
+    assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--spine-model", str(tmp_path / "x.onnx"),
+                 "--spine-pass", "off"]) == 2
+    assert "--spine-pass off" in capsys.readouterr().err
+    assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--spine-model", str(tmp_path / "absent.onnx")]) == 2
+    assert "absent.onnx" in capsys.readouterr().err

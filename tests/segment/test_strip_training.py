@@ -37,3 +37,36 @@ def test_the_recipe_trains_exports_and_the_segmenter_runs_it(tmp_path, segmenter
     assert labels.shape == b.color_bgr.shape[:2]
     with pytest.raises(SystemExit):  # the scenes must be training seeds
         strip.main(["--out", str(out), "--scene-seed", "6000000"])
+
+
+def _band_strip(w: int = 800, first: int = 100, last: int = 699) -> tuple[np.ndarray, np.ndarray]:
+    lab = np.zeros((ss.STRIP_HEIGHT_PX, w), np.uint8)
+    lab[30:66, first : last + 1] = 1
+    img = np.full((ss.STRIP_HEIGHT_PX, w, 3), 120, np.uint8)
+    img[lab == 1] = (200, 210, 220)
+    return img, lab
+
+
+def test_an_end_placed_window_holds_one_of_the_bands_ends_inside_its_margin():
+    img, lab = _band_strip()
+    rng = np.random.default_rng(3)
+    seen = set()
+    for _ in range(200):
+        _, win = strip._window(rng, img, lab, 256, at_end=True)
+        cols = np.nonzero((win == 1).any(axis=0))[0]
+        inside = [c for c in (cols[0], cols[-1] + 1) if strip.END_MARGIN_PX <= c <= 256 - strip.END_MARGIN_PX]
+        assert inside, f"no end of the band inside the window: spine columns {cols[0]}..{cols[-1]}"
+        seen.add(bool(cols[0] > 0))  # the band starts inside (an end on the window's left) or runs in from the edge
+    assert seen == {True, False}  # both ends, and both mirror images, turn up
+    # anywhere along the strip, most windows of this band hold no end at all
+    plain = [strip._window(rng, img, lab, 256)[1] for _ in range(200)]
+    assert sum(bool((w == 1).any(axis=0).all()) for w in plain) > 100
+
+
+def test_with_no_end_share_the_batches_draw_what_the_recipe_always_drew():
+    strips = [_band_strip(), _band_strip(600, 50, 500)]
+    a, b = np.random.default_rng(11), np.random.default_rng(11)
+    xa, ya = strip._batch(a, strips, 4, 256)
+    expected = [strip._window(b, *strips[int(b.integers(len(strips)))], 256) for _ in range(4)]
+    assert torch.equal(ya, torch.from_numpy(np.stack([lb for _, lb in expected]).astype(np.int64)))
+    assert a.random() == b.random()  # the same stream left behind: the shipped recipe's windows unchanged
