@@ -1,7 +1,7 @@
 """Train the spine pass's strip network (edge.segment.spine_pass) on the CPU.
 
-    python -m training.strip --out data/run_strip [--scenes 1200] [--steps 8000] \
-        [--export models/spine_strip.onnx]      (make train-spine: the shipped run)
+    python -m training.strip --out data/run_strip [--scenes 1200] [--steps 8000] [--end-share 0.5] \
+        [--export models/spine_strip.onnx]      (make train-spine: the shipped run, --end-share 0)
 
 Strips are cut from the project's synthetic scenes (training seeds, never the
 samples or site captures) around their **truth** spine, with the segment
@@ -13,7 +13,9 @@ ended early), the strip run on past them by up to twice the runtime's reach
 The network is a SepUNet of its own widths with two classes (not spine,
 spine); loss cross-entropy + soft Dice on the spine; AdamW, warm-up + cosine,
 EMA with BatchNorm re-estimated; validation IoU of the spine inside the strip
-on validation seeds. The strips are cached as one .npz per seed range under
+on validation seeds. ``--end-share``: that share of the training windows is
+placed on one of the band's ends, where the key points P4 and P5 lie (the
+model card's "Levers measured and not kept" has what it gave). The strips are cached as one .npz per seed range under
 ``data/strip_cache/``.
 """
 
