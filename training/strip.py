@@ -178,6 +178,17 @@ def spine_iou(model: torch.nn.Module, strips) -> float:
     return inter / max(union, 1)
 
 
+def initial_net(init: Path | None) -> torch.nn.Module:
+    """The strip network to train: fresh, or the weights of ``init`` (a checkpoint of this recipe)."""
+    net = nets.SepUNet(widths=WIDTHS, num_classes=2)
+    if init is not None:
+        ckpt = torch.load(init, map_location="cpu")
+        if tuple(ckpt.get("widths", ())) != WIDTHS:
+            raise SystemExit(f"--init {init}: widths {ckpt.get('widths')}, this recipe's are {WIDTHS}")
+        net.load_state_dict(ckpt["model"])
+    return net
+
+
 def _ema_model(ema: EMA, rng, strips, args) -> torch.nn.Module:
     """The EMA weights with BatchNorm statistics re-estimated on 20 training batches."""
     m = nets.SepUNet(widths=WIDTHS, num_classes=2)
@@ -198,6 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--window", type=int, default=256, help="strip px along the band per training sample")
     p.add_argument("--end-share", type=float, default=0.0,
                    help="share of training windows placed on one of the band's ends (0: anywhere along the strip)")
+    p.add_argument("--init", type=Path, help="start from these weights (a strip run's final.pt, models/spine_strip.pt)")
     p.add_argument("--lr", type=float, default=2e-3)
     p.add_argument("--seed", type=int, default=5)
     p.add_argument("--threads", type=int, default=2)
@@ -212,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     strips = strip_cache(args.cache_root, args.scene_seed, args.scenes, args.workers, log)
     val = strip_cache(args.cache_root, VAL_SEEDS.start + 500, args.val_scenes, args.workers, log)
     rng = np.random.default_rng(args.seed)
-    net = nets.SepUNet(widths=WIDTHS, num_classes=2)
+    net = initial_net(args.init)
     log(f"{len(strips)} training strips, {len(val)} validation; {nets.count_parameters(net)} parameters")
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
     ema = EMA(net, 0.995)

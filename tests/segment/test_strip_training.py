@@ -70,3 +70,18 @@ def test_with_no_end_share_the_batches_draw_what_the_recipe_always_drew():
     expected = [strip._window(b, *strips[int(b.integers(len(strips)))], 256) for _ in range(4)]
     assert torch.equal(ya, torch.from_numpy(np.stack([lb for _, lb in expected]).astype(np.int64)))
     assert a.random() == b.random()  # the same stream left behind: the shipped recipe's windows unchanged
+
+
+def test_a_run_can_start_from_the_shipped_strip_weights(tmp_path):
+    from pathlib import Path
+
+    shipped = Path(strip.REPO) / "models" / "spine_strip.pt"
+    net = strip.initial_net(shipped)
+    want = torch.load(shipped, map_location="cpu")["model"]
+    assert all(torch.equal(v, want[k]) for k, v in net.state_dict().items())
+    fresh = strip.initial_net(None).state_dict()
+    assert not all(torch.equal(v, want[k]) for k, v in fresh.items())
+    bad = tmp_path / "other.pt"
+    torch.save({"widths": (8, 8, 8, 8), "model": {}}, bad)
+    with pytest.raises(SystemExit):
+        strip.initial_net(bad)
