@@ -1,7 +1,8 @@
 """Train the spine pass's strip network (edge.segment.spine_pass) on the CPU.
 
     python -m training.strip --out data/run_strip [--scenes 1200] [--steps 8000] [--end-share 0.5] \
-        [--export models/spine_strip.onnx]      (make train-spine: the shipped run, --end-share 0)
+        [--init models/spine_strip.pt] [--export models/spine_strip.onnx]
+                                                (make train-spine: the shipped run, --end-share 0, no --init)
 
 Strips are cut from the project's synthetic scenes (training seeds, never the
 samples or site captures) around their **truth** spine, with the segment
