@@ -39,7 +39,7 @@ from edge.segment import preprocess as pp
 from edge.segment import spine_strip as ss
 from edge.segment.seeds import TRAIN_SEEDS, VAL_SEEDS
 from training import augment, nets
-from training.export import REPO, check, export, normalise, record
+from training.export import REPO, check, export, load_checkpoint, normalise, record
 from training.train import EMA, recalibrate_bn, start_run
 
 WIDTHS = (16, 24, 48, 64)
@@ -181,12 +181,14 @@ def spine_iou(model: torch.nn.Module, strips) -> float:
 
 def initial_net(init: Path | None) -> torch.nn.Module:
     """The strip network to train: fresh, or the weights of ``init`` (a checkpoint of this recipe)."""
-    net = nets.SepUNet(widths=WIDTHS, num_classes=2)
-    if init is not None:
-        ckpt = torch.load(init, map_location="cpu")
-        if tuple(ckpt.get("widths", ())) != WIDTHS:
-            raise SystemExit(f"--init {init}: widths {ckpt.get('widths')}, this recipe's are {WIDTHS}")
-        net.load_state_dict(ckpt["model"])
+    if init is None:
+        return nets.SepUNet(widths=WIDTHS, num_classes=2)
+    try:
+        net, ckpt = load_checkpoint(init)
+    except (KeyError, RuntimeError) as exc:  # weights that do not fit the network their checkpoint names
+        raise SystemExit(f"--init {init}: not a strip network of this recipe ({exc})") from None
+    if tuple(ckpt.get("widths", ())) != WIDTHS:
+        raise SystemExit(f"--init {init}: widths {ckpt.get('widths')}, this recipe's are {WIDTHS}")
     return net
 
 
@@ -221,11 +223,11 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--end-share: a share from 0 to 1, got {args.end_share}")
     if args.scene_seed not in TRAIN_SEEDS or args.scene_seed + args.scenes - 1 not in TRAIN_SEEDS:
         p.error(f"--scene-seed: the scenes must lie in the training seeds {TRAIN_SEEDS.start}..{TRAIN_SEEDS.stop - 1}")
-    log = start_run(args)
+    log = start_run(args)  # seeds torch: the fresh network's weights come after it
+    net = initial_net(args.init)  # before the strips render: a wrong --init fails at once
     strips = strip_cache(args.cache_root, args.scene_seed, args.scenes, args.workers, log)
     val = strip_cache(args.cache_root, VAL_SEEDS.start + 500, args.val_scenes, args.workers, log)
     rng = np.random.default_rng(args.seed)
-    net = initial_net(args.init)
     log(f"{len(strips)} training strips, {len(val)} validation; {nets.count_parameters(net)} parameters")
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
     ema = EMA(net, 0.995)
@@ -252,10 +254,7 @@ def main(argv: list[str] | None = None) -> int:
                 torch.save({"widths": WIDTHS, "model": model.state_dict(), "step": step, "val_iou": iou},
                            args.out / "final.pt")
     if args.export:
-        ckpt = torch.load(args.out / "final.pt", map_location="cpu")
-        model = nets.SepUNet(widths=tuple(ckpt["widths"]), num_classes=2)
-        model.load_state_dict(ckpt["model"])
-        model.eval()
+        model, ckpt = load_checkpoint(args.out / "final.pt")
         export(model, args.export, height=ss.STRIP_HEIGHT_PX, width=512)
         diff = check(model, args.export)
         log(f"exported {args.export} (step {ckpt['step']}, validation IoU {ckpt['val_iou']:.4f}), "
