@@ -64,6 +64,7 @@ FAULTS: dict[str, tuple[int, str]] = {
     "journal_failed": (82, "the cycle journal cannot be written (disk full or failing): start refused"),
     "disk_low": (83, "too little free space for the journal and the bundles"),
     "state_dir_unwritable": (84, "the state directory cannot be written by the daemon's user"),
+    "unreset_fault": (85, "the daemon stopped while the cell was in fault, and no reset followed: check the table"),
     "internal_error": (99, "internal error"),
 }
 # First match wins: "depth_all_invalid" (camera) before "depth_" (planner).

@@ -7,14 +7,17 @@ The daemon does not call these writes from its main loop: it hands them to
 Each cycle row holds its bundle path, the plan result (JSON), the motion job
 (JSON), the outcome and the fault; ``events`` holds the timestamp of every
 state change, ``acks`` the MCU's acknowledgement progress per curve, and
-``faults`` every fault (also those outside a cycle).
+``faults`` every fault (also those outside a cycle), ``resets`` every
+operator reset that took the cell out of fault.
 
 Outcomes: ``running`` (in progress), ``completed``, ``faulted``,
 ``interrupted`` (the process died during it; found at the next start).
 
 ``recover()`` at start closes what a crash left ``running``: a cycle that
 had begun cutting makes the daemon start in fault (``unfinished_cycle``); it
-is never resumed.
+is never resumed. ``unreset_fault()`` gives the last fault that no reset
+followed: a daemon stopped or killed while the cell was in fault starts in
+fault again (``unreset_fault``), so a restart never stands in for the reset.
 """
 
 from __future__ import annotations
@@ -59,6 +62,11 @@ CREATE TABLE IF NOT EXISTS faults (
     state TEXT NOT NULL,
     code TEXT NOT NULL,
     message TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS resets (
+    t REAL NOT NULL,
+    fault_code TEXT,
+    last_fault_rowid INTEGER  -- the newest fault this reset cleared (faults' rowid: no clock to trust)
 );
 """
 
@@ -145,6 +153,10 @@ class Journal:
                 self.db.execute("UPDATE cycles SET outcome = 'faulted', ended_at = ?, fault_code = ?, fault_message = ? "
                                 "WHERE id = ? AND outcome = 'running'", (t, code, message, cycle_id))
 
+    def reset(self, fault_code: str | None) -> None:
+        """The operator's reset took the cell out of fault: every fault journalled so far is cleared."""
+        self.db.execute("INSERT INTO resets VALUES (?, ?, (SELECT MAX(rowid) FROM faults))", (self.clock(), fault_code))
+
     # ------------------------------------------------------------ start-up
 
     def recover(self) -> list[Interrupted]:
@@ -157,6 +169,13 @@ class Journal:
             self.db.execute("UPDATE cycles SET outcome = 'interrupted', ended_at = ? WHERE id = ?", (self.clock(), cycle_id))
             out.append(Interrupted(cycle_id, cut_started is not None, last[0] if last else None))
         return out
+
+    def unreset_fault(self) -> dict[str, Any] | None:
+        """The newest fault that no operator reset followed (a row of ``faults``), or None."""
+        cur = self.db.execute("SELECT * FROM faults WHERE rowid > (SELECT COALESCE(MAX(last_fault_rowid), 0) FROM resets) "
+                              "ORDER BY rowid DESC LIMIT 1")
+        row = cur.fetchone()
+        return dict(zip([d[0] for d in cur.description], row)) if row else None
 
     def cut_job_ids(self) -> set[int]:
         """Cycles whose job was journalled (sent or about to be): the only jobs an MCU may be running."""

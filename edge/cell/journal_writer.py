@@ -101,6 +101,9 @@ class JournalWriter:
     def fault(self, cycle_id, state: str, code: str, message: str) -> Future:
         return self.submit(self.journal.fault, cycle_id, state, code, message)
 
+    def reset(self, fault_code: str | None) -> Future:
+        return self.submit(self.journal.reset, fault_code)
+
     # ------------------------------------------------------------ the thread
 
     def _check_space(self) -> None:

@@ -36,7 +36,8 @@ Fault spec (``--faults``, comma separated; each fires once):
 ``start-in-fault``     in every fault, start is pressed before reset
 =====================  ========================================================
 
-STATE is idle, fixture_check, capture, plan, G1..G5 or push_out.
+STATE is idle, fixture_check, capture, plan, G1..G5 or push_out; for kill and
+sigterm also fault (the daemon stopped while the cell waits for its reset).
 """
 
 from __future__ import annotations
@@ -105,8 +106,9 @@ class FaultSpec:
                     raise SpecError("fault_spec_invalid", f"{item!r}: expected serial-corrupt=P or serial-drop=P, 0<=P<=1")
                 setattr(spec, name.replace("-", "_"), p)
             elif name in AT_STATE:
-                if arg not in PLAIN_STATES:
-                    raise SpecError("fault_spec_invalid", f"{item!r}: state must be one of {', '.join(PLAIN_STATES)}")
+                states = PLAIN_STATES + (("fault",) if name in ("kill", "sigterm") else ())
+                if arg not in states:
+                    raise SpecError("fault_spec_invalid", f"{item!r}: state must be one of {', '.join(states)}")
                 spec.at_state[name] = f"cut_{arg}" if arg in CURVES else arg
             elif name in AT_CURVE:
                 if arg not in CURVES:

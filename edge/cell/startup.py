@@ -13,7 +13,9 @@ Order, so that nothing is written before the daemon knows it can run:
 3. the first state: fault when a cycle was cut into and never finished
    (``unfinished_cycle``), when the MCU was found running a job this journal
    did not send (``mcu_running``), when the MCU is latched (every MCU boots
-   latched: ``mcu_fault_reset``) or the disk is low (``disk_low``); else idle.
+   latched: ``mcu_fault_reset``), when the journal's last fault was never
+   reset (``unreset_fault``: the daemon stopped or died in fault) or the disk
+   is low (``disk_low``); else idle.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from .journal_writer import JournalWriter
 from .mcu import Mcu
 from .notify import Notifier
 from .status import StatusPublisher
-from .status_server import StatusServer
+from .status_server import BOOT_LATCH, StatusServer
 from .vision import VisionWorker
 from .volume import open_volume
 
@@ -120,8 +122,23 @@ def retry_until(deadline: float, fn: Callable[[], None], what: str, stop: thread
             stop.wait(0.5)
 
 
-def startup_fault(interrupted, mcu_status, cut_jobs: set[int], low_disk: str | None):
-    """(cycle_id, code, message) of the fault to start in, or None."""
+def _unreset(fault: dict | None):
+    """The fault a restart must not clear (Journal.unreset_fault()), as startup_fault's triple, or None.
+
+    The fault latch lives in the journal: a crash, the watchdog's restart or systemctl never
+    stands in for the operator's reset. The MCU's boot latch outside a cycle is left to the MCU,
+    which reports it itself while it lasts."""
+    if fault is None or (fault["code"] == BOOT_LATCH and fault["cycle_id"] is None):
+        return None
+    if fault["code"] == "unreset_fault":  # restarted again before a reset: still the first fault's words
+        return fault["cycle_id"], fault["code"], fault["message"]
+    where = f"cycle {fault['cycle_id']}, {fault['state']}" if fault["cycle_id"] is not None else fault["state"]
+    return fault["cycle_id"], "unreset_fault", (f"the cell was in fault {fault['code']} ({where}) when the daemon "
+                                                "stopped, and no reset followed: check the table, then press reset")
+
+
+def startup_fault(interrupted, mcu_status, cut_jobs: set[int], low_disk: str | None, unreset: dict | None = None):
+    """(cycle_id, code, message) of the fault to start in, or None. ``unreset``: Journal.unreset_fault()."""
     cut = [c for c in interrupted if c.had_cut]
     if cut:
         c = cut[-1]
@@ -134,6 +151,9 @@ def startup_fault(interrupted, mcu_status, cut_jobs: set[int], low_disk: str | N
                                                      and st.job_id not in cut_jobs)):
         return None, "mcu_running", (f"the MCU was {st.state} with job {st.job_id}, which this journal did "
                                      "not send; it got STOP: check the machine, then press reset")
+    unreset_fault = _unreset(unreset)
+    if unreset_fault:  # before the MCU's latch: a power loss in fault latches the MCU too, and says less
+        return unreset_fault
     if st is not None and st.state == "fault":
         # An MCU boots latched (power-on, reset, watchdog): only the operator's reset unlocks it.
         return None, f"mcu_fault_{st.fault_code}", f"the MCU is latched in fault {st.fault_code}: press reset"
@@ -151,6 +171,7 @@ def open_cell(cfg: CellConfig, notifier: Notifier, stop: threading.Event, starte
     for c in interrupted:
         log.warning("cycle_interrupted", cycle=c.cycle_id, had_cut=c.had_cut, last_state=c.last_state)
     counts, next_id, cut_jobs = journal.counts(), journal.next_cycle_id(), journal.cut_job_ids()
+    unreset = journal.unreset_fault()
     volume = open_volume(cfg.cell.state_dir, cfg.simulate.free_mb_file)
     writer = started.writer = JournalWriter(journal, volume=volume, reserve_mb=cfg.journal.write_reserve_mb)
     server = None
@@ -169,7 +190,7 @@ def open_cell(cfg: CellConfig, notifier: Notifier, stop: threading.Event, starte
     free = volume.free_mb()
     low = (f"{free:.0f} MB free in {cfg.cell.state_dir}, below journal.min_free_mb {cfg.journal.min_free_mb:g}"
            if free < cfg.journal.min_free_mb else None)
-    first = startup_fault(interrupted, mcu.status_at_open, cut_jobs, low)
+    first = startup_fault(interrupted, mcu.status_at_open, cut_jobs, low, unreset)
     cell = Cell(cfg, dev, initial="fault" if first else "idle", next_cycle_id=next_id, counts=counts)
     if first:
         cell.fault_at_start(*first)

@@ -179,6 +179,7 @@ def enter_resetting(cell) -> None:
 def tick_resetting(cell) -> None:
     if cell.mcu.reset_step():
         cell.log.info("reset_done", fault=cell.last_fault)
+        cell.journal.reset(cell.last_fault)  # queued behind every fault it clears
         cell.reset_done()  # -> idle
 
 

@@ -158,6 +158,9 @@ class FakeJournal:
     def complete(self, cycle_id):
         return self._write("complete", cycle_id)
 
+    def reset(self, fault_code):
+        return self._write("reset", fault_code)
+
     def fault(self, cycle_id, state, code, message):
         if self.raise_on_fault:
             raise OSError(28, "No space left on device")

@@ -189,6 +189,29 @@ def test_kill_9_during_a_cut_then_restart_starts_in_fault(tmp_path):
     assert rows[1]["outcome"] == "completed"
 
 
+@pytest.mark.parametrize("stop", ["kill", "sigterm"])
+def test_a_daemon_stopped_in_fault_starts_in_fault_again(tmp_path, stop):
+    # the guard opens mid-cut; while the cell waits for its reset the daemon dies (or is stopped):
+    # the MCU sits stopped, not latched, so only the journal remembers that no reset came
+    sim, obs, s = run(tmp_path, 2, f"guard@G2,{stop}@fault")
+    assert (1, "guard_open") in cycle_faults(s)
+    stop_t = obs.kills[0]
+    f = fault_record(sim, "unreset_fault")
+    assert f["t"] > stop_t and f["cycle_id"] == 1 and "guard_open" in f["message"]
+    seen = [st for t, st in obs.states if t > stop_t and st != "starting"]
+    assert seen[0] == "fault"  # never idle (nor awaiting the boot reset) before the operator's reset
+    check_no_cut_without_reset(sim, obs, f["t"])
+    rows = check_journal_complete(sim)
+    assert rows[0]["outcome"] == "faulted" and rows[1]["outcome"] == "completed"
+
+
+def test_kill_and_sigterm_may_wait_for_the_fault_state_and_nothing_else_may():
+    assert FaultSpec.parse("kill@fault,sigterm@fault").at_state == {"kill": "fault", "sigterm": "fault"}
+    from edge.cell.simulation import SpecError
+    with pytest.raises(SpecError):
+        FaultSpec.parse("estop@fault")
+
+
 def test_push_rod_that_never_arrives_is_a_fault(tmp_path):
     cfg = with_overrides(fast_config(), cell={"push_out_timeout_s": 0.5})
     sim = Simulation(cfg, tmp_path / "sim", FaultSpec.parse("rod-stuck@push_out"), seed=1)

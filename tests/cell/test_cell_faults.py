@@ -210,6 +210,38 @@ def test_startup_fault_order():
     assert startup_fault([Interrupted(4, False, "capture")], status(), set(), None) is None
 
 
+def unreset(code, cycle_id=None, state="cut_G2", message="m"):
+    return {"t": 1.0, "cycle_id": cycle_id, "state": state, "code": code, "message": message}
+
+
+def test_a_fault_no_reset_followed_is_where_the_daemon_starts():
+    got = startup_fault([], status("stopped", job_id=3), {3}, None, unreset("guard_open", 3))
+    assert got[:2] == (3, "unreset_fault") and "guard_open" in got[2] and "cycle 3" in got[2]
+    # before the MCU's latch (a power loss in fault latches it too) and the disk; after a cut left unfinished
+    assert startup_fault([], status("fault", fault="reset"), set(), "low", unreset("estop"))[1] == "unreset_fault"
+    assert startup_fault([Interrupted(4, True, "cut_G2")], status(), {4}, None, unreset("estop"))[1] == "unfinished_cycle"
+    # restarted again before a reset: still the first fault's words
+    again = startup_fault([], status(), set(), None, unreset("unreset_fault", 3, "startup", got[2]))
+    assert again == (3, "unreset_fault", got[2])
+    # the MCU's boot latch, never reset: left to the MCU, which reports it while it lasts
+    boot = unreset("mcu_fault_reset", None, "startup")
+    assert startup_fault([], status("fault", fault="reset"), set(), None, boot)[1] == "mcu_fault_reset"
+    assert startup_fault([], status(), set(), None, boot) is None
+    assert startup_fault([], status(), set(), None, None) is None
+
+
+def test_the_operator_reset_is_journalled_when_it_completes():
+    cell, dev, events, _ = make_cell(initial="fault")
+    cell.last_fault = "guard_open"
+    dev.mcu.reset_result = False
+    dev.interlocks.press("reset")
+    cell.tick()
+    assert cell.state == "resetting" and ("journal", "reset", "guard_open") not in events
+    dev.mcu.reset_result = True
+    cell.tick()
+    assert cell.state == "idle" and ("journal", "reset", "guard_open") in events
+
+
 def test_outputs_that_raise_do_not_keep_the_saw_running():
     cell, dev, events, _ = make_cell()
 

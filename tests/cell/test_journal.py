@@ -77,3 +77,23 @@ def test_nothing_committed_is_lost_to_kill_9(tmp_path):
     # between its begin and its first cut state.
     assert all(i.had_cut for i in j.recover() if i.cycle_id <= last)
     assert wait_for(lambda: j.db.execute("PRAGMA integrity_check").fetchone()[0] == "ok")
+
+
+def test_the_fault_latch_outlives_the_process(tmp_path):
+    j = Journal(tmp_path / "j.sqlite")
+    assert j.unreset_fault() is None  # a fresh journal: nothing to reset
+    c = j.begin_cycle("fixture_check")
+    j.fault(c, "cut_G2", "guard_open", "guard opened")
+    j.close()
+    j = Journal(tmp_path / "j.sqlite")  # the daemon died in fault
+    f = j.unreset_fault()
+    assert (f["cycle_id"], f["state"], f["code"]) == (c, "cut_G2", "guard_open")
+    j.fault(None, "fault", "modbus_lost", "gone")  # the newest of several unreset faults
+    assert j.unreset_fault()["code"] == "modbus_lost"
+    j.reset("modbus_lost")
+    assert j.unreset_fault() is None
+    j.fault(None, "idle", "estop", "e-stop")  # a fault after the reset is a new latch
+    assert j.unreset_fault()["code"] == "estop"
+    j.reset("estop")
+    j.close()
+    assert Journal(tmp_path / "j.sqlite").unreset_fault() is None
