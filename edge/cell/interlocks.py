@@ -6,7 +6,11 @@ reads 1 when safe, so a broken wire reads unsafe.
 
 - Debounce: an input counts once it has been stable for ``debounce_ms``;
   but a safety input (e-stop healthy, guard closed) going unsafe counts at
-  once, a trip must never wait.
+  once, a trip must never wait. The fixture is debounced (the saw shakes its
+  sensor), yet a clamp that reads released again and again must not pass
+  for clamped: the time it reads released adds up, clamped time drains it at
+  half the rate, and ``debounce_ms`` of it is a release (a sensor released
+  half the time trips within about four debounce times; a lone bounce never).
 - Edges: the start and reset buttons act on their rising edge only; the
   first sample after a (re)connect sets the baseline, so a button held while
   the link came back does nothing.
@@ -34,6 +38,8 @@ from edge.errors import EdgeError
 
 INPUTS = ("start", "reset", "estop_ok", "guard_closed", "fixture_clamped", "push_rod_retracted", "push_rod_extended")
 SAFETY = ("estop_ok", "guard_closed")
+CHATTER = ("fixture_clamped",)  # debounced needs whose released time adds up
+CHATTER_DRAIN = 0.5  # clamped time drains the released time at this rate
 RECONNECT_EVERY_S = 0.5
 OUTPUT_REFRESH_S = 0.5  # outputs are rewritten this often even when unchanged
 
@@ -81,11 +87,28 @@ class InputFilter:
     def reset(self) -> None:
         self._stable: dict[str, bool] | None = None
         self._pending: dict[str, tuple[bool, float]] = {}
+        self._released_s: dict[str, float] = {}
+        self._last: tuple[dict[str, bool], float] | None = None
+
+    def _add_up(self, now_s: float) -> None:
+        """Each interval since the last sample counts for the reading held through it."""
+        last_raw, last_t = self._last
+        dt = max(0.0, now_s - last_t)
+        for name in CHATTER:
+            if not self._stable[name]:
+                self._released_s[name] = 0.0
+            elif not last_raw[name]:
+                self._released_s[name] = self._released_s.get(name, 0.0) + dt
+            else:
+                self._released_s[name] = max(0.0, self._released_s.get(name, 0.0) - CHATTER_DRAIN * dt)
 
     def update(self, raw: dict[str, bool], now_s: float) -> IoState:
         if self._stable is None:  # baseline: no edges from the first sample
             self._stable = dict(raw)
+            self._last = (dict(raw), now_s)
             return IoState(**self._stable)
+        self._add_up(now_s)
+        self._last = (dict(raw), now_s)
         before = dict(self._stable)
         for name, value in raw.items():
             if value == self._stable[name]:
@@ -93,6 +116,10 @@ class InputFilter:
                 continue
             if name in SAFETY and not value:  # trips count at once
                 self._stable[name] = False
+                self._pending.pop(name, None)
+                continue
+            if name in CHATTER and not value and self._released_s.get(name, 0.0) >= self.debounce_s - 1e-9:
+                self._stable[name] = False  # released often enough, if never for long
                 self._pending.pop(name, None)
                 continue
             seen, since = self._pending.get(name, (value, now_s))

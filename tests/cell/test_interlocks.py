@@ -108,3 +108,32 @@ def _polls(il) -> bool:
         return True
     except InterlockError:
         return False
+
+
+def poll(f, pattern, period_s=0.02, t0=0.0):
+    """Feed the filter one fixture reading per poll; the times at which the cell sees it released."""
+    seen = []
+    for k, clamped in enumerate(pattern):
+        t = t0 + (k + 1) * period_s
+        if not f.update({**RAW, "fixture_clamped": clamped}, t).fixture_clamped:
+            seen.append(t)
+    return seen
+
+
+def clamped_filter():
+    f = InputFilter(debounce_s=0.03)
+    f.update({**RAW, "fixture_clamped": True}, 0.0)
+    return f
+
+
+def test_a_fixture_that_chatters_is_released():
+    seen = poll(clamped_filter(), [k % 2 == 1 for k in range(50)])  # released every other 50 Hz poll
+    assert seen and seen[0] <= 0.02 + 4 * 0.03 + 1e-9  # within four debounce times of the first released reading
+    assert seen == [t for t in (0.02 * (k + 1) for k in range(50)) if t >= seen[0] - 1e-9]  # and stays released
+    assert not poll(clamped_filter(), [k % 3 != 0 for k in range(150)])  # released one poll in three: bounces
+    assert not poll(clamped_filter(), [True] * 10 + [False] + [True] * 50)  # a lone bounce never
+
+
+def test_a_steady_release_counts_after_the_debounce_as_before():
+    seen = poll(clamped_filter(), [False] * 10)
+    assert seen[0] == pytest.approx(0.06)  # the first poll 30 ms or more after the first released reading (0.02 s)
