@@ -23,6 +23,10 @@ import numpy as np
 MIN_SIZE = (1280, 720)  # the Azure Kinect's smallest colour mode
 MAX_SIZE = (3840, 2160)
 RIGID_TOL = 1e-4  # |R^T R - I| and |det R - 1|; handeye.json is written with 9 decimals
+# Focal length in px per image px of width: a lens seeing 170 degrees across (0.044) to 1 degree (57)
+FOCAL_PER_WIDTH = (0.04, 60.0)
+# The median of a depth image's measurements: the Azure Kinect measures 250..5460 mm (its WFOV and NFOV modes)
+DEPTH_RANGE_MM = (200, 6000)
 # The spec's sample bundles, copied into the repository beside the spec (docs/spec/../samples, as the spec
 # names them) so that a clone stands alone.
 SPEC_SAMPLES_DIR = Path(__file__).resolve().parents[1] / "docs" / "samples"
@@ -89,14 +93,24 @@ def _read_json(folder: Path, name: str) -> Any:
         raise BundleError(name, "missing")
     try:
         return json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise BundleError(name, f"malformed JSON ({exc})") from None
+    except (ValueError, RecursionError) as exc:  # bad UTF-8 or JSON, a 5 000-digit number, nesting past the stack
+        raise BundleError(name, f"malformed JSON ({type(exc).__name__}: {str(exc)[:200]})") from None
+
+
+def _finite(v: Any) -> bool:
+    """A JSON number that a float holds, finite (an integer of 400 digits is not)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
 
 
 def _number(name: str, obj: dict, key: str, positive: bool = False) -> float:
     v = obj.get(key)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise BundleError(name, f"'{key}' must be a finite number, got {v!r}")
+    if not _finite(v):
+        raise BundleError(name, f"'{key}' must be a finite number, got {str(v)[:40]!r}")
     if positive and v <= 0:
         raise BundleError(name, f"'{key}' must be positive, got {v!r}")
     return float(v)
@@ -114,11 +128,16 @@ def parse_camera(obj: Any, name: str = "camera.json") -> CameraIntrinsics:
         raise BundleError(name, "'distortion' must be {\"model\": \"rational\", \"coeffs\": [8 numbers]}")
     coeffs = dist.get("coeffs")
     if (not isinstance(coeffs, list) or len(coeffs) != 8
-            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in coeffs)):
-        raise BundleError(name, f"'distortion.coeffs' must be 8 finite numbers, got {coeffs!r}")
+            or not all(_finite(c) for c in coeffs)):
+        raise BundleError(name, f"'distortion.coeffs' must be 8 finite numbers, got {str(coeffs)[:80]}")
+    fx, fy = _number(name, obj, "fx", positive=True), _number(name, obj, "fy", positive=True)
+    for key, f in (("fx", fx), ("fy", fy)):
+        # any lens between 1 and 170 degrees of view across the image: a focal length outside this is a typo
+        if not FOCAL_PER_WIDTH[0] * w <= f <= FOCAL_PER_WIDTH[1] * w:
+            raise BundleError(name, f"'{key}' = {f:g} px is no lens's focal length for an image {w} px wide "
+                                    f"({FOCAL_PER_WIDTH[0]:g}..{FOCAL_PER_WIDTH[1]:g} x the width)")
     return CameraIntrinsics(
-        width=w, height=h,
-        fx=_number(name, obj, "fx", positive=True), fy=_number(name, obj, "fy", positive=True),
+        width=w, height=h, fx=fx, fy=fy,
         cx=_number(name, obj, "cx"), cy=_number(name, obj, "cy"),
         distortion=tuple(float(c) for c in coeffs),
     )
@@ -129,7 +148,7 @@ def parse_handeye(obj: Any, name: str = "handeye.json") -> np.ndarray:
         raise BundleError(name, "must be an object with 'T_base_camera'")
     try:
         T = np.array(obj["T_base_camera"], dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise BundleError(name, "'T_base_camera' must be a 4x4 array of numbers") from None
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise BundleError(name, f"'T_base_camera' must be a finite 4x4 array, got shape {T.shape}")
@@ -225,6 +244,7 @@ def _read_bundle(root: Path, with_truth: bool, folder: str) -> FrameBundle:
     T = parse_handeye(_read_json(root, "handeye.json"))
     color = _read_png(root, "color.png", np.uint8, 3, size)
     depth = _read_png(root, "depth.png", np.uint16, 1, size)
+    _check_depth_range(depth)
     raw = tuple(_read_png(root, p.name, np.uint16, 1, size) for p in sorted(root.glob("depth_[0-9][0-9].png")))
     meta: dict[str, Any] = {}
     if (root / "meta.json").exists():
@@ -239,6 +259,17 @@ def _read_bundle(root: Path, with_truth: bool, folder: str) -> FrameBundle:
     return FrameBundle(color, depth, camera, T, meta, raw, truth, folder)
 
 
+def _check_depth_range(depth: np.ndarray) -> None:
+    """Millimetres, as BUNDLE.md says: metres or a scale slip would be planned at the wrong height."""
+    valid = depth[depth > 0]
+    if valid.size == 0:
+        return  # no measurement at all: the planner's depth_invalid says so
+    median = float(np.median(valid))
+    if not DEPTH_RANGE_MM[0] <= median <= DEPTH_RANGE_MM[1]:
+        raise BundleError("depth.png", f"median depth {median:.0f} mm is outside any RGB-D camera's range "
+                                       f"({DEPTH_RANGE_MM[0]}..{DEPTH_RANGE_MM[1]} mm): is it in millimetres?")
+
+
 MASK_NAMES = ("body", "ribs", "spine")
 
 
@@ -248,7 +279,11 @@ def read_masks(folder: str | os.PathLike, size: tuple[int, int] | None = None, p
     out = {}
     with _named_under(prefix):
         for name in MASK_NAMES:
-            out[name] = _read_png(root, f"{name}.png", np.uint8, 1, size) > 127
+            img = _read_png(root, f"{name}.png", np.uint8, 1, size)
+            if 0 < int(img.max()) <= 127:
+                raise BundleError(f"{name}.png", f"its largest value is {int(img.max())}: masks are 0 or 255 "
+                                                 "(a 0/1 mask would read as empty)")
+            out[name] = img > 127
     return out
 
 

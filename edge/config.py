@@ -236,8 +236,12 @@ def _check_value(key: str, value: Any, typ: Any, meta: dict) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError("config_invalid", f"{key}: must be an integer, got {value!r}")
     elif typ is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError("config_invalid", f"{key}: must be a finite number, got {value!r}")
+        try:  # an integer of 400 digits is a number no float holds
+            finite = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(float(value))
+        except OverflowError:
+            finite = False
+        if not finite:
+            raise ConfigError("config_invalid", f"{key}: must be a finite number, got {str(value)[:40]}")
         value = float(value)
     elif typ is str:
         if not isinstance(value, str):
@@ -355,6 +359,8 @@ def load_config(path: str | Path) -> CellConfig:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError("config_unreadable", f"{path}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:  # TOML is UTF-8: an exit 78, not a restart loop
+        raise ConfigError("config_unreadable", f"{path}: not UTF-8 text (byte {exc.start}): save it as UTF-8") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -87,6 +87,10 @@ def _write(path: str, data: bytes) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.overlay and not cv2.haveImageWriter(args.overlay if Path(args.overlay).suffix else ".png"):
+        print(f"edge plan: cannot write an overlay as {Path(args.overlay).suffix or 'a file without a suffix'}: "
+              "name a .png (or .jpg) file", file=sys.stderr)
+        return EXIT_USAGE
     try:
         result, bundle, masks, pixel = plan_once(args.bundle, args.masks, args.model)
     except BundleError as err:

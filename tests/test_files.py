@@ -31,3 +31,20 @@ def test_a_folder_not_there_yet_is_created(tmp_path):
     p = tmp_path / "a" / "b" / "r.json"
     write_json_atomic(p, {"ok": True})
     assert json.loads(p.read_text()) == {"ok": True} and [x.name for x in p.parent.iterdir()] == ["r.json"]
+
+
+def test_a_new_file_gets_the_umask_mode_not_mkstemps_0600(tmp_path):
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        import importlib
+
+        import edge.files as files
+        importlib.reload(files)  # the module reads the umask once, at import
+        files.write_bytes_atomic(tmp_path / "new.json", b"{}")
+    finally:
+        os.umask(old)
+        importlib.reload(files)
+    assert stat.S_IMODE((tmp_path / "new.json").stat().st_mode) == 0o644

@@ -127,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
         _check_bundles(bundles + tests)
         if not args.base.is_file():
             raise ValueError(f"--base {args.base}: no such weights file")
+        _check_out(args.out)
     except Exception as exc:  # noqa: BLE001 - any bad input is a usage error with its message
         print(f"edge finetune: {exc}", file=sys.stderr)
         return 2
@@ -143,6 +144,22 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if tmp is not None:
             tmp.cleanup()
+
+
+OUT_FILES = ("model.onnx", "model.onnx.sha256", "card.md", "finetune.json")
+
+
+def _check_out(out: Path) -> None:
+    """--out must take the results when the minutes are spent, and must not hold an earlier run's."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file; name a folder")
+    held = [n for n in OUT_FILES if (out / n).exists()]
+    if held:
+        raise ValueError(f"--out {out} already holds {', '.join(held)} of an earlier run; name a new folder "
+                         "(or move that one away)")
+    nearest = out if out.exists() else next((q for q in out.parents if q.exists()), None)
+    if nearest is not None and (not nearest.is_dir() or not os.access(nearest, os.W_OK)):
+        raise ValueError(f"--out {out} cannot be written ({nearest} is {'not a folder' if not nearest.is_dir() else 'read-only'})")
 
 
 def _evaluate(model: str | None, groups: dict[str, list[Path]], threads: int) -> dict[str, tuple[list, dict]]:

@@ -18,7 +18,8 @@ Fault spec (``--faults``, comma separated; each fires once):
 ``estop@STATE``        e-stop pressed when the cell enters STATE
 ``guard@STATE``        guard opened when the cell enters STATE
 ``modbus-restart@STATE`` the I/O server killed at STATE, back after 1 s
-``kill@STATE``         ``kill -9`` of the daemon at STATE, then restarted
+``kill@STATE``         ``kill -9`` of the daemon at STATE, then restarted (at
+                       fault: once the fault is in the journal)
 ``sigterm@STATE``      SIGTERM to the daemon at STATE (a stop), then restarted
 ``journal-fail@STATE`` the journal locked by another writer at STATE for 2 s
                        (its writes fail: SQLite "database is locked")
@@ -313,6 +314,8 @@ class Simulation:
             elif fault == "rod-stuck":
                 self.plant.set(rod_stuck=True)
             elif fault in ("kill", "sigterm"):
+                if state == "fault":
+                    self._wait_journal_closed()  # "while the cell sits in fault": its fault is on disk
                 self.obs.kills.append(time.time())
                 self.daemon.send_signal(signal.SIGKILL if fault == "kill" else signal.SIGTERM)
                 rc = self.daemon.wait()
@@ -324,6 +327,19 @@ class Simulation:
                 threading.Thread(target=self._lock_journal, daemon=True).start()
             elif fault == "disk-full":
                 self.free_mb_file.write_text("0\n")
+
+    def _wait_journal_closed(self, timeout_s: float = 5.0) -> None:
+        """Until the journal holds no cycle still running (the writer thread commits a fault after the state)."""
+        import sqlite3
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            db = sqlite3.connect(self.cfg.journal_path, timeout=1.0)
+            try:
+                if db.execute("SELECT COUNT(*) FROM cycles WHERE outcome = 'running'").fetchone()[0] == 0:
+                    return
+            finally:
+                db.close()
+            time.sleep(0.02)
 
     def _lock_journal(self) -> None:
         """Another writer holds the journal's write lock: the daemon's writes fail until it lets go."""

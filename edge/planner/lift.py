@@ -87,4 +87,7 @@ def lift_plan(plan: PixelPlan, depth_mm: np.ndarray, cam: CameraIntrinsics, T_ba
             # Off every curve (P5): read it from the body around it.
             z = window_depth(depth_mm, body, p)
         keypoints_mm[name] = transform(T_base_camera, backproject(np.array([p]), np.array([z]), cam))[0]
+    if not all(np.all(np.isfinite(a)) for a in (*curves_mm.values(), *keypoints_mm.values())):
+        # nothing downstream may take NaN for a coordinate (nor can JSON carry it)
+        raise PlanError("depth_invalid", "the lifted points are not finite: check the camera's intrinsics and hand-eye")
     return Plan(pixel=plan, keypoints_mm=keypoints_mm, curves_mm=curves_mm, invalid_depth_share=shares)

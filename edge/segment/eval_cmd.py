@@ -47,6 +47,7 @@ The summary's keys (``--json`` adds ``per_scene``, one row per scene):
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -82,11 +83,31 @@ def register(p: argparse.ArgumentParser) -> None:
 
 
 def _size(text: str) -> tuple[int, int]:
+    from edge.bundle import MAX_SIZE, MIN_SIZE
+
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise ValueError(f"--size must be WxH, got {text!r}") from None
+    if not (MIN_SIZE[0] <= w <= MAX_SIZE[0] and MIN_SIZE[1] <= h <= MAX_SIZE[1]):
+        raise ValueError(f"--size {w}x{h} is outside the camera's colour modes "
+                         f"{MIN_SIZE[0]}x{MIN_SIZE[1]}..{MAX_SIZE[0]}x{MAX_SIZE[1]}")
     return w, h
+
+
+def _json_path_refusal(path: str | None) -> str | None:
+    """Why --json cannot be written, found before the evaluation's minutes are spent; None if it can."""
+    if path is None:
+        return None
+    p = Path(path)
+    if p.is_dir():
+        return f"--json {path} is a folder; name a file"
+    parent = next((q for q in p.parents if q.exists()), None)
+    if parent is not None and not parent.is_dir():
+        return f"--json {path}: {parent} is a file, not a folder"
+    if parent is not None and not os.access(parent, os.W_OK):
+        return f"--json {path}: {parent} cannot be written"
+    return None
 
 
 def table(summary: dict) -> str:
@@ -249,7 +270,11 @@ def _report(what: str, summary: dict, rows: list[dict], json_path: str | None) -
           f"flips {summary['flips']}, spine pass {_spine_words(summary)}")
     print(table(summary))
     if json_path:
-        write_json_atomic(json_path, {**summary, "per_scene": rows})
+        try:
+            write_json_atomic(json_path, {**summary, "per_scene": rows})
+        except OSError as exc:
+            print(f"edge eval-model: cannot write {json_path}: {exc}", file=sys.stderr)
+            return 2
     return 0
 
 
@@ -263,6 +288,11 @@ def _spine_words(summary: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     from edge.segment.evaluate import summarise
     from edge.segment.seeds import overlaps_reserved
+
+    refusal = _json_path_refusal(args.json)
+    if refusal:
+        print(f"edge eval-model: {refusal}", file=sys.stderr)
+        return 2
 
     if args.bundles:
         if args.count is not None or args.seed is not None:

@@ -194,3 +194,40 @@ def test_folder_that_is_not_a_bundle(tmp_path):
     with pytest.raises(BundleError) as e:
         read_bundle(tmp_path / "nope")
     assert "not a bundle folder" in str(e.value)
+
+
+@pytest.mark.parametrize("patch,words", [
+    ({"fx": 1e-300}, "no lens's focal length"),  # it would lift every point to NaN
+    ({"fy": 1e9}, "no lens's focal length"),
+    ({"fx": 10 ** 400}, "'fx' must be a finite number"),  # no float holds it
+    ({"distortion": {"model": "rational", "coeffs": [10 ** 400] + [0.0] * 7}}, "8 finite numbers"),
+])
+def test_numbers_no_camera_has_are_refused(bundle_dir, patch, words):
+    test_bad_camera_values(bundle_dir, patch, words)
+
+
+def test_json_that_python_cannot_hold_is_malformed_not_a_crash(bundle_dir):
+    T = np.eye(4).tolist()
+    T[0][3] = 10 ** 400
+    (bundle_dir / "handeye.json").write_text(json.dumps({"T_base_camera": T}))
+    _expect(bundle_dir, "handeye.json", "4x4 array of numbers")
+    (bundle_dir / "handeye.json").write_text(json.dumps({"T_base_camera": np.eye(4).tolist()}))
+    text = (bundle_dir / "camera.json").read_text()
+    (bundle_dir / "camera.json").write_text(text.replace('"fx": 600.0', '"fx": 1' + "0" * 5000))  # past int parsing's limit
+    _expect(bundle_dir, "camera.json", "malformed JSON")
+    (bundle_dir / "camera.json").write_text(text)
+    (bundle_dir / "meta.json").write_text("[" * 100_000 + "]" * 100_000)  # deeper than the parser's stack
+    _expect(bundle_dir, "meta.json", "malformed JSON")
+
+
+@pytest.mark.parametrize("scale", [1e-3, 10.0])  # metres; a slip of the scale
+def test_depth_not_in_millimetres_is_refused(bundle_dir, scale):
+    depth = cv2.imread(str(bundle_dir / "depth.png"), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(bundle_dir / "depth.png"), np.clip(np.round(depth * scale), 1, 65535).astype(np.uint16))
+    _expect(bundle_dir, "depth.png", "is it in millimetres")
+
+
+def test_a_zero_one_mask_is_refused_not_read_as_empty(bundle_dir):
+    ribs = cv2.imread(str(bundle_dir / "truth" / "ribs.png"), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(bundle_dir / "truth" / "ribs.png"), (ribs > 127).astype(np.uint8))
+    _expect(bundle_dir, "truth/ribs.png", "masks are 0 or 255")

@@ -47,6 +47,7 @@ def test_rendered_config_round_trips(tmp_path):
     ({"cell": {"cut_deadline_factor": 0.5}}, "cell.cut_deadline_factor"),
     ({"cell": {"reset_timeout_s": 0.0}}, "cell.reset_timeout_s"),
     ({"mcu": {"poll_s": 0.004}}, "mcu.poll_s"),  # gone: a tick never waits on the serial line
+    ({"motion": {"rapid_feed_mm_s": 10 ** 400}}, "motion.rapid_feed_mm_s"),  # no float holds it
 ])
 def test_bad_values_are_refused_naming_the_key(data, key):
     with pytest.raises(ConfigError) as e:
@@ -63,6 +64,11 @@ def test_bad_toml_and_missing_file(tmp_path):
     with pytest.raises(ConfigError) as e:
         load_config(tmp_path / "absent.toml")
     assert e.value.code == "config_unreadable"
+    latin1 = tmp_path / "latin1.toml"
+    latin1.write_bytes('[cell]\nname = "Zelle-\u00e4"\n'.encode("latin-1"))
+    with pytest.raises(ConfigError, match="not UTF-8") as e:
+        load_config(latin1)
+    assert e.value.code == "config_unreadable"  # exit 78: systemd does not restart it
 
 
 def test_edge_run_exits_78_on_a_bad_config(tmp_path):

@@ -104,3 +104,13 @@ def test_small_gaps_are_filled_and_p5_reads_the_body_around_it():
     assert 0 < plan.invalid_depth_share["G4"] < 0.2
     cam_p5 = transform(invert_rigid(T_BASE_CAMERA), plan.keypoints_mm["P5"][None])[0]
     assert abs(cam_p5[2] - 1100) < 1e-6
+
+
+def test_points_that_lift_to_nan_are_refused_not_returned():
+    # a camera no bundle reader would pass (fx of 1e-300): the lift itself must not hand on NaN
+    m = scenes.masks()
+    depth = np.rint(plane_depth(np.array([0.0, 0.0, 1.0]), 1100.0)).astype(np.uint16)
+    cam = CameraIntrinsics(1280, 720, 1e-300, 1e-300, 639.19, 357.23, (0.0,) * 8)
+    with pytest.raises(PlanError) as e:
+        lift_plan(plan_masks(m["body"], m["ribs"], m["spine"]), depth, cam, T_BASE_CAMERA, body=m["body"])
+    assert e.value.code == "depth_invalid" and "not finite" in e.value.message

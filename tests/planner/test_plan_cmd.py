@@ -96,3 +96,23 @@ def test_a_damaged_colour_or_depth_image_is_named_by_its_path_alone(sample_bundl
         # one clear line, no libpng warning before it
         assert r.stderr.splitlines() == [
             f"edge plan: bad bundle: {folder / name}: truncated PNG (ends inside its IDAT chunk)"]
+
+
+def test_an_overlay_that_cannot_be_encoded_is_refused_before_anything_is_written(sample_bundles, tmp_path):
+    folder = sample_bundles[0]
+    out = tmp_path / "r.json"
+    r = edge("plan", str(folder), "--masks", str(folder / "truth"), "--out", str(out), "--overlay", str(tmp_path / "o.txt"))
+    assert r.returncode == 2 and "cannot write an overlay as .txt" in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()
+
+
+def test_out_over_an_existing_file_keeps_its_mode(sample_bundles, tmp_path):
+    import os
+    import stat
+
+    folder = sample_bundles[0]
+    out = tmp_path / "r.json"
+    out.write_text("old")
+    os.chmod(out, 0o644)
+    assert edge("plan", str(folder), "--masks", str(folder / "truth"), "--out", str(out)).returncode == 0
+    assert stat.S_IMODE(out.stat().st_mode) == 0o644 and json.loads(out.read_text())["ok"]

@@ -115,3 +115,11 @@ def test_eval_model_refuses_a_strip_network_with_the_spine_pass_off_or_missing(t
     assert "--spine-pass off" in capsys.readouterr().err
     assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--spine-model", str(tmp_path / "absent.onnx")]) == 2
     assert "absent.onnx" in capsys.readouterr().err
+
+
+def test_eval_model_refuses_a_json_path_and_a_size_it_cannot_use_before_evaluating(tmp_path, capsys, sample_bundles):
+    assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--json", str(tmp_path), "--quiet"]) == 2
+    assert "is a folder" in capsys.readouterr().err
+    for size in ("10x10", "5000x5000"):
+        assert main(["eval-model", "--count", "1", "--seed", "910000", "--size", size]) == 2
+        assert "outside the camera's colour modes" in capsys.readouterr().err

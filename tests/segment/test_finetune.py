@@ -170,3 +170,14 @@ def test_edge_finetune_refuses_bad_input_before_training(tmp_path, tiny_plant, c
     assert "no truth" in capsys.readouterr().err
     assert main(["finetune", *map(str, tiny_plant[:2]), "--test", str(tiny_plant[0]), "--out", str(out)]) == 2
     assert not out.exists()
+    # --out is checked before the minutes are spent: a file, or a folder holding an earlier run's model
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    assert main(["finetune", *map(str, tiny_plant[:2]), "--out", str(a_file)]) == 2
+    assert "is a file" in capsys.readouterr().err and a_file.read_text() == "x"
+    earlier = tmp_path / "earlier"
+    earlier.mkdir()
+    (earlier / "model.onnx").write_bytes(b"an earlier run")
+    assert main(["finetune", *map(str, tiny_plant[:2]), "--out", str(earlier)]) == 2
+    assert "already holds model.onnx" in capsys.readouterr().err
+    assert (earlier / "model.onnx").read_bytes() == b"an earlier run"
