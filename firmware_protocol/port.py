@@ -48,6 +48,10 @@ class Port:
 
     def open(self) -> None:
         try:
+            # A write waits only when the kernel's buffer is full, which the streaming window never fills
+            # (32 frames, about 2 KB): then the line has stopped draining, and after this wait it is link_lost.
+            # That wait (0.5 s) is the one place poll() can stall; writes that never wait would need a check
+            # of out_waiting before each frame.
             ser = self._factory(self.url, baudrate=self.baudrate, timeout=0.005, write_timeout=0.5)
         except (serial.SerialException, OSError, ValueError) as err:
             raise McuError("link_lost", f"cannot open {self.url}: {err}") from err

@@ -154,6 +154,7 @@ class McuLink:
         self._clear: Optional[dict] = None
         self._first_session = False    # the handshake after connect(): a fault latched before it is known
         self._stop_pending = False
+        self._stop_token = 0  # the Q sent behind the latest STOP: only its answer shows the STOP's effect
         self._stop_t = -1e9
         self._last_rx_t = 0.0
         self._silent_reported = False
@@ -335,6 +336,10 @@ class McuLink:
     def _send_stop(self, now: float, flush: bool) -> None:
         self.port.send_stop(flush)
         self._stop_t = now
+        # a status already on the wire, or an unsolicited one, may predate the STOP's arrival: the answer
+        # to a Q sent behind it cannot (the MCU decodes frames in order), so only that ends the repeats
+        self._stop_token = next(self._tokens)
+        self.port.write(c.encode(0, c.Query(self._stop_token)))
 
     # ================================================================ pumping
     def _pump(self, deadline: float, until: Callable[[], bool] = lambda: False) -> None:
@@ -390,6 +395,11 @@ class McuLink:
                                f"host {c.PROTOCOL_VERSION}")
         if info.nonce != self._hello_nonce:
             return                         # answers an older HELLO; a newer one is on its way
+        bad = [f"{a}_{k}" for a in ("x", "y", "z") for k in ("lead_um", "counts_per_rev") if getattr(info, f"{a}_{k}") <= 0]
+        if bad or info.max_feed_um_s <= 0:
+            self._handshaking = self._hs_waiting = False
+            return self._error("axis_mismatch", f"MCU advertises axes no machine has: {', '.join(bad) or 'max_feed_um_s'} "
+                               "not positive")
         theirs = self.axes.with_info(info)
         for mine, other in zip(self.axes, theirs):
             if (mine.lead_mm, mine.counts_per_rev) != (other.lead_mm, other.counts_per_rev):
@@ -434,7 +444,7 @@ class McuLink:
                     self._error(f"mcu_fault_{st.fault}", f"MCU latched fault {st.fault}")
         else:
             self._fault_known = None
-        if self._stop_pending and st.state != "running":
+        if self._stop_pending and st.state != "running" and st.token >= self._stop_token:
             self._stop_pending = False
         job = self._job
         if job is not None and st.job_id == job.job.job_id and st.done:

@@ -1,0 +1,120 @@
+"""McuLink against the simulator's McuCore stepped by hand on a real pty: lines can be lost and
+statuses sent at chosen moments, which a free-running SimProcess cannot arrange."""
+
+from __future__ import annotations
+
+import os
+import time
+import tty
+
+import pytest
+
+from firmware_protocol import codec as c
+from firmware_protocol.errors import McuError
+from firmware_protocol.link import McuLink
+from firmware_protocol.sim.core import McuCore, SimConfig
+
+from .test_link_pty import five_curve_job
+
+
+class SteppedMcu:
+    """McuCore on the master side of a pty; ``lose(line)`` True drops a host line before the MCU decodes it."""
+
+    def __init__(self, lose=lambda line: False):
+        self.master, self.slave = os.openpty()
+        for fd in (self.master, self.slave):
+            tty.setraw(fd)
+        os.set_blocking(self.master, False)
+        self.path = os.ttyname(self.slave)
+        self.executed: list[dict] = []
+        self.core = McuCore(SimConfig(boot_id="C0FFEE01", time_scale=50), time.monotonic(),
+                            exec_log=self.executed.append)
+        self.lines = c.LineSplitter()
+        self.lose = lose
+
+    def step(self, read: bool = True) -> None:
+        now = time.monotonic()
+        if read:
+            try:
+                data = os.read(self.master, 65536)
+            except BlockingIOError:
+                data = b""
+            for line in self.lines.feed(data):
+                if not self.lose(line):
+                    self.core.on_line(line, now)
+        self.core.tick(now)
+        for frame in self.core.take_output():
+            os.write(self.master, frame)
+
+    def close(self) -> None:
+        os.close(self.master)
+        os.close(self.slave)
+
+
+def pump(link, mcu, seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        mcu.step()
+        link.poll(0.003)
+
+
+@pytest.fixture
+def stepped():
+    made = []
+
+    def make(**kw):
+        made.append(SteppedMcu(**kw))
+        return made[-1]
+
+    yield make
+    for m in made:
+        m.close()
+
+
+def test_a_lost_stop_is_repeated_though_a_status_from_before_it_says_idle(stepped):
+    lost = [0]
+
+    def lose(line):
+        if b"STOP" in line and lost[0] > 0:
+            lost[0] -= 1
+            return True
+        return False
+
+    mcu = stepped(lose=lose)
+    link = McuLink(mcu.path)
+    link.connect()
+    pump(link, mcu, 0.3)
+    link.begin_clear()
+    pump(link, mcu, 0.3)
+    assert link.status.state == "idle"
+    link.start_job(five_curve_job(points=10))
+    while link._job is None or link._job.sent == 0:
+        mcu.step()
+        link.poll(0.003)
+    mcu.step(read=False)                  # the job's frames wait in the pty, unread
+    mcu.core._status(time.monotonic())    # a routine status, idle, already on the wire
+    mcu.step(read=False)
+    lost[0] = 3                           # all three copies of the STOP are lost on the line
+    link.stop()
+    link.poll(0.02)                       # the host reads the idle status sent before the STOP
+    pump(link, mcu, 2.0)
+    assert mcu.core.state == "stopped" and link.counters["stops_sent"] >= 2
+    assert len(mcu.executed) <= 2, mcu.executed   # before: six segments cut after stop(), then running on
+    link.close()
+
+
+def test_an_info_with_no_counts_per_rev_is_an_axis_mismatch_not_a_crash(stepped):
+    mcu = stepped()
+    link = McuLink(mcu.path)
+    link.connect()
+    link.poll(0.01)
+    sent = os.read(mcu.master, 4096)
+    nonce = int(sent.split(b"HELLO 1 ")[1].split(b"*")[0])
+    info = c.Info(1, nonce, 32, 1000, 100, "C0FFEE01", 250000, 10000, 0, 0, 600000, 10000, 2000, 0, 300000,
+                  5000, 2000, -24000, 200000)
+    os.write(mcu.master, c.encode(2, info))
+    with pytest.raises(McuError) as e:
+        for _ in range(20):
+            link.poll(0.01)
+    assert e.value.code == "axis_mismatch" and "x_counts_per_rev" in e.value.message
+    link.close()
