@@ -2,8 +2,10 @@
 
 ``Port`` owns the pyserial object and nothing of the protocol's state: it
 opens and reopens the port, writes frames (keeping the time the line will be
-free again, so the session can tell when a frame has arrived), reads what is
-waiting without blocking, and sends STOP ahead of anything queued. One lock
+free again, so the session can tell when a frame has arrived) only while the
+line can take them, so a line that stops draining puts writes off instead of
+stalling the caller and is lost after OUT_STALL_S, reads what is waiting
+without blocking, and sends STOP ahead of anything queued. One lock
 (``lock``) serialises writes; ``stop`` may come from any thread. A failed
 read or write closes the port and calls ``on_lost`` (the session abandons
 its job and reports ``link_lost``).
@@ -12,6 +14,7 @@ its job and reports ``link_lost``).
 from __future__ import annotations
 
 import logging
+import select
 import threading
 import time
 from collections import Counter
@@ -23,6 +26,11 @@ from . import codec as c
 from .errors import McuError
 
 log = logging.getLogger("firmware_protocol.link")
+
+OUT_STALL_S = 1.0  # writes put off this long, the line never ready for more: the line is lost
+# A write is made only when the line can take more (select), so it waits at most while the rest of one
+# frame (< 100 bytes) finds room, the moment a line stops draining; this bounds that wait.
+WRITE_TIMEOUT_S = 0.1
 
 
 class Port:
@@ -41,6 +49,7 @@ class Port:
         self.last_tx_t = self.line_free_t = 0.0
         self.lost_since: Optional[float] = None
         self._last_reopen_t = -1e9
+        self._put_off_since: Optional[float] = None
 
     @property
     def is_open(self) -> bool:
@@ -48,15 +57,12 @@ class Port:
 
     def open(self) -> None:
         try:
-            # A write waits only when the kernel's buffer is full, which the streaming window never fills
-            # (32 frames, about 2 KB): then the line has stopped draining, and after this wait it is link_lost.
-            # That wait (0.5 s) is the one place poll() can stall; writes that never wait would need a check
-            # of out_waiting before each frame.
-            ser = self._factory(self.url, baudrate=self.baudrate, timeout=0.005, write_timeout=0.5)
+            ser = self._factory(self.url, baudrate=self.baudrate, timeout=0.005, write_timeout=WRITE_TIMEOUT_S)
         except (serial.SerialException, OSError, ValueError) as err:
             raise McuError("link_lost", f"cannot open {self.url}: {err}") from err
         with self.lock:
             self._ser = ser
+            self._put_off_since = None
         self.splitter.reset()
         now = time.monotonic()
         self.last_tx_t = self.line_free_t = now
@@ -89,10 +95,32 @@ class Port:
         self.lost_since = time.monotonic()
         self.on_lost(err)
 
-    def write(self, data: bytes) -> bool:
+    def _line_ready(self) -> bool:
+        """Whether the OS takes more for the line now (a transport without a descriptor: assumed so)."""
+        try:
+            fd = self._ser.fileno()
+        except Exception:  # noqa: BLE001 - loop:// and the like have none
+            return True
+        try:
+            return bool(select.select([], [fd], [], 0)[1])
+        except (OSError, ValueError):
+            return True  # let the write find out and report it
+
+    def write(self, data: bytes, force: bool = False) -> bool:
+        """Write a frame now, or put it off (False) while the line takes nothing more, so a write does not
+        wait on a line that stopped draining; put off for OUT_STALL_S, the line is lost. ``force`` (STOP)
+        writes regardless."""
         with self.lock:
             if self._ser is None:
                 return False
+            if not force and not self._line_ready():
+                now = time.monotonic()
+                if self._put_off_since is None:
+                    self._put_off_since = now
+                elif now - self._put_off_since > OUT_STALL_S:
+                    self._fail(serial.SerialTimeoutException(f"the line has taken nothing for {OUT_STALL_S} s"))
+                return False
+            self._put_off_since = None
             try:
                 self._ser.write(data)
             except (serial.SerialException, OSError) as err:
@@ -124,13 +152,13 @@ class Port:
             if self._ser is None:
                 log.error("STOP not sent: serial port %s is down", self.url)
                 return False
-            if flush:
-                try:      # drop what the OS still holds so STOP goes out first
+            if flush or not self._line_ready():
+                try:      # drop what the OS still holds so STOP goes out first (and finds room)
                     self._ser.reset_output_buffer()
                 except Exception:  # noqa: BLE001 - not every transport can
                     pass
             # the leading newline ends any half-sent frame, so STOP is never merged into it
-            if not self.write(b"\n" + stop * 3):
+            if not self.write(b"\n" + stop * 3, force=True):
                 log.error("STOP write to %s failed", self.url)
                 return False
             self.counters["stops_sent"] += 1

@@ -118,3 +118,36 @@ def test_an_info_with_no_counts_per_rev_is_an_axis_mismatch_not_a_crash(stepped)
             link.poll(0.01)
     assert e.value.code == "axis_mismatch" and "x_counts_per_rev" in e.value.message
     link.close()
+
+
+def test_a_line_that_stops_draining_never_stalls_poll_and_is_lost(stepped):
+    mcu = stepped()
+    link = McuLink(mcu.path)
+    link.connect()
+    pump(link, mcu, 0.3)
+    assert link.handshake_done
+    # the MCU stops reading (hung firmware, a stuck adapter): the line's buffer fills
+    fd = os.open(mcu.path, os.O_WRONLY | os.O_NONBLOCK | os.O_NOCTTY)
+    try:
+        while True:
+            os.write(fd, b"x" * 1024)
+    except BlockingIOError:
+        pass
+    longest, lost = 0.0, None
+    end = time.monotonic() + 3.0
+    while time.monotonic() < end and lost is None:
+        mcu.step(read=False)                        # it still talks: its statuses arrive
+        t = time.monotonic()
+        try:
+            link.poll(0)
+        except McuError as e:
+            lost = e
+        longest = max(longest, time.monotonic() - t)
+        time.sleep(0.01)
+    os.close(fd)
+    assert lost is not None and lost.code == "link_lost", lost
+    assert longest < 0.05, longest                 # before: 0.5 s on every poll, waiting on the write
+    t = time.monotonic()
+    link.stop()                                     # and a STOP still goes out at once
+    assert time.monotonic() - t < 0.05
+    link.close()
