@@ -195,11 +195,27 @@ class KinectCamera(ManagedCamera):
             return None
         return round(t, 2) if np.isfinite(t) else None
 
+    def _reopen_lost(self) -> None:
+        """Open the Kinect lost at an earlier capture again: a capture after a fault follows the operator's
+        reset, and this runs on the vision worker, not the cell's loop. Only the same device: the hand-eye
+        calibration belongs to it."""
+        was = self.serial
+        try:
+            self.open()
+        except CameraError as exc:
+            self._lost = True
+            raise CameraError("camera_lost", f"the Kinect was lost and does not open again: {exc.message}") from None
+        if was is not None and self.serial != was:
+            self.close()
+            self._lost = True
+            raise CameraError("camera_lost", f"another Kinect is connected (serial {self.serial}, calibrated: {was}): "
+                                             "calibrate it (edge calibrate), then restart the cell")
+
     def capture(self, bundle_dir: Path) -> FrameBundle:
         if self._device is None or self._camera is None:
-            if self._lost:
-                raise CameraError("camera_lost", "the Kinect was lost; open() again once it is back")
-            raise CameraError("camera_not_open", "capture() on a Kinect camera that is not open")
+            if not self._lost:
+                raise CameraError("camera_not_open", "capture() on a Kinect camera that is not open")
+            self._reopen_lost()
         t0 = time.perf_counter()
         started = utc_now()
         for i in range(self.discard_frames):

@@ -22,7 +22,7 @@ from edge.config import CellConfig
 from edge.errors import EdgeError
 from edge.logs import get_logger
 
-from .faults import CellFault
+from .faults import BOOT_LATCH, CellFault
 from .interlocks import IoState
 from .machine import build_machine, spec_of
 from .status import StatusPublisher, status_text
@@ -62,6 +62,8 @@ class Cell:
         self.next_cycle_id = next_cycle_id
         self.cycles_completed, self.cycles_faulted = counts
         self.last_fault: str | None = None
+        self.fault_before: str | None = None  # last_fault before the latest one
+        self.boot_latch = False  # the latest fault is the MCU's boot latch outside a cycle: no fault to the line
         self.deadline: float | None = None
         self.phase = ""
         self.bundle = self.job = self.job_commit = self.vision_result = None
@@ -135,7 +137,8 @@ class Cell:
             except Exception:  # noqa: BLE001 - each is written not to raise; if one does, the rest still run
                 pass
         state, cycle = self.state, self.cycle_id
-        self.last_fault, self._noted = code, code
+        self.fault_before, self.last_fault, self._noted = self.last_fault, code, code
+        self.boot_latch = code == BOOT_LATCH and cycle is None
         if cycle is not None:
             self.cycles_faulted += 1
         try:
@@ -165,7 +168,8 @@ class Cell:
 
     def fault_at_start(self, cycle_id: int | None, code: str, message: str) -> None:
         """The daemon starts in fault (the MCU got STOP when it was opened)."""
-        self.last_fault, self._noted = code, code
+        self.fault_before, self.last_fault, self._noted = self.last_fault, code, code
+        self.boot_latch = code == BOOT_LATCH and cycle_id is None
         log.error("fault", code=code, message=message, state="startup", cycle=cycle_id)
         self.journal.fault(cycle_id, "startup", code, message)
 

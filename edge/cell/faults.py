@@ -10,6 +10,9 @@ from __future__ import annotations
 
 from edge.errors import EdgeError
 
+# Every MCU boots latched: outside a cycle this is the wait for the operator's first reset, not a fault
+BOOT_LATCH = "mcu_fault_reset"
+
 # code -> (number, what the operator reads)
 FAULTS: dict[str, tuple[int, str]] = {
     "estop": (1, "e-stop pressed (or its circuit broken)"),

@@ -149,12 +149,16 @@ class JournalWriter:
     def close(self, timeout_s: float = 5.0) -> bool:
         """Write what is queued (up to ``timeout_s``), then stop; False if something was left unwritten."""
         end = self.clock() + timeout_s
-        while self.pending() and self.clock() < end and self._error is None:
+        while self.pending() and self.clock() < end:  # a failing write is retried meanwhile, every retry_s
             time.sleep(0.01)
         with self._cv:
             self._closing = True
             left = len(self._queue)
-            if self._error is not None:
+            if left and self._error is not None:  # still failing at the deadline: lost, and each waiter told so
+                gone = JournalFull("journal_failed", f"closed with {left} writes unwritten: {self._error}")
+                for _, _, fut, _ in self._queue:
+                    if not fut.done():
+                        fut.set_exception(gone)
                 self._queue.clear()
             self._cv.notify_all()
         self._thread.join(max(0.0, end - self.clock()) + 1.0)

@@ -38,7 +38,8 @@ from .journal_writer import JournalWriter
 from .mcu import Mcu
 from .notify import Notifier
 from .status import StatusPublisher
-from .status_server import BOOT_LATCH, StatusServer
+from .faults import BOOT_LATCH
+from .status_server import StatusServer
 from .vision import VisionWorker
 from .volume import open_volume
 

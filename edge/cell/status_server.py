@@ -26,7 +26,7 @@ from pymodbus.pdu.register_message import ReadHoldingRegistersRequest, ReadInput
 from pymodbus.server import ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from .faults import fault_number
+from .faults import BOOT_LATCH, fault_number
 from .machine import PACKML, cell_code, packml_code
 
 REGISTER_COUNT = 16
@@ -34,7 +34,6 @@ MAP_VERSION = 2
 # Register 1 beyond the state table's codes (docs/MODBUS.md)
 CELL_AWAITING_RESET = 8   # up, the MCU latched as it always boots: the operator's first reset
 CELL_STARTING = 9         # the daemon is bringing its devices up: no state yet
-BOOT_LATCH = "mcu_fault_reset"
 
 
 def line_codes(state: str, last_fault: str | None, cycle_id: int | None) -> tuple[int, int, int]:

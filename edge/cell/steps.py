@@ -180,6 +180,8 @@ def tick_resetting(cell) -> None:
     if cell.mcu.reset_step():
         cell.log.info("reset_done", fault=cell.last_fault)
         cell.journal.reset(cell.last_fault)  # queued behind every fault it clears
+        if cell.boot_latch:  # no fault: the line goes on reading the one before it (0 at boot)
+            cell.last_fault, cell.boot_latch = cell.fault_before, False
         cell.reset_done()  # -> idle
 
 

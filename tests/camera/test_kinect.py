@@ -221,3 +221,29 @@ def test_capture_before_open(k4a, tmp_path):
     with pytest.raises(CameraError) as err:
         KinectCamera(**FAST).capture(tmp_path / "b")
     assert err.value.code == "camera_not_open"
+
+
+def test_the_next_capture_opens_a_lost_kinect_again_once_it_is_back(k4a, tmp_path):
+    # the cell never calls open() again: the capture after the operator's reset does
+    k4a.RIG.devices[0].unplug_after = 3
+    cam = open_camera("kinect", n_frames=3, **FAST)
+    with pytest.raises(CameraError):
+        cam.capture(tmp_path / "a")
+    with pytest.raises(CameraError) as err:
+        cam.capture(tmp_path / "b")  # still unplugged
+    assert err.value.code == "camera_lost" and "does not open again" in err.value.message
+    k4a.RIG.devices.append(k4a.SimDevice(scene=kinect_scene))  # plugged back in
+    assert cam.capture(tmp_path / "c").meta["n_frames"] == 3
+    cam.close()
+
+
+def test_a_different_kinect_is_not_taken_for_the_lost_one(k4a, tmp_path):
+    k4a.RIG.devices[0].unplug_after = 3
+    cam = open_camera("kinect", n_frames=3, **FAST)
+    with pytest.raises(CameraError):
+        cam.capture(tmp_path / "a")
+    k4a.RIG.devices.append(k4a.SimDevice(scene=kinect_scene, serial="000999999999"))
+    with pytest.raises(CameraError) as err:
+        cam.capture(tmp_path / "b")
+    assert err.value.code == "camera_lost" and "another Kinect" in err.value.message
+    assert not (tmp_path / "b").exists()

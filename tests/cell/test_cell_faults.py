@@ -250,3 +250,38 @@ def test_outputs_that_raise_do_not_keep_the_saw_running():
     dev.interlocks.safe_off = broken
     cell.fault("estop", "e-stop")
     assert events[0] == "stop" and cell.state == "fault"
+
+
+def test_the_line_reads_no_fault_after_the_first_reset_of_the_boot_latch():
+    from edge.cell.status_server import line_codes
+
+    cell, dev, events, _ = make_cell(initial="fault")
+    cell.fault_at_start(None, "mcu_fault_reset", "MCU latched reset: press reset")
+    assert line_codes(cell.state, cell.last_fault, cell.cycle_id)[1:] == (8, 0)  # awaiting the first reset
+    dev.interlocks.press("reset")
+    cell.tick()
+    cell.tick()
+    assert cell.state == "idle"
+    assert line_codes(cell.state, cell.last_fault, cell.cycle_id)[2] == 0  # before: 60, a fault that never was
+    # a real fault is still read after its reset, and a later boot latch does not hide it
+    cell.fault("guard_open", "guard opened")
+    dev.interlocks.press("reset")
+    cell.tick()
+    cell.tick()
+    cell.fault("mcu_fault_reset", "the MCU rebooted")
+    dev.interlocks.press("reset")
+    cell.tick()
+    cell.tick()
+    assert cell.state == "idle" and line_codes(cell.state, cell.last_fault, cell.cycle_id)[2] == 2
+
+
+def test_the_mcu_found_latched_at_a_cycles_start_is_still_read_after_the_reset():
+    from edge.cell.status_server import line_codes
+
+    cell, dev, events, _ = make_cell(initial="idle")
+    cell.cycle_id = 12
+    cell.fault("mcu_fault_reset", "the MCU was latched as the cycle started")
+    dev.interlocks.press("reset")
+    cell.tick()
+    cell.tick()
+    assert cell.state == "idle" and line_codes(cell.state, cell.last_fault, cell.cycle_id)[2] == 60

@@ -82,3 +82,31 @@ def test_close_gives_up_on_a_journal_that_stays_broken(tmp_path):
     assert w.close(timeout_s=0.5) is False
     assert time.monotonic() - t0 < 3
     other.close()
+
+
+def test_close_retries_a_write_that_failed_once_instead_of_dropping_the_queue():
+    done = []
+    failures = [1]
+
+    def flaky(tag):
+        if failures[0]:
+            failures[0] -= 1
+            raise OSError("an I/O hiccup")
+        done.append(tag)
+
+    w = JournalWriter(journal=None, retry_s=0.05)
+    first, second = w.submit(flaky, "fault row"), w.submit(flaky, "after it")
+    wait_for(lambda: w.error, what="the error")
+    assert w.close(timeout_s=2.0)                   # before: False at once, both writes dropped
+    assert done == ["fault row", "after it"] and first.done() and second.done()
+
+
+def test_writes_still_unwritten_at_the_deadline_are_failed_not_left_hanging():
+    def broken():
+        raise OSError("still broken")
+
+    w = JournalWriter(journal=None, retry_s=0.05)
+    fut = w.submit(broken)
+    wait_for(lambda: w.error, what="the error")
+    assert w.close(timeout_s=0.2) is False
+    assert fut.done() and fut.exception() is not None
