@@ -74,14 +74,25 @@ def smooth_within(xy: np.ndarray, window: int, tolerance_mm: float) -> np.ndarra
     return out
 
 
-def _curve_job(name: str, pts: np.ndarray, m: MotionSection) -> CurveJob:
+def _curve_job(name: str, pts: np.ndarray, m: MotionSection, limits: Limits) -> CurveJob:
     pts = np.asarray(pts, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise MotionError("motion_curve_missing", f"{name}: expected (N, 3) points in mm, got shape {pts.shape}")
     if not np.all(np.isfinite(pts)):
         raise MotionError("motion_not_finite", f"{name}: the plan has NaN or infinite coordinates")
+    # the plan's own points inside the axes before anything is built from them: a point a kilometre off
+    # would make a curve of a billion steps (or an infinite length) before the job's checks could see it
+    for axis, k, (lo, hi) in zip("xy", (0, 1), limits[:2]):
+        v = pts[:, k]
+        if v.min() < lo or v.max() > hi:
+            bad = v.min() if v.min() < lo else v.max()
+            raise MotionError("motion_soft_limit", f"{name}: the plan's {axis}={bad:.6g} mm outside [{lo}, {hi}] mm")
     xy = pts[:, :2]
     length = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1))) if len(xy) > 1 else 0.0
+    steps = length / m.spacing_mm
+    if steps > m.max_segments:
+        raise MotionError("motion_too_many_segments", f"{name}: {length:.0f} mm long, {steps:.0f} steps of "
+                          f"{m.spacing_mm} mm, more than {m.max_segments} segments")
     if length < m.spacing_mm:
         raise MotionError("motion_curve_too_short", f"{name}: {length:.2f} mm long, shorter than one step ({m.spacing_mm} mm)")
     top = float(pts[:, 2].max())
@@ -107,7 +118,8 @@ def plan_motion(curves_mm: Mapping[str, np.ndarray], m: MotionSection, job_id: i
     missing = [c for c in CURVES if c not in curves_mm]
     if missing:
         raise MotionError("motion_curve_missing", f"the plan lacks {', '.join(missing)}")
-    jobs = [_curve_job(name, curves_mm[name], m) for name in CURVES]
+    limits = _limits(m, mcu_limits)
+    jobs = [_curve_job(name, curves_mm[name], m, limits) for name in CURVES]
     first = list(jobs[0].segments)
     if start_mm is not None:  # rise straight up first, wherever the gantry is
         first.insert(0, Segment(float(start_mm[0]), float(start_mm[1]), m.safe_z_mm, m.plunge_feed_mm_s, False))

@@ -61,7 +61,9 @@ def tick_capture(cell) -> None:
 
 
 def enter_plan(cell) -> None:
-    cell.vision.start_plan(cell.bundle, cell.cycle_id, cell.mcu.limits, cell.mcu.prepare)
+    st = cell.mcu_status  # at rest here: the gantry's position now is where the job starts
+    cell.vision.start_plan(cell.bundle, cell.cycle_id, cell.mcu.limits, cell.mcu.prepare,
+                           None if st is None else tuple(st.position_mm))
     cell.job_commit = None
 
 

@@ -24,7 +24,7 @@ from edge.files import write_bytes_atomic
 
 from . import devices
 from .jobtypes import job_to_json
-from .motion import plan_motion
+from .motion import MotionError, plan_motion
 
 
 def in_thread(fn: Callable, *args, name: str = "cell-work") -> Future:
@@ -64,8 +64,9 @@ class VisionWorker:
     def start_capture(self, cycle_id: int) -> None:
         self._work = in_thread(devices.capture, self.camera, self.cfg.bundle_root / f"cycle_{cycle_id:06d}")
 
-    def start_plan(self, bundle, cycle_id: int, mcu_limits, prepare: Callable) -> None:
-        self._work = in_thread(self._plan, bundle, cycle_id, mcu_limits, prepare)
+    def start_plan(self, bundle, cycle_id: int, mcu_limits, prepare: Callable, start_mm=None) -> None:
+        """``start_mm``: where the gantry stands (the MCU's last status): the job rises straight up from it."""
+        self._work = in_thread(self._plan, bundle, cycle_id, mcu_limits, prepare, start_mm)
 
     def done(self) -> bool:
         if self._work is None:
@@ -79,7 +80,7 @@ class VisionWorker:
     def cancel(self) -> None:
         self._work = None
 
-    def _plan(self, bundle, cycle_id: int, mcu_limits, prepare: Callable) -> Vision:
+    def _plan(self, bundle, cycle_id: int, mcu_limits, prepare: Callable, start_mm=None) -> Vision:
         from edge.result import error_to_json, plan_to_json
         t0 = time.perf_counter()
         timing: dict[str, float] = {}
@@ -89,7 +90,10 @@ class VisionWorker:
             t1 = time.perf_counter()
             plan = devices.plan(bundle, masks)
             t2 = time.perf_counter()
-            job = plan_motion(plan.curves_mm, self.cfg.motion, cycle_id, mcu_limits=mcu_limits)
+            if start_mm is None:  # the first travel rises straight up from it: without it, no safe first move
+                raise MotionError("motion_unsafe_travel", "the gantry's position is unknown (no status from the "
+                                  "motion controller): no first move can be planned")
+            job = plan_motion(plan.curves_mm, self.cfg.motion, cycle_id, mcu_limits=mcu_limits, start_mm=start_mm)
             prepared = prepare(job)
             t3 = time.perf_counter()
         except EdgeError as exc:

@@ -100,8 +100,9 @@ class FakeVision:
     def start_capture(self, cycle_id):
         self.events.append(("capture", cycle_id))
 
-    def start_plan(self, bundle, cycle_id, limits, prepare):
+    def start_plan(self, bundle, cycle_id, limits, prepare, start_mm=None):
         self.events.append(("plan", cycle_id))
+        self.start_mm = start_mm
 
     def done(self):
         return self.finished

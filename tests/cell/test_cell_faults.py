@@ -285,3 +285,14 @@ def test_the_mcu_found_latched_at_a_cycles_start_is_still_read_after_the_reset()
     cell.tick()
     cell.tick()
     assert cell.state == "idle" and line_codes(cell.state, cell.last_fault, cell.cycle_id)[2] == 60
+
+
+def test_the_plan_starts_from_where_the_gantry_stands():
+    cell, dev, events, _ = make_cell()
+    dev.mcu.st = dev.mcu.st.__class__(**{**dev.mcu.st.__dict__, "position_mm": (1500.0, 900.0, 5.0)})
+    dev.interlocks.press("start")
+    cell.tick()
+    cell.tick()
+    dev.vision.finished, dev.vision.result_value = True, type("B", (), {"path": "/b"})()
+    cell.tick()
+    assert cell.state == "plan" and dev.vision.start_mm == (1500.0, 900.0, 5.0)  # before: none, a blind first move

@@ -137,3 +137,43 @@ def test_check_job_catches_what_a_planner_bug_could_produce():
     with pytest.raises(MotionError) as e:
         check_job(_job(*ok), replace(M, max_feed_mm_s=50.0))
     assert e.value.code == "motion_feed_limit"
+
+
+@pytest.mark.parametrize("far", [1e13, 1.5e308])
+def test_a_point_far_off_the_table_is_refused_before_anything_is_built(samples_dir, far):
+    curves = _sample_curves(samples_dir)
+    curves["G1"] = np.array([[100.0, 300.0, 50.0], [far, 300.0, 50.0], [-far, 300.0, 50.0]])
+    with pytest.raises(MotionError) as e:  # before: 36 TiB asked for, or OverflowError from an infinite length
+        plan_motion(curves, M, 1)
+    assert e.value.code == "motion_soft_limit"
+
+
+def test_a_curve_of_too_many_steps_is_refused_before_it_is_built(samples_dir):
+    import time
+
+    curves = _sample_curves(samples_dir)
+    k = np.arange(20_000)
+    curves["G1"] = np.column_stack([100.0 + k * 0.1, np.where(k % 2, 1400.0, 10.0), np.full(len(k), 50.0)])
+    t0 = time.monotonic()
+    with pytest.raises(MotionError) as e:  # before: 54 s and 3.3 GB of segments first
+        plan_motion(curves, M, 1)
+    assert e.value.code == "motion_too_many_segments" and time.monotonic() - t0 < 5
+
+
+def test_the_vision_worker_plans_no_job_without_the_gantrys_position(samples_dir):
+    import edge.cell.vision as vision
+    from edge.config import CellConfig
+
+    worker = vision.VisionWorker.__new__(vision.VisionWorker)  # only _plan's motion step is under test here
+    worker.cfg = CellConfig()
+    worker.masks = type("Masks", (), {"model": {}, "masks_for": lambda self, b: None})()
+    plan = type("P", (), {"curves_mm": _sample_curves(samples_dir)})()
+    real = vision.devices.plan
+    vision.devices.plan = lambda bundle, masks: plan
+    try:
+        bundle = type("B", (), {"path": samples_dir / "sample_1"})()
+        with pytest.raises(MotionError) as e:  # no status, no position: no first move
+            worker._plan(bundle, 3, None, lambda job: job, None)
+        assert e.value.code == "motion_unsafe_travel"
+    finally:
+        vision.devices.plan = real
