@@ -28,6 +28,13 @@ def make_cell(initial="idle", **cfg):
     return cell, dev, events, clock
 
 
+def reset_through(cell, dev) -> None:
+    """The operator's reset, and the two ticks that take the cell through resetting to idle."""
+    dev.interlocks.press("reset")
+    cell.tick()
+    cell.tick()
+
+
 JOB = MotionJob(7, tuple(CurveJob(g, (Segment(0, 0, 100, 100, False), Segment(100, 0, 100, 100, True),
                                       Segment(200, 0, 100, 100, False))) for g in ("G1", "G2", "G3", "G4", "G5")))
 
@@ -258,20 +265,14 @@ def test_the_line_reads_no_fault_after_the_first_reset_of_the_boot_latch():
     cell, dev, events, _ = make_cell(initial="fault")
     cell.fault_at_start(None, "mcu_fault_reset", "MCU latched reset: press reset")
     assert line_codes(cell.state, cell.last_fault, cell.cycle_id)[1:] == (8, 0)  # awaiting the first reset
-    dev.interlocks.press("reset")
-    cell.tick()
-    cell.tick()
+    reset_through(cell, dev)
     assert cell.state == "idle"
     assert line_codes(cell.state, cell.last_fault, cell.cycle_id)[2] == 0  # before: 60, a fault that never was
     # a real fault is still read after its reset, and a later boot latch does not hide it
     cell.fault("guard_open", "guard opened")
-    dev.interlocks.press("reset")
-    cell.tick()
-    cell.tick()
+    reset_through(cell, dev)
     cell.fault("mcu_fault_reset", "the MCU rebooted")
-    dev.interlocks.press("reset")
-    cell.tick()
-    cell.tick()
+    reset_through(cell, dev)
     assert cell.state == "idle" and line_codes(cell.state, cell.last_fault, cell.cycle_id)[2] == 2
 
 
@@ -281,9 +282,7 @@ def test_the_mcu_found_latched_at_a_cycles_start_is_still_read_after_the_reset()
     cell, dev, events, _ = make_cell(initial="idle")
     cell.cycle_id = 12
     cell.fault("mcu_fault_reset", "the MCU was latched as the cycle started")
-    dev.interlocks.press("reset")
-    cell.tick()
-    cell.tick()
+    reset_through(cell, dev)
     assert cell.state == "idle" and line_codes(cell.state, cell.last_fault, cell.cycle_id)[2] == 60
 
 
