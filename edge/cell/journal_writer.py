@@ -131,7 +131,8 @@ class JournalWriter:
                     self._error = exc
                     if self._closing:
                         self._queue.clear()
-                        fut.set_exception(exc)
+                        if not fut.done():
+                            fut.set_exception(exc)
                         return
                 if first:
                     log.error("journal_write_failed", error=f"{type(exc).__name__}: {exc}", pending=self.pending())
@@ -144,7 +145,8 @@ class JournalWriter:
                 if self._error is not None:
                     log.info("journal_writable_again", pending=len(self._queue))
                 self._error = None
-            fut.set_result(result)
+            if not fut.done():
+                fut.set_result(result)
 
     def close(self, timeout_s: float = 5.0) -> bool:
         """Write what is queued (up to ``timeout_s``), then stop; False if something was left unwritten."""
@@ -156,10 +158,12 @@ class JournalWriter:
             left = len(self._queue)
             if left and self._error is not None:  # still failing at the deadline: lost, and each waiter told so
                 gone = JournalFull("journal_failed", f"closed with {left} writes unwritten: {self._error}")
+                head = self._queue.popleft()  # the writer's own: its last try finishes or fails it
                 for _, _, fut, _ in self._queue:
                     if not fut.done():
                         fut.set_exception(gone)
                 self._queue.clear()
+                self._queue.append(head)
             self._cv.notify_all()
         self._thread.join(max(0.0, end - self.clock()) + 1.0)
         return left == 0
