@@ -14,6 +14,14 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
+def nearest_existing(path: str | os.PathLike) -> Path:
+    """``path`` itself if it exists, else its nearest existing parent: where making it would start."""
+    p = Path(path)
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
     """Temp file beside the target, fsync, rename over it; the temp file is removed on failure.
 

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import torch
 
+from edge.files import nearest_existing
 from edge.segment import eval_cmd
 from edge.segment.finetune_cmd import DEFAULT_BASE
 from edge.planner.types import CURVES, KEYPOINTS
@@ -157,8 +158,8 @@ def _check_out(out: Path) -> None:
     if held:
         raise ValueError(f"--out {out} already holds {', '.join(held)} of an earlier run; name a new folder "
                          "(or move that one away)")
-    nearest = out if out.exists() else next((q for q in out.parents if q.exists()), None)
-    if nearest is not None and (not nearest.is_dir() or not os.access(nearest, os.W_OK)):
+    nearest = nearest_existing(out)
+    if not nearest.is_dir() or not os.access(nearest, os.W_OK):
         raise ValueError(f"--out {out} cannot be written ({nearest} is {'not a folder' if not nearest.is_dir() else 'read-only'})")
 
 

@@ -28,6 +28,7 @@ from typing import Callable
 
 from edge.config import CellConfig
 from edge.errors import EdgeError
+from edge.files import nearest_existing
 from edge.logs import get_logger
 
 from . import devices
@@ -61,9 +62,7 @@ class InstallError(EdgeError):
 def check_state_dir(cfg: CellConfig) -> None:
     """The state directory and the journal's folder exist or can be made, by this user (nothing written)."""
     for wanted in (Path(cfg.cell.state_dir), cfg.journal_path.parent):
-        p = wanted
-        while not p.exists() and p != p.parent:
-            p = p.parent
+        p = nearest_existing(wanted)
         if not p.is_dir() or not os.access(p, os.W_OK | os.X_OK):
             raise InstallError("state_dir_unwritable", f"{wanted}: {p} is not a folder this user "
                                f"(uid {os.getuid()}) can write (cell.state_dir, journal.path)")

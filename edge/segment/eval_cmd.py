@@ -52,7 +52,7 @@ import sys
 import time
 from pathlib import Path
 
-from edge.files import write_json_atomic
+from edge.files import nearest_existing, write_json_atomic
 from edge.errors import EdgeError
 from edge.segment.infer import DEFAULT_FLIPS, DEFAULT_SPINE_PASS
 from edge.segment.infer import SPINE_PASS_SETTINGS as SPINE_PASS
@@ -102,10 +102,10 @@ def _json_path_refusal(path: str | None) -> str | None:
     p = Path(path)
     if p.is_dir():
         return f"--json {path} is a folder; name a file"
-    parent = next((q for q in p.parents if q.exists()), None)
-    if parent is not None and not parent.is_dir():
+    parent = nearest_existing(p.parent)
+    if not parent.is_dir():
         return f"--json {path}: {parent} is a file, not a folder"
-    if parent is not None and not os.access(parent, os.W_OK):
+    if not os.access(parent, os.W_OK):
         return f"--json {path}: {parent} cannot be written"
     return None
 
