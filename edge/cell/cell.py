@@ -137,8 +137,7 @@ class Cell:
             except Exception:  # noqa: BLE001 - each is written not to raise; if one does, the rest still run
                 pass
         state, cycle = self.state, self.cycle_id
-        self.fault_before, self.last_fault, self._noted = self.last_fault, code, code
-        self.boot_latch = code == BOOT_LATCH and cycle is None
+        self._latch(code, cycle)
         if cycle is not None:
             self.cycles_faulted += 1
         try:
@@ -166,10 +165,13 @@ class Cell:
         except Exception:  # noqa: BLE001
             pass
 
-    def fault_at_start(self, cycle_id: int | None, code: str, message: str) -> None:
-        """The daemon starts in fault (the MCU got STOP when it was opened)."""
+    def _latch(self, code: str, cycle_id: int | None) -> None:
         self.fault_before, self.last_fault, self._noted = self.last_fault, code, code
         self.boot_latch = code == BOOT_LATCH and cycle_id is None
+
+    def fault_at_start(self, cycle_id: int | None, code: str, message: str) -> None:
+        """The daemon starts in fault (the MCU got STOP when it was opened)."""
+        self._latch(code, cycle_id)
         log.error("fault", code=code, message=message, state="startup", cycle=cycle_id)
         self.journal.fault(cycle_id, "startup", code, message)
 

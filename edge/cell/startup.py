@@ -33,13 +33,13 @@ from edge.logs import get_logger
 
 from . import devices
 from .cell import Cell, Devices
+from .faults import BOOT_LATCH
 from .interlocks import Interlocks
 from .journal import Journal
 from .journal_writer import JournalWriter
 from .mcu import Mcu
 from .notify import Notifier
 from .status import StatusPublisher
-from .faults import BOOT_LATCH
 from .status_server import StatusServer
 from .vision import VisionWorker
 from .volume import open_volume
