@@ -21,9 +21,12 @@ from typing import Any
 import cv2
 import numpy as np
 
-MIN_SIZE = (1280, 720)  # the Azure Kinect's smallest colour mode
+MIN_SIZE = (1280, 720)  # BUNDLE.md: "1280x720 up to 3840x2160", read as any size in that range
 MAX_SIZE = (3840, 2160)
-COLOUR_MODES_TEXT = f"{MIN_SIZE[0]}x{MIN_SIZE[1]}..{MAX_SIZE[0]}x{MAX_SIZE[1]}"
+BUNDLE_SIZES_TEXT = f"{MIN_SIZE[0]}x{MIN_SIZE[1]}..{MAX_SIZE[0]}x{MAX_SIZE[1]}"
+# The Azure Kinect's colour modes within that range (its 4096x3072 lies beyond it): what is generated
+KINECT_COLOUR_MODES = ((1280, 720), (1920, 1080), (2560, 1440), (2048, 1536), (3840, 2160))
+COLOUR_MODES_TEXT = ", ".join(f"{w}x{h}" for w, h in KINECT_COLOUR_MODES)
 RIGID_TOL = 1e-4  # |R^T R - I| and |det R - 1|; handeye.json is written with 9 decimals
 # Focal length in px per image px of width: a lens seeing 170 degrees across (0.044) to 1 degree (57)
 FOCAL_PER_WIDTH = (0.04, 60.0)
@@ -118,9 +121,14 @@ def _number(name: str, obj: dict, key: str, positive: bool = False) -> float:
     return float(v)
 
 
-def in_colour_modes(w: int, h: int) -> bool:
-    """Whether a w x h image is of a size a bundle may have (the Kinect's colour modes)."""
+def in_bundle_sizes(w: int, h: int) -> bool:
+    """Whether a w x h image is of a size a bundle may have (read and written)."""
     return MIN_SIZE[0] <= w <= MAX_SIZE[0] and MIN_SIZE[1] <= h <= MAX_SIZE[1]
+
+
+def is_colour_mode(w: int, h: int) -> bool:
+    """Whether w x h is one of the camera's own colour modes (what the generator and the cameras make)."""
+    return (w, h) in KINECT_COLOUR_MODES
 
 
 def parse_camera(obj: Any, name: str = "camera.json") -> CameraIntrinsics:
@@ -130,8 +138,8 @@ def parse_camera(obj: Any, name: str = "camera.json") -> CameraIntrinsics:
     for key, v in (("width", w), ("height", h)):
         if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
             raise BundleError(name, f"'{key}' must be a positive integer, got {str(v)[:40]}")
-    if not in_colour_modes(w, h):  # before any arithmetic on it
-        raise BundleError(name, f"size {str(w)[:12]}x{str(h)[:12]} outside the Kinect colour modes {COLOUR_MODES_TEXT}")
+    if not in_bundle_sizes(w, h):  # before any arithmetic on it
+        raise BundleError(name, f"size {str(w)[:12]}x{str(h)[:12]} outside the bundle sizes {BUNDLE_SIZES_TEXT}")
     dist = obj.get("distortion", {"model": "rational", "coeffs": [0.0] * 8})
     if not isinstance(dist, dict) or dist.get("model") != "rational":
         raise BundleError(name, "'distortion' must be {\"model\": \"rational\", \"coeffs\": [8 numbers]}")
@@ -348,8 +356,8 @@ def write_bundle(bundle: FrameBundle, folder: str | os.PathLike) -> Path:
     for stale in dest.parent.glob(f".{glob.escape(dest.name)}.*.tmp"):  # a crash's leftover of this bundle
         shutil.rmtree(stale, ignore_errors=True)
     h, w = bundle.depth_mm.shape
-    if not in_colour_modes(w, h):
-        raise ValueError(f"size {w}x{h} outside the Kinect colour modes {COLOUR_MODES_TEXT}: no reader would take "
+    if not in_bundle_sizes(w, h):
+        raise ValueError(f"size {w}x{h} outside the bundle sizes {BUNDLE_SIZES_TEXT}: no reader would take "
                          "the bundle")
     if bundle.color_bgr.shape != (h, w, 3) or bundle.color_bgr.dtype != np.uint8:
         raise ValueError("color_bgr must be (H, W, 3) uint8 matching depth")

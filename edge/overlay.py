@@ -56,5 +56,6 @@ def draw_plan(color_bgr: np.ndarray, plan: PixelPlan | None, masks: dict[str, np
         o = plan.orientation
         _label(img, f"flip v={int(o.flip_vertical)} h={int(o.flip_horizontal)}", (10, int(28 * scale)), (255, 255, 255), scale)
     if error:
-        _label(img, f"NOT PLANNED: {error}", (10, int(28 * scale)), (0, 0, 255), scale)
+        below_flip = plan is not None  # a plan that motion refused keeps its orientation line above
+        _label(img, f"NOT PLANNED: {error}", (10, int((56 if below_flip else 28) * scale)), (0, 0, 255), scale)
     return img

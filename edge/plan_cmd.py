@@ -18,11 +18,12 @@ import numpy as np
 
 from edge.bundle import BundleError, read_bundle, read_masks
 from edge.errors import EdgeError
-from edge.files import write_bytes_atomic
+from edge.files import output_file_refusal, write_bytes_atomic
 from edge.planner import lift_plan, plan_masks
 from edge.result import error_to_json, plan_to_json
 
 EXIT_OK, EXIT_USAGE, EXIT_NOT_PLANNED = 0, 2, 3
+STAGES = ("load", "segment", "plan", "lift")  # timing_ms always has these and "total"; 0.0 for a stage not run
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -73,7 +74,7 @@ def plan_once(bundle_arg: str, masks_dir: str | None, model_path: str | None) ->
         timing["total"] = (time.perf_counter() - t0) * 1e3
         return plan_to_json(plan, bundle_arg, timing, model_info), bundle, masks, pixel
     except EdgeError as err:
-        timing["total"] = (time.perf_counter() - t0) * 1e3
+        timing = {**dict.fromkeys(STAGES, 0.0), **timing, "total": (time.perf_counter() - t0) * 1e3}
         return error_to_json(err, bundle_arg, timing, model_info), bundle, masks, pixel
 
 
@@ -100,10 +101,30 @@ def _can_encode_colour(suffix: str) -> bool:
         log.setLogLevel(level)
 
 
-def run(args: argparse.Namespace) -> int:
+def _output_refusal(args: argparse.Namespace) -> str | None:
+    """Why the outputs named cannot be written, found before any work (nothing is written when one cannot be)."""
     if args.overlay and not _can_encode_colour(Path(args.overlay).suffix or ".png"):
-        print(f"edge plan: cannot write an overlay as {Path(args.overlay).suffix or 'a file without a suffix'}: "
-              "name a .png (or .jpg) file", file=sys.stderr)
+        return (f"cannot write an overlay as {Path(args.overlay).suffix or 'a file without a suffix'}: "
+                "name a .png (or .jpg) file")
+    if args.out and args.overlay and Path(args.out).resolve() == Path(args.overlay).resolve():
+        return f"--out and --overlay name the same file {args.out}"
+    return output_file_refusal(args.out, "--out") or output_file_refusal(args.overlay, "--overlay")
+
+
+def _write_stdout(data: bytes) -> bool:
+    try:
+        sys.stdout.buffer.write(data)
+        sys.stdout.buffer.flush()
+        return True
+    except (OSError, AttributeError, ValueError) as exc:  # a full disk, a closed or missing standard output
+        print(f"edge plan: cannot write the result to standard output: {exc}", file=sys.stderr)
+        return False
+
+
+def run(args: argparse.Namespace) -> int:
+    refusal = _output_refusal(args)
+    if refusal:
+        print(f"edge plan: {refusal}", file=sys.stderr)
         return EXIT_USAGE
     try:
         result, bundle, masks, pixel = plan_once(args.bundle, args.masks, args.model)
@@ -111,12 +132,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"edge plan: bad bundle: {err}", file=sys.stderr)
         return EXIT_USAGE
     text = json.dumps(result, indent=1).encode()
-    if args.out:
-        if not _write(args.out, text):
-            return EXIT_USAGE
-    else:
-        sys.stdout.buffer.write(text + b"\n")
-    if args.overlay:
+    picture = None
+    if args.overlay:  # drawn and encoded before either output is written
         from edge.overlay import draw_plan
 
         err = None if result["ok"] else result["error"]["code"]
@@ -125,8 +142,11 @@ def run(args: argparse.Namespace) -> int:
         if not ok:
             print(f"edge plan: cannot encode overlay {args.overlay}", file=sys.stderr)
             return EXIT_USAGE
-        if not _write(args.overlay, buf.tobytes()):
-            return EXIT_USAGE
+        picture = buf.tobytes()
+    if not (_write(args.out, text) if args.out else _write_stdout(text + b"\n")):
+        return EXIT_USAGE
+    if picture is not None and not _write(args.overlay, picture):
+        return EXIT_USAGE
     if result["ok"]:
         print(f"edge plan: ok, {result['timing_ms']['total']:.0f} ms", file=sys.stderr)
         return EXIT_OK

@@ -57,6 +57,7 @@ from .port import Port
 log = logging.getLogger("firmware_protocol.link")
 
 MAX_JOB_FRAMES = c.SEQ_RING // 2 - 1     # the duplicate/gap test needs half the ring
+HELLO_RETRY_MAX_S = 0.64                 # the unanswered HELLO's repeat, doubled from hello_retry_s up to this
 QUERY_EVERY_S = 0.05                     # asking for a status after INFO, until one of this boot comes
 CLEAR_EVERY_S = 0.1
 MAX_WATCHDOG_MS = 1000                   # the longest MCU watchdog taken: a lost host stops the machine within 1 s
@@ -87,6 +88,9 @@ class McuStatus:
     job_done: bool
     job_id: int = 0
     boot_id: str = ""
+    # SEG frames taken as of the status itself (its own next_seq): a status older than the ACKs (the one that
+    # announced the job lost on the line) says nothing of the job yet, so only this may judge it lost
+    segments_acked_in_status: int = 0
 
 
 UNKNOWN = McuStatus("fault", None, None, (float("nan"),) * 3, False, "not_open", 0, 0, False)
@@ -108,6 +112,7 @@ class _Job:
         self.frames = list(prepared.frames)
         self.seg_before = prepared.seg_before   # SEG frames among frames[:i]
         self.acked = 0                 # frames the MCU confirmed (cumulative)
+        self.acked_in_status = 0       # frames confirmed by the last STA's own next_seq
         self.sent = 0                  # frames sent at least once
         self.resend: set[int] = set()  # indices to send again
         self.resent: set[int] = set()  # indices sent more than once (no RTT sample from them)
@@ -129,6 +134,7 @@ class McuLink:
         self.nak_margin_s = nak_margin_s
         self.max_in_flight = max_in_flight   # bounds how long a resend waits behind the backlog
         self.hello_retry_s = hello_retry_s
+        self._hello_every_s = hello_retry_s
         # retransmission time-out, adapted to the measured ACK delay (Jacobson/Karels, as TCP
         # and Klipper do), between rto_min_s and ack_timeout_s
         self.rto_min_s, self._rto_s, self._srtt, self._rttvar = rto_min_s, ack_timeout_s, None, 0.0
@@ -294,7 +300,8 @@ class McuLink:
             state, fault = "fault", "link_lost"
         return McuStatus(state, st.curve, st.segment, self.info.axes.to_mm((st.x, st.y, st.z)),
                          st.saw_on, fault, job.seg_before[job.acked] if job else 0,
-                         st.executed if mine else 0, bool(mine and st.done), st.job_id, st.boot_id)
+                         st.executed if mine else 0, bool(mine and st.done), st.job_id, st.boot_id,
+                         job.seg_before[job.acked_in_status] if job else 0)
 
     def __enter__(self) -> "McuLink":
         self.open()
@@ -325,6 +332,7 @@ class McuLink:
     def _begin_handshake(self, limit: bool) -> None:
         self._handshaking = self._hs_waiting = True
         self._hello_t = -1e9
+        self._hello_every_s = self.hello_retry_s
         self._hs_deadline = time.monotonic() + self.open_timeout_s if limit else None
 
     def _lost(self, err: Exception) -> None:
@@ -466,6 +474,9 @@ class McuLink:
         if job is not None and st.job_id == job.job.job_id and st.done:
             job.done = True
         self._on_ack(st.next_seq, st.free, time.monotonic())
+        if job is not None and job.frames:
+            idx = c.seq_diff(st.next_seq, 1)
+            job.acked_in_status = idx if 0 <= idx <= job.sent else 0  # another session's numbering: none of ours
 
     def _on_ack(self, next_seq: int, free: Optional[int], now: float, nak: bool = False) -> None:
         job = self._job
@@ -507,7 +518,10 @@ class McuLink:
             self.port.write(c.encode(0, c.Heartbeat()))
 
     def _service_handshake(self, now: float) -> None:
-        if self._handshaking and now - self._hello_t > self.hello_retry_s:
+        if self._handshaking and now - self._hello_t > self._hello_every_s:
+            if self._hello_t > 0:  # unanswered: an INFO takes longer than that to come back (a loaded host, a
+                # slow line), and one answering an older HELLO is not taken, so wait longer for the next one
+                self._hello_every_s = min(2 * self._hello_every_s, HELLO_RETRY_MAX_S)
             self._hello_t = now
             self._hello_nonce = next(self._tokens)
             self.port.write(c.encode(0, c.Hello(c.PROTOCOL_VERSION, self._hello_nonce)))

@@ -124,19 +124,27 @@ def _render(item: tuple[str, object]) -> dict[str, np.ndarray]:
     return views(color, labels)
 
 
+def _fingerprint(bundle: Path) -> list:
+    """Name, size and modification time of a bundle's files and its truth masks: a bundle relabelled or
+    recaptured in the same folder is rendered again, not trained on with its old masks."""
+    files = sorted(f for d in (bundle, bundle / "truth") if d.is_dir() for f in d.iterdir() if f.is_file())
+    return [[str(f.relative_to(bundle)), f.stat().st_size, f.stat().st_mtime_ns] for f in files]
+
+
 def build_cache(folder: str | Path, items: Iterable[tuple[str, object]], *, workers: int = 2, log=print) -> Cache:
     """Render ``items`` (("synth", seed) or ("bundles", folder)) into ``folder``; reuse it when complete and identical."""
     folder = Path(folder)
     items = [[k, str(v) if k == "bundles" else int(v)] for k, v in items]  # lists: compare equal after a JSON round trip
     # synthetic scenes are only the same scenes under the same generator version
     synth = any(k == "synth" for k, _ in items)
-    want = {"version": CACHE_VERSION, "items": items, "generator": GENERATOR_VERSION if synth else None}
+    want = {"version": CACHE_VERSION, "items": items, "generator": GENERATOR_VERSION if synth else None,
+            "bundle_files": [_fingerprint(Path(v)) for k, v in items if k == "bundles"]}
     meta_path = folder / "meta.json"
     if meta_path.exists():
         meta = json.loads(meta_path.read_text())
         rendered_by = meta.get("generator", LEGACY_GENERATOR if synth else None)
         if (meta.get("version") == want["version"] and meta.get("items") == items and meta.get("complete")
-                and rendered_by == want["generator"]):
+                and rendered_by == want["generator"] and meta.get("bundle_files", []) == want["bundle_files"]):
             log(f"cache {folder}: reusing {len(items)} scenes")
             return open_cache(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -20,7 +20,6 @@ import json
 import math
 import os
 import shlex
-import shutil
 import sys
 import tempfile
 import time
@@ -28,18 +27,19 @@ from pathlib import Path
 
 import torch
 
-from edge.files import nearest_existing
+from edge.files import nearest_existing, write_bytes_atomic
 from edge.segment import eval_cmd
 from edge.segment.finetune_cmd import DEFAULT_BASE
 from edge.planner.types import CURVES, KEYPOINTS
-from edge.segment.evaluate import CLASSES, TOLERANCE_MM
+from edge.segment.evaluate import CLASSES, TOLERANCE_MM, check_labelled
 from edge.segment.infer import DEFAULT_FLIPS, default_model_path
 from edge.segment.model_file import sha256_of_file, write_sidecar
-from training import export, train
+from training import export, nets, train
 
 REPO = train.REPO
 HOLD_OUT_SHARE = 0.25
 RESERVE_STEPS = 100_000  # --steps upper bound; the wall-clock budget ends the run
+MAX_MINUTES = 24 * 60  # a budget is for a shift's break, not an open-ended run
 
 
 def split(bundles: list[Path], share: float = HOLD_OUT_SHARE) -> tuple[list[Path], list[Path]]:
@@ -95,13 +95,27 @@ def _shown(path: Path) -> str:
         return str(path.resolve())
 
 
-def _check_bundles(folders: list[Path]) -> None:
-    from edge.bundle import read_bundle
+def _check_base(base: Path) -> None:
+    """ValueError unless ``base`` holds the weights of a segment network (not the strip network's, not ONNX)."""
+    if not base.is_file():
+        raise ValueError(f"--base {base}: no such weights file")
+    try:
+        ckpt = torch.load(base, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - a truncated file, an ONNX file, a pickle of something else
+        raise ValueError(f"--base {base}: not a checkpoint torch can read ({type(exc).__name__})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("network") not in nets.NETWORKS or "model" not in ckpt:
+        what = "the spine pass's strip network" if isinstance(ckpt, dict) and "widths" in ckpt else "something else"
+        raise ValueError(f"--base {base}: not a segment network's checkpoint ({what}); "
+                         f"give e.g. {_shown(DEFAULT_BASE)}")
 
-    for f in folders:
-        b = read_bundle(f)  # BundleError names the file
-        if not b.truth or not all(k in b.truth for k in ("body", "ribs", "spine")):
-            raise ValueError(f"{f}: no truth/body.png, ribs.png, spine.png to train or score on")
+
+def _check_work(work: Path | None, out: Path) -> None:
+    """The scratch folder apart from the results': one inside the other would overwrite or delete them."""
+    if work is None:
+        return
+    w, o = work.resolve(), out.resolve()
+    if w == o or o in w.parents or w in o.parents:
+        raise ValueError(f"--work {work} and --out {out} overlap; give them folders apart")
 
 
 def _base_onnx(base: Path, work: Path) -> tuple[str | None, str]:
@@ -111,13 +125,14 @@ def _base_onnx(base: Path, work: Path) -> tuple[str | None, str]:
     net, _ = export.load_checkpoint(base)
     path = work / "base.onnx"
     export.export(net, path)
-    return str(path), f"{base} (exported)"
+    # not the shipped file, so `spine_pass = "auto"` leaves the pass off for it, as for the adapted model
+    return str(path), f"{_shown(base)} (exported; the spine pass off)"
 
 
 def _number_refusal(args: argparse.Namespace) -> str | None:
     """Why a number on the command line cannot run (a NaN budget never ends), or None."""
-    if not (math.isfinite(args.minutes) and args.minutes > 0):
-        return f"--minutes must be a positive number, got {args.minutes}"
+    if not (math.isfinite(args.minutes) and 0 < args.minutes <= MAX_MINUTES):
+        return f"--minutes must be a positive number up to {MAX_MINUTES}, got {args.minutes}"
     if not (math.isfinite(args.lr) and args.lr > 0):
         return f"--lr must be a positive number, got {args.lr}"
     if not (math.isfinite(args.ema) and 0 <= args.ema < 1):
@@ -144,10 +159,10 @@ def run(args: argparse.Namespace) -> int:
         if len({b.resolve() for b in bundles} | {t.resolve() for t in tests}) != len(bundles) + len(tests):
             raise ValueError("a bundle is given twice (or is both a training and a --test bundle)")
         train_set, held = split(bundles)
-        _check_bundles(bundles + tests)
-        if not args.base.is_file():
-            raise ValueError(f"--base {args.base}: no such weights file")
+        check_labelled(bundles + tests)  # BundleError names the file
+        _check_base(args.base)
         _check_out(args.out)
+        _check_work(args.work, args.out)
     except Exception as exc:  # noqa: BLE001 - any bad input is a usage error with its message
         print(f"edge finetune: {exc}", file=sys.stderr)
         return 2
@@ -209,10 +224,10 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
         print(f"edge finetune: training failed (exit {rc}); its log: {work / 'run' / 'train.log'}{keep}", file=sys.stderr)
         return 1
     final = torch.load(work / "run" / "final.pt", map_location="cpu", weights_only=False)
-    args.out.mkdir(parents=True, exist_ok=True)
     model = args.out / "model.onnx"
-    shutil.copyfile(work / "model.onnx", model)
-    digest = write_sidecar(model)
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_bytes_atomic(model, (work / "model.onnx").read_bytes())  # no hash file yet: the cell would refuse it
+    digest = sha256_of_file(model)
     after = _evaluate(str(model), groups, args.threads)
 
     facts = {
@@ -227,6 +242,9 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
         "note": args.note, "load_average": round(os.getloadavg()[0], 1),
     }
     _write_results(args.out, facts, before, after)
+    # last: the cell refuses a model without its hash file, so an interrupted run leaves none it would take
+    if write_sidecar(model) != digest:
+        raise RuntimeError(f"{model} changed while it was written")
     print(f"\nwrote {model} (sha256 {digest}), {model}.sha256, card.md; "
           f"{facts['steps']} steps in {train_s / 60:.1f} min, {facts['total_s'] / 60:.1f} min in all", flush=True)
     return 0
@@ -249,8 +267,8 @@ def _write_results(out: Path, facts: dict, before: dict, after: dict) -> None:
     facts = {**facts, "scored": f"{time.strftime('%Y-%m-%d', time.gmtime())}, {_standard()}",
              "before": {g: {"summary": s, "rows": r} for g, (r, s) in before.items()},
              "after": {g: {"summary": s, "rows": r} for g, (r, s) in after.items()}}
-    (out / "finetune.json").write_text(json.dumps(facts, indent=1, default=float))
-    (out / "card.md").write_text(card(facts, sections, tables))
+    write_bytes_atomic(out / "finetune.json", json.dumps(facts, indent=1, default=float).encode())
+    write_bytes_atomic(out / "card.md", card(facts, sections, tables).encode())
 
 
 def _standard() -> str:
@@ -283,7 +301,7 @@ def rescore(out: Path, threads: int = 2, base_file: Path | None = None) -> int:
         return 2
     groups = {"held_out": [Path(b) for b in facts["held_out"]], "test": [Path(b) for b in facts["test"]]}
     with tempfile.TemporaryDirectory(prefix="edge-rescore-") as tmp:
-        base_model = _base_onnx(base, Path(tmp))[0]
+        base_model, facts["base"]["before_model"] = _base_onnx(base, Path(tmp))
         before = _evaluate(base_model, groups, threads)
     _write_results(out, facts, before, _evaluate(str(model), groups, threads))
     return 0
@@ -321,7 +339,7 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
               f"(`edge.segment.evaluate`): a plan is within {TOLERANCE_MM:.0f} mm when all key points and curves are; "
               "curves and key points are also counted one by one; a bundle whose truth masks the planner itself refuses "
               "is not counted. Segmented as the cell does by default (edges refined, the body from the depth, "
-              f"flips {DEFAULT_FLIPS}, the spine pass on for the shipped model and off for the adapted one, as "
+              f"flips {DEFAULT_FLIPS}, the spine pass on for the shipped model and off for any other (the adapted one, a base given as other weights), as "
               "`[segmenter] spine_pass = \"auto\"` has it); a bundle that the cell's confidence gate "
               "would refuse counts as a miss (nothing would be cut). Curves are compared in x-y of the robot base "
               "frame, key points in 3-D (CUTTING.md's Conditioning). The controls plan the truth masks eroded, and "

@@ -253,8 +253,8 @@ def run(args: argparse.Namespace) -> int:
     set_training(model, args.freeze)
     for img, lab in loader:
         for g in opt.param_groups:
-            if args.time_budget_s:
-                frac = (time.monotonic() - t0) / args.time_budget_s
+            if args.time_budget_s:  # the clock, or the step cap where a fast machine reaches it first
+                frac = max((time.monotonic() - t0) / args.time_budget_s, step / max(1, args.steps))
             else:
                 frac = (step - args.warmup) / max(1, args.steps - args.warmup)
             g["lr"] = lr_at(step, frac, args.lr, args.warmup)

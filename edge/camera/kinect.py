@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from edge.bundle import MAX_SIZE, CameraIntrinsics, FrameBundle, in_colour_modes
+from edge.bundle import MAX_SIZE, CameraIntrinsics, FrameBundle, in_bundle_sizes
 from edge.camera.base import Averaging, CameraError, ManagedCamera, finish_capture, load_handeye, utc_now
 from edge.logs import get_logger
 
@@ -54,7 +54,7 @@ def _mode(color_resolution: str, depth_mode: str, fps: int | None) -> tuple[str,
         raise CameraError("camera_config_invalid", f"color_resolution must be one of {sorted(COLOR_MODES)}, "
                                                    f"got {color_resolution!r}")
     res_name, w, h, color_fps = COLOR_MODES[color_resolution]
-    if not in_colour_modes(w, h):
+    if not in_bundle_sizes(w, h):
         raise CameraError("camera_config_invalid", f"color_resolution {color_resolution} ({w}x{h}) is larger than "
                                                    f"a bundle allows ({MAX_SIZE[0]}x{MAX_SIZE[1]})")
     if depth_mode not in DEPTH_MODES:

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from edge.bundle import COLOUR_MODES_TEXT, FrameBundle, in_colour_modes
+from edge.bundle import COLOUR_MODES_TEXT, FrameBundle, is_colour_mode
 from edge.camera.base import Averaging, CameraError, ManagedCamera, finish_capture, utc_now
 from edge.logs import get_logger
 
@@ -96,9 +96,9 @@ class SyntheticCamera(ManagedCamera):
             w, h = (int(v) for v in size)
         except (TypeError, ValueError):
             raise CameraError("camera_config_invalid", f"size must be [width, height], got {size!r}") from None
-        if not in_colour_modes(w, h):
-            raise CameraError("camera_config_invalid", f"size {w}x{h} outside the Kinect colour modes "
-                              f"{COLOUR_MODES_TEXT}: no bundle reader takes it")
+        if not is_colour_mode(w, h):
+            raise CameraError("camera_config_invalid", f"size {w}x{h} is not one of the Kinect's colour modes "
+                              f"{COLOUR_MODES_TEXT}")
         self.seed, self.size = seed, (w, h)
         extra = {} if min_depth_fraction is None else {"min_depth_fraction": min_depth_fraction}
         self.averaging = Averaging(n_frames, min_valid, outlier_mm, keep_raw_frames, **extra)

@@ -262,6 +262,7 @@ class Cell:
         self.journal.complete(self.cycle_id)
         self.cycles_completed += 1
         log.info("cycle_completed", cycle=self.cycle_id, cycle_count=self.cycles_completed)
+        self.journal.forget_old_json(self.cfg.journal.keep_cycles)  # queued like any write: the loop does not wait
         self.prune_later()
         self.cycle_id = None
 

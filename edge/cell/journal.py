@@ -215,6 +215,16 @@ class Journal:
                 self.db.execute("UPDATE cycles SET outcome = 'faulted', ended_at = ?, fault_code = ?, fault_message = ? "
                                 "WHERE id = ? AND outcome = 'running'", (t, code, message, cycle_id))
 
+    def forget_old_json(self, keep_cycles: int) -> int:
+        """Drop the plan and job JSON (about 100 kB a cycle, all but all of the journal's growth) of every cycle
+        but the newest ``keep_cycles``, as bundle retention drops their images; each cycle keeps its row
+        (outcome, times, fault), its states and its acks. SQLite reuses the freed pages, so the file stops
+        growing. The number of cycles dropped."""
+        cur = self.db.execute("UPDATE cycles SET plan_json = NULL, job_json = NULL WHERE id <= "
+                              "(SELECT MAX(id) FROM cycles) - ? AND (plan_json IS NOT NULL OR job_json IS NOT NULL)",
+                              (keep_cycles,))
+        return cur.rowcount
+
     def reset(self, fault_code: str | None) -> None:
         """The operator's reset took the cell out of fault: every fault journalled so far is cleared."""
         self.db.execute("INSERT INTO resets VALUES (?, ?, (SELECT MAX(rowid) FROM faults))", (self.clock(), fault_code))

@@ -104,6 +104,9 @@ class JournalWriter:
     def reset(self, fault_code: str | None) -> Future:
         return self.submit(self.journal.reset, fault_code)
 
+    def forget_old_json(self, keep_cycles: int) -> Future:
+        return self.submit(self.journal.forget_old_json, keep_cycles)
+
     # ------------------------------------------------------------ the thread
 
     def _check_space(self) -> None:

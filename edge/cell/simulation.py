@@ -409,18 +409,6 @@ class Simulation:
 # ---------------------------------------------------------------- the summary
 
 
-def _exec_counts(path: Path) -> tuple[int, int, list[dict]]:
-    from firmware_protocol.sim import read_exec_log
-    rows = read_exec_log(path)
-    seen: set[tuple] = set()
-    dup = 0
-    for r in rows:
-        key = (r["job_id"], r["curve"], r["segment"])
-        dup += key in seen
-        seen.add(key)
-    return len(rows), dup, rows
-
-
 def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
     j = Journal(sim.cfg.journal_path)
     try:
@@ -433,12 +421,15 @@ def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
             ends = [t for t, _ in ev[1:]] + [r["ended_at"]]
             for (t, s), t_end in zip(ev, ends):
                 per_state.setdefault(s, []).append((t_end - t) * 1000)
-        sent = 0
+        sent, held = 0, set()  # counted over the jobs the journal still holds (journal.keep_cycles)
         for r in rows:
             if r["job_json"]:
                 import json
                 sent += sum(len(c["segments"]) for c in json.loads(r["job_json"])["curves"])
-        executed, duplicated, _ = _exec_counts(sim.exec_log)
+                held.add(r["id"])
+        from firmware_protocol.sim import read_exec_log
+        kept = [e for e in read_exec_log(sim.exec_log) if e["job_id"] in held]
+        executed, duplicated = len(kept), len(kept) - len({(e["job_id"], e["curve"], e["segment"]) for e in kept})
         completed = sum(r["outcome"] == "completed" for r in rows)
         faulted = sum(r["outcome"] in ("faulted", "interrupted") for r in rows)
         return {

@@ -242,7 +242,7 @@ def open_cell(cfg: CellConfig, notifier: Notifier, stop: threading.Event, starte
     retry_until(deadline, interlocks.connect, "interlocks", stop)
     retry_until(deadline, mcu.open, "mcu", stop)                  # STOP sent as it opens
     cfg.bundle_root.mkdir(parents=True, exist_ok=True)
-    dev = Devices(interlocks, mcu, VisionWorker(cfg, camera, masks), writer, volume,
+    dev = Devices(interlocks, mcu, VisionWorker(cfg, camera, masks, log), writer, volume,
                   StatusPublisher(server, notifier))
     free = volume.free_mb()
     low = (f"{free:.0f} MB free in {cfg.cell.state_dir}, below journal.min_free_mb {cfg.journal.min_free_mb:g}"

@@ -83,6 +83,9 @@ def tick_plan(cell) -> None:
             plan_json = getattr(exc, "plan_json", None)
             if plan_json:
                 cell.journal.plan(cell.cycle_id, plan_json)
+            overlay = getattr(exc, "overlay", None)
+            if overlay is not None and cell.cfg.planner.save_overlay:
+                cell.vision.write_overlay(overlay, cell.cycle_id)
             raise
         cell.vision_result = vision
         cell.job_commit = cell.journal.job(cell.cycle_id, vision.job_text, vision.plan_text)
@@ -99,7 +102,7 @@ def tick_plan(cell) -> None:
     cell.log.info("job_sent", cycle=cell.cycle_id, segments=segment_count(vision.job),
                   planned_s=round(cell.job_planned_s, 1), timing_ms=vision.timing_ms)
     if cell.cfg.planner.save_overlay:
-        cell.vision.write_overlay(vision, cell.cycle_id)
+        cell.vision.write_overlay(vision.overlay, cell.cycle_id)
     cell.planned()  # -> cut_G1
 
 
@@ -121,7 +124,7 @@ def tick_cut(cell) -> None:
     if st.state == "fault":
         raise CellFault(st.fault_code or "mcu_failed", f"the MCU reported fault {st.fault_code}")
     ours = st.job_id == cell.job.job_id
-    if not ours and st.segments_acked > 0:  # it took our segments, so it had our job: now it has none, or another
+    if not ours and st.segments_acked_in_status > 0:  # it took our segments, so it had our job: now none, or another
         raise CellFault("cut_stalled", f"the MCU reports job {st.job_id or 'none'} ({st.state}) in {cell.state}, "
                         f"after taking {st.segments_acked} segments of job {cell.job.job_id}")
     done = ours and st.job_done

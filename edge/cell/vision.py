@@ -52,13 +52,24 @@ class Vision:
     job_text: str
     timing_ms: dict
     prepared: Any = None  # the job checked and encoded for the MCU link
+    overlay: Any = None  # OverlayInputs: what the cycle's picture is drawn from
+
+
+@dataclass(frozen=True)
+class OverlayInputs:
+    """What a cycle's overlay is drawn from; a plan that failed has no pixel plan, or one motion refused."""
+    bundle: Any
+    masks: Any
+    pixel: Any
+    error: str | None
 
 
 class VisionWorker:
-    def __init__(self, cfg: CellConfig, camera, masks: devices.MaskSource):
+    def __init__(self, cfg: CellConfig, camera, masks: devices.MaskSource, log=None):
         self.cfg = cfg
         self.camera = camera
         self.masks = masks
+        self.log = log
         self._work: Future | None = None
 
     def start_capture(self, cycle_id: int) -> None:
@@ -85,6 +96,7 @@ class VisionWorker:
         t0 = time.perf_counter()
         timing: dict[str, float] = {}
         model = self.masks.model
+        masks = plan = None
         try:
             masks = self.masks.masks_for(bundle)
             t1 = time.perf_counter()
@@ -100,21 +112,35 @@ class VisionWorker:
         except EdgeError as exc:
             timing["total"] = round((time.perf_counter() - t0) * 1000, 2)
             exc.plan_json = error_to_json(exc, str(bundle.path), timing, model)  # journalled by the main loop
+            # a cycle that could not be planned is the one an operator most wants to see
+            exc.overlay = OverlayInputs(bundle, masks, None if plan is None else plan.pixel, exc.code)
             raise
         timing.update(segment=round((t1 - t0) * 1000, 2), plan=round((t2 - t1) * 1000, 2),
                       motion=round((t3 - t2) * 1000, 2))
         return Vision(bundle, plan, json.dumps(plan_to_json(plan, str(bundle.path), timing, model)),
-                      job, json.dumps(job_to_json(job)), timing, prepared)
+                      job, json.dumps(job_to_json(job)), timing, prepared, OverlayInputs(bundle, masks, plan.pixel, None))
 
-    def write_overlay(self, vision: Vision, cycle_id: int) -> None:
-        in_thread(self._write_overlay, vision, self.cfg.bundle_root / f"cycle_{cycle_id:06d}_overlay.png",
-                  name="cell-overlay")
+    def write_overlay(self, what: OverlayInputs, cycle_id: int) -> None:
+        """Drawn and written in the background; a failure is logged, never raised into the cycle."""
+        try:
+            in_thread(self._write_overlay, what, self.cfg.bundle_root / f"cycle_{cycle_id:06d}_overlay.png",
+                      cycle_id, name="cell-overlay")
+        except Exception as exc:  # noqa: BLE001 - no thread to be had: the picture is lost, the cycle is not
+            self._overlay_failed(cycle_id, exc)
 
-    @staticmethod
-    def _write_overlay(vision: Vision, path: Path) -> None:
-        import cv2
+    def _write_overlay(self, what: OverlayInputs, path: Path, cycle_id: int) -> None:
+        try:
+            import cv2
 
-        from edge.overlay import draw_plan
-        ok, png = cv2.imencode(".png", draw_plan(vision.bundle.color_bgr, vision.plan.pixel))
-        if ok:
+            from edge.overlay import draw_plan
+            img = draw_plan(what.bundle.color_bgr, what.pixel, what.masks, error=what.error)
+            ok, png = cv2.imencode(".png", img)
+            if not ok:
+                raise OSError("the PNG encoder refused the picture")
             write_bytes_atomic(path, png.tobytes())
+        except Exception as exc:  # noqa: BLE001 - a full disk or a bad picture costs the overlay only
+            self._overlay_failed(cycle_id, exc)
+
+    def _overlay_failed(self, cycle_id: int, exc: Exception) -> None:
+        if self.log is not None:
+            self.log.warning("overlay_write_failed", cycle=cycle_id, error=f"{type(exc).__name__}: {exc}")

@@ -82,14 +82,14 @@ def register(p: argparse.ArgumentParser) -> None:
 
 
 def _size(text: str) -> tuple[int, int]:
-    from edge.bundle import COLOUR_MODES_TEXT, in_colour_modes
+    from edge.bundle import COLOUR_MODES_TEXT, is_colour_mode
 
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise ValueError(f"--size must be WxH, got {text!r}") from None
-    if not in_colour_modes(w, h):
-        raise ValueError(f"--size {w}x{h} is outside the camera's colour modes {COLOUR_MODES_TEXT}")
+    if not is_colour_mode(w, h):
+        raise ValueError(f"--size {w}x{h} is not one of the Kinect's colour modes {COLOUR_MODES_TEXT}")
     return w, h
 
 

@@ -205,6 +205,23 @@ def _control(planned: list[dict]) -> dict | None:
     return {"success_rate": sum(c["success"] for c in runs) / len(runs), **_medians(runs)}
 
 
+def check_labelled(folders) -> None:
+    """ValueError (BundleError) unless every folder is a readable bundle with truth masks, each given once."""
+    from pathlib import Path
+
+    from edge.bundle import read_bundle
+
+    seen: dict[Path, str] = {}
+    for folder in folders:
+        key = Path(folder).resolve()
+        if key in seen:
+            raise ValueError(f"{folder}: given twice (as {seen[key]}): its figures would count twice")
+        seen[key] = str(folder)
+        truth = read_bundle(folder, with_truth=True).truth or {}
+        if not all(k in truth for k in ("body", "ribs", "spine")):
+            raise ValueError(f"{folder}: no truth/ body, ribs and spine masks")
+
+
 def score_bundles(folders, segment_fn, *, progress=None) -> list[dict]:
     """One ``score`` row per labelled bundle folder (``truth/{body,ribs,spine}.png``), planned with the
     project's planner from the bundle's own depth, camera and hand-eye.
@@ -218,12 +235,11 @@ def score_bundles(folders, segment_fn, *, progress=None) -> list[dict]:
     from edge.bundle import read_bundle
     from edge.planner import plan_bundle
 
+    check_labelled(folders)  # every bundle before the first is segmented: a bad last one costs no work
     rows = []
     for folder in folders:
         bundle = read_bundle(folder, with_truth=True)
         truth = bundle.truth or {}
-        if not all(k in truth for k in ("body", "ribs", "spine")):
-            raise ValueError(f"{folder}: no truth/ body, ribs and spine masks")
         masks = segment_fn(bundle)
         row = score(Path(folder).name, masks, {k: truth[k] for k in ("body", "ribs", "spine")},
                     lambda m, b=bundle: plan_bundle(b, m))

@@ -43,11 +43,12 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--base", type=Path, default=DEFAULT_BASE, help="starting weights (.pt; default: the shipped model's)")
     p.add_argument("--minutes", type=float, default=18.5,
                    help="wall-clock budget of the training loop (the schedule follows it); the default leaves the scoring "
-                        "and export inside 20 minutes on 2 cores")
+                        "and export inside 20 minutes on 2 cores; at most 1440 (a day)")
     p.add_argument("--test", nargs="*", type=Path, default=[], metavar="DIR",
                    help="more labelled bundles from the plant, never trained on, also scored before/after")
     p.add_argument("--note", default="", help="where the data came from, for the card")
-    p.add_argument("--work", type=Path, help="keep checkpoints and the cache here (default: a temporary folder)")
+    p.add_argument("--work", type=Path, help="keep checkpoints and the cache here (default: a temporary folder); apart "
+                                                       "from --out, neither inside the other")
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--warmup", type=int, default=20)

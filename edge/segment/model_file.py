@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+from edge.files import write_bytes_atomic
 from edge.segment.errors import SegmentError
 
 
@@ -47,7 +48,7 @@ def sidecar_path(model: str | Path) -> Path:
 def write_sidecar(model: str | Path) -> str:
     """Hash the model file and write its sidecar; the digest."""
     digest = sha256_of_file(model)
-    sidecar_path(model).write_text(f"{digest}  {Path(model).name}\n")
+    write_bytes_atomic(sidecar_path(model), f"{digest}  {Path(model).name}\n".encode())
     return digest
 
 

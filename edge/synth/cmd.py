@@ -1,9 +1,10 @@
 """`edge synth --out DIR --count N --seed S [--size WxH] [--raw-frames]`.
 
 Writes synthetic frame bundles DIR/scene_00000, scene_00001, ... from seeds
-S, S+1, ... (each bundle's meta.json records its seed and every drawn
-parameter). Exit status 0 on success, 2 for a bad command line or an output
-folder that already holds one of the bundles.
+S, S+1, ... (each bundle's meta.json records its seed, from which the scene
+is drawn again exactly, and the main drawn parameters: breed, layout, flips,
+look, damage). Exit status 0 on success, 2 for a bad command line, an output
+folder that already holds one of the bundles or one that cannot be written.
 """
 
 from __future__ import annotations
@@ -13,10 +14,12 @@ import sys
 import time
 from pathlib import Path
 
-from edge.bundle import COLOUR_MODES_TEXT, in_colour_modes, write_bundle
+from edge.bundle import COLOUR_MODES_TEXT, is_colour_mode, write_bundle
+from edge.files import output_file_refusal
 from edge.synth.scene import generate_scene
 
 EXIT_OK, EXIT_USAGE = 0, 2
+MAX_FRAMES = 100  # BUNDLE.md names the raw frames depth_NN.png: two digits
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -24,8 +27,8 @@ def _size(text: str) -> tuple[int, int]:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"size must be WxH, e.g. 1280x720, got {text!r}") from None
-    if not in_colour_modes(w, h):
-        raise argparse.ArgumentTypeError(f"size {w}x{h} outside the Kinect colour modes {COLOUR_MODES_TEXT}")
+    if not is_colour_mode(w, h):
+        raise argparse.ArgumentTypeError(f"size {w}x{h} is not one of the Kinect's colour modes {COLOUR_MODES_TEXT}")
     return w, h
 
 
@@ -43,6 +46,13 @@ def _seed(text: str) -> int:
     return n
 
 
+def _out_refusal(out: Path) -> str | None:
+    """Why --out cannot take bundles, found before the first scene is drawn; None when it can."""
+    if out.exists() and not out.is_dir():
+        return f"--out {out} is a file; name a folder"
+    return output_file_refusal(out / "scene_00000", "--out")
+
+
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path, help="folder to write scene_NNNNN bundles into")
     parser.add_argument("--count", type=_count, default=1, help="number of scenes (default 1)")
@@ -54,8 +64,12 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     out: Path = args.out
-    if args.frames < 1:
-        print("edge synth: --frames must be >= 1", file=sys.stderr)
+    if not 1 <= args.frames <= MAX_FRAMES:
+        print(f"edge synth: --frames must be 1..{MAX_FRAMES}, got {args.frames}", file=sys.stderr)
+        return EXIT_USAGE
+    refusal = _out_refusal(out)
+    if refusal:
+        print(f"edge synth: {refusal}", file=sys.stderr)
         return EXIT_USAGE
     targets = [out / f"scene_{i:05d}" for i in range(args.count)]
     clash = [t for t in targets if t.exists()]
@@ -66,7 +80,12 @@ def run(args: argparse.Namespace) -> int:
     for i, target in enumerate(targets):
         b = generate_scene(args.seed + i, size=args.size, with_depth=True, raw_frames=args.raw_frames,
                            n_frames=args.frames)
-        write_bundle(b, target)
+        try:
+            write_bundle(b, target)
+        except OSError as exc:  # a full disk: the bundles written so far stay whole, this one is not left half
+            print(f"edge synth: cannot write {target}: {exc.strerror or exc}; {i} of {args.count} written",
+                  file=sys.stderr)
+            return EXIT_USAGE
         m = b.meta
         print(f"{target}  seed={m['seed']} breed={m['breed']} flips=v{int(m['flip_vertical'])}h{int(m['flip_horizontal'])} "
               f"rot={m['rotation_deg']:+.1f} damaged={m['damaged_spine']}")

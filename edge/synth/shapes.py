@@ -284,8 +284,10 @@ def draw_anatomy(rng: np.random.Generator, breed: str, damaged: bool) -> Anatomy
         "edge_radius_mm": float(rng.uniform(8.0, 20.0)),
     }
     # --- damage, drawn last so a damaged carcass is otherwise the same carcass.
-    # Breaks never split the part of the spine above the ribs, so the largest
-    # spine component still roofs the Γ3 and Γ5 rays.
+    # A gap is never placed above the ribs, so the largest spine component
+    # still roofs the Γ3 and Γ5 rays; cracks, holes and chips there are partial
+    # each, but two or three at one place cut the band through in about 1 in
+    # 1 000 damaged carcasses (the planner's closing joins them again).
     damage: list[Damage] = []
     if damaged:
         kinds = rng.choice(["gap", "crack", "hole", "chip"], size=int(rng.integers(1, 4)))

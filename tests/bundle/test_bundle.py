@@ -180,13 +180,13 @@ def test_bad_truth_mask_named_with_its_folder(bundle_dir):
 
 
 def test_resolution_outside_kinect_modes(tmp_path, bundle_dir):
-    with pytest.raises(ValueError, match="outside the Kinect colour modes"):  # the writer refuses what no reader takes
+    with pytest.raises(ValueError, match="outside the bundle sizes"):  # the writer refuses what no reader takes
         write_bundle(make_bundle(640, 480, truth=False), tmp_path / "small")
     assert not (tmp_path / "small").exists() and not list(tmp_path.glob(".small.*"))
     cam = json.loads((bundle_dir / "camera.json").read_text())
     cam.update(width=640, height=480)
     (bundle_dir / "camera.json").write_text(json.dumps(cam))
-    _expect(bundle_dir, "camera.json", "outside the Kinect colour modes")
+    _expect(bundle_dir, "camera.json", "outside the bundle sizes")
 
 
 def test_a_crash_inside_the_writer_leaves_nothing_a_reader_takes_for_a_bundle(tmp_path, bundle_dir):
@@ -217,7 +217,7 @@ def test_folder_that_is_not_a_bundle(tmp_path):
     ({"fx": 1e-300}, "no lens's focal length"),  # it would lift every point to NaN
     ({"fy": 1e9}, "no lens's focal length"),
     ({"fx": 10 ** 400}, "'fx' must be a finite number"),  # no float holds it
-    ({"width": 10 ** 400}, "outside the Kinect colour modes"),  # before: OverflowError in the focal check
+    ({"width": 10 ** 400}, "outside the bundle sizes"),  # before: OverflowError in the focal check
     ({"distortion": {"model": "rational", "coeffs": [10 ** 400] + [0.0] * 7}}, "8 finite numbers"),
 ])
 def test_numbers_no_camera_has_are_refused(bundle_dir, patch, words):

@@ -162,6 +162,9 @@ class FakeJournal:
     def reset(self, fault_code):
         return self._write("reset", fault_code)
 
+    def forget_old_json(self, keep_cycles):
+        return self._write("forget_old_json", keep_cycles)
+
     def fault(self, cycle_id, state, code, message):
         if self.raise_on_fault:
             raise OSError(28, "No space left on device")

@@ -49,7 +49,7 @@ def into_cut(cell, dev, events):
     dev.vision.finished, dev.vision.result_value = True, type("B", (), {"path": "/b"})()
     cell.tick()
     assert cell.state == "plan"
-    vision = type("V", (), {"job": JOB, "job_text": "{}", "plan_text": "{}", "timing_ms": {}, "prepared": JOB})()
+    vision = type("V", (), {"job": JOB, "job_text": "{}", "plan_text": "{}", "timing_ms": {}, "prepared": JOB, "overlay": None})()
     dev.vision.result_value = vision
     cell.tick()  # the job's write-ahead commit
     cell.tick()  # committed: sent
@@ -393,6 +393,20 @@ def test_an_mcu_that_loses_the_job_it_took_stops_the_cut_at_once():
     """It ACKed our segments, then reports no job (or another): not a cut in progress until the deadline."""
     cell, dev, events, _ = make_cell()
     into_cut(cell, dev, events)
-    dev.mcu.st = dev.mcu.st.__class__(**{**dev.mcu.st.__dict__, "state": "idle", "job_id": 0, "segments_acked": 12})
+    st = dev.mcu.st.__dict__
+    # a status older than the ACKs (the one announcing the job lost on the line) says nothing of the job yet
+    dev.mcu.st = dev.mcu.st.__class__(**{**st, "state": "idle", "job_id": 0, "segments_acked": 12})
+    cell.tick()
+    assert cell.state == "cut_G1"
+    dev.mcu.st = dev.mcu.st.__class__(**{**st, "state": "idle", "job_id": 0, "segments_acked": 12,
+                                         "segments_acked_in_status": 12})
     cell.tick()
     assert cell.state == "fault" and cell.last_fault == "cut_stalled"  # before: cut_G1 until cut_stalled by the clock
+
+
+def test_a_completed_cycle_has_the_journal_drop_old_cycles_json(tmp_path):
+    cell, dev, events, _ = make_cell(journal={"keep_cycles": 7}, cell={"state_dir": str(tmp_path)})
+    cell.cycle_id, cell.timing = 3, {}
+    cell.complete_cycle()
+    journal = [e for e in events if e[0] == "journal"]
+    assert journal[-2:] == [("journal", "complete", 3), ("journal", "forget_old_json", 7)]

@@ -177,3 +177,27 @@ def test_a_file_that_is_not_a_journal_this_release_can_write_is_refused(tmp_path
     with pytest.raises(JournalUnusable, match=why):
         Journal(path)
     assert path.read_bytes() == before  # left as it was, for a person to look at
+
+
+def test_old_cycles_plan_and_job_json_are_dropped_and_the_file_levels_off(tmp_path):
+    j = Journal(tmp_path / "j.sqlite")
+    big = {"job_id": 0, "curves": [{"curve": "G1", "segments": [[1.0, 2.0, 3.0]] * 4000}]}
+    sizes = []
+    for k in range(60):
+        c = j.begin_cycle("fixture_check")
+        j.state(c, "cut_G1")
+        j.job(c, {**big, "job_id": c}, {"ok": True, "pad": "x" * 50_000})
+        j.ack(c, "G1", 10, 9)
+        j.complete(c)
+        j.forget_old_json(10)
+        sizes.append((tmp_path / "j.sqlite").stat().st_size + (tmp_path / "j.sqlite-wal").stat().st_size)
+    rows = j.cycles()
+    assert [r["id"] for r in rows if r["job_json"]] == list(range(51, 61))  # the newest ten
+    assert all(r["plan_json"] is None for r in rows[:50])
+    old = rows[0]
+    assert old["outcome"] == "completed" and old["cut_started_at"] and j.acks(old["id"])[0][1:] == ("G1", 10, 9)
+    assert [s for _, s in j.events(old["id"])] == ["fixture_check", "cut_G1"]
+    assert 51 in j.cut_job_ids() and 1 in j.cut_job_ids()  # a job's id stays known after its JSON is gone
+    j.db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    settled = (tmp_path / "j.sqlite").stat().st_size
+    assert settled < 1.3 * sizes[15] and settled < 25 * 150_000, (settled, sizes[15])  # before: 60 cycles' worth

@@ -167,7 +167,7 @@ def test_the_vision_worker_plans_no_job_without_the_gantrys_position(samples_dir
     worker = vision.VisionWorker.__new__(vision.VisionWorker)  # only _plan's motion step is under test here
     worker.cfg = CellConfig()
     worker.masks = type("Masks", (), {"model": {}, "masks_for": lambda self, b: None})()
-    plan = type("P", (), {"curves_mm": _sample_curves(samples_dir)})()
+    plan = type("P", (), {"curves_mm": _sample_curves(samples_dir), "pixel": None})()
     real = vision.devices.plan
     vision.devices.plan = lambda bundle, masks: plan
     try:

@@ -82,8 +82,42 @@ def test_an_output_that_cannot_be_written_exits_2_naming_it(sample_bundles, tmp_
     for flag in ("--out", "--overlay"):
         target = tmp_path / "a_file" / "x"
         r = edge("plan", str(folder), "--masks", str(folder / "truth"), flag, str(target))
-        assert r.returncode == 2 and f"cannot write {target}" in r.stderr, r.stderr
-        assert "Traceback" not in r.stderr
+        assert r.returncode == 2 and f"{flag} {target}" in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr and r.stdout == ""
+
+
+@pytest.mark.parametrize("overlay", ["a_folder", "r.json"])
+def test_an_overlay_that_cannot_be_written_leaves_no_result_behind(sample_bundles, tmp_path, overlay):
+    folder = sample_bundles[0]
+    (tmp_path / "a_folder").mkdir()
+    out = tmp_path / "r.json"
+    r = edge("plan", str(folder), "--masks", str(folder / "truth"), "--out", str(out), "--overlay",
+             str(tmp_path / overlay))
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert not out.exists() and r.stdout == ""
+    r = edge("plan", str(folder), "--masks", str(folder / "truth"), "--overlay", str(tmp_path / "a_folder"))
+    assert r.returncode == 2 and r.stdout == ""  # not an ok result on standard output, then a refusal
+
+
+def test_a_standard_output_that_cannot_take_the_result_exits_2(sample_bundles):
+    folder = sample_bundles[0]
+    with open("/dev/full", "wb") as full:
+        r = subprocess.run([sys.executable, "-m", "edge", "plan", str(folder), "--masks", str(folder / "truth")],
+                           stdout=full, stderr=subprocess.PIPE, text=True, timeout=120)
+    assert r.returncode == 2 and "cannot write the result to standard output" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_a_result_not_planned_times_every_stage(sample_bundles, tmp_path):
+    folder = sample_bundles[0]
+    masks = tmp_path / "masks"
+    shutil.copytree(folder / "truth", masks)
+    cv2.imwrite(str(masks / "spine.png"), np.zeros((720, 1280), np.uint8))
+    r = edge("plan", str(folder), "--masks", str(masks))
+    res = json.loads(r.stdout)
+    assert r.returncode == 3 and res["error"]["code"] == "region_missing"
+    assert set(res["timing_ms"]) == {"load", "segment", "plan", "lift", "total"}
+    assert res["timing_ms"]["lift"] == 0.0 and res["timing_ms"]["total"] > 0
 
 
 def test_a_damaged_colour_or_depth_image_is_named_by_its_path_alone(sample_bundles, tmp_path):

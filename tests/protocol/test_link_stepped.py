@@ -156,3 +156,66 @@ def test_a_line_that_stops_draining_never_stalls_poll_and_is_lost(stepped):
     link.stop()                                     # and a STOP still goes out at once
     assert time.monotonic() - t < 0.05
     link.close()
+
+
+def test_a_status_older_than_the_acks_says_nothing_of_the_job(stepped):
+    """The status announcing the job lost on the line: the last one the host holds predates the job, while
+    the ACKs of its segments arrive; only a status that itself counts our segments may judge the job lost."""
+    mcu = stepped()
+    link = McuLink(mcu.path)
+    link.connect()
+    pump(link, mcu, 0.3)
+    link.begin_clear()
+    pump(link, mcu, 0.3)
+    assert link.status.state == "idle" and link.status.job_id == 0
+    job = five_curve_job(points=10)
+    link.start_job(job)
+    held_back = []
+    real_take = mcu.core.take_output
+
+    def without_statuses():  # every STA lost on the line, the ACKs delivered
+        out = real_take()
+        held_back.extend(f for f in out if b" STA " in f)
+        return [f for f in out if b" STA " not in f]
+
+    mcu.core.take_output = without_statuses
+    end = time.monotonic() + 5
+    while time.monotonic() < end and link.status.segments_acked < 3:
+        mcu.step()
+        link.poll(0.003)
+    st = link.status
+    assert st.segments_acked >= 3 and st.job_id != job.job_id  # the held status predates the job
+    assert st.segments_acked_in_status == 0
+    mcu.core.take_output = real_take
+    end = time.monotonic() + 5
+    while time.monotonic() < end and link.status.job_id != job.job_id:
+        mcu.step()
+        link.poll(0.003)
+    st = link.status
+    assert held_back and st.job_id == job.job_id and st.segments_acked_in_status > 0
+    link.close()
+
+
+def test_a_round_trip_longer_than_the_hello_repeat_still_completes_the_handshake(stepped):
+    """Every INFO comes back 150 ms after its HELLO: at a fixed 80 ms repeat each one answers an older HELLO
+    and is not taken, so the handshake never completes (handshake_failed on a loaded host)."""
+    mcu = stepped()
+    delay_s, queued = 0.15, []
+    real_take = mcu.core.take_output
+
+    def late():
+        now = time.monotonic()
+        queued.extend((now + delay_s, f) for f in real_take())
+        due = [f for t, f in queued if t <= now]
+        queued[:] = [(t, f) for t, f in queued if t > now]
+        return due
+
+    mcu.core.take_output = late
+    link = McuLink(mcu.path, open_timeout_s=3.0)
+    link.connect()
+    end = time.monotonic() + 3.5
+    while time.monotonic() < end and link.info is None:
+        mcu.step()
+        link.poll(0.003)
+    assert link.info is not None and not link._errors, link._errors
+    link.close()

@@ -120,11 +120,34 @@ def test_eval_model_refuses_a_strip_network_with_the_spine_pass_off_or_missing(t
 def test_eval_model_refuses_a_json_path_and_a_size_it_cannot_use_before_evaluating(tmp_path, capsys, sample_bundles):
     assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--json", str(tmp_path), "--quiet"]) == 2
     assert "is a folder" in capsys.readouterr().err
-    for size in ("10x10", "5000x5000"):
+    for size in ("10x10", "5000x5000", "1281x721"):
         assert main(["eval-model", "--count", "1", "--seed", "910000", "--size", size]) == 2
-        assert "outside the camera's colour modes" in capsys.readouterr().err
+        assert "not one of the Kinect's colour modes" in capsys.readouterr().err
 
 
 def test_eval_model_refuses_a_negative_seed_before_loading(capsys):
     assert main(["eval-model", "--quiet", "--count", "1", "--seed", "-5"]) == 2  # before: a traceback, exit 1
     assert "--seed" in capsys.readouterr().err
+
+
+def test_eval_model_checks_every_bundle_before_segmenting_any(tmp_path, capsys, sample_bundles, monkeypatch):
+    import shutil
+
+    from edge.segment import eval_cmd
+
+    bare = tmp_path / "bare"
+    shutil.copytree(sample_bundles[0], bare, ignore=shutil.ignore_patterns("truth"))
+    segmented = []
+    real = eval_cmd._init_worker
+
+    def counting(*a, **kw):
+        real(*a, **kw)
+        seg = eval_cmd._worker["seg"]
+        inner = seg.segment_bundle
+        seg.segment_bundle = lambda *b, **k: segmented.append(1) or inner(*b, **k)
+
+    monkeypatch.setattr(eval_cmd, "_init_worker", counting)
+    assert main(["eval-model", "--bundles", str(sample_bundles[0]), str(bare), "--quiet"]) == 2
+    assert "no truth" in capsys.readouterr().err and segmented == []  # before: the first scored, then refused
+    assert main(["eval-model", "--bundles", str(sample_bundles[0]), str(sample_bundles[0]) + "/", "--quiet"]) == 2
+    assert "given twice" in capsys.readouterr().err and segmented == []

@@ -222,3 +222,94 @@ def test_rescore_refuses_a_base_that_is_not_the_recorded_one(tmp_path, capsys):
     (out / "finetune.json").write_text(json.dumps(facts))
     assert rescore(out) == 2  # before: scored the current shipped model as that base
     assert "is not the base finetune.json records" in capsys.readouterr().err
+
+
+def test_edge_finetune_refuses_a_base_that_is_not_a_segment_network_before_any_work(tmp_path, tiny_plant, capsys):
+    from edge.cli import main
+
+    shipped = train.REPO / "models" / "segment_sepunet.pt"
+    truncated = tmp_path / "cut.pt"
+    truncated.write_bytes(shipped.read_bytes()[:1000])
+    for base, words in ((truncated, "not a checkpoint torch can read"),
+                        (train.REPO / "models" / "segment_sepunet.onnx", "not a checkpoint torch can read"),
+                        (train.REPO / "models" / "spine_strip.pt", "the spine pass's strip network")):
+        rc = main(["finetune", *map(str, tiny_plant[:2]), "--out", str(tmp_path / "x"), "--base", str(base)])
+        err = capsys.readouterr().err
+        assert rc == 2 and words in err and "Traceback" not in err, err
+        assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("work", ["x", "x/scratch", "."])
+def test_edge_finetune_refuses_a_work_folder_overlapping_the_results(tmp_path, tiny_plant, capsys, work):
+    from edge.cli import main
+
+    out = tmp_path / "x"
+    assert main(["finetune", *map(str, tiny_plant[:2]), "--out", str(out), "--work", str(tmp_path / work)]) == 2
+    assert "overlap" in capsys.readouterr().err and not out.exists()
+
+
+def test_edge_finetune_refuses_a_budget_beyond_a_day(tmp_path, tiny_plant, capsys):
+    from edge.cli import main
+
+    for minutes in ("1e308", "1441"):  # before: an endless budget, the schedule never decaying
+        assert main(["finetune", *map(str, tiny_plant[:2]), "--out", str(tmp_path / "x"), "--minutes", minutes]) == 2
+        assert "up to 1440" in capsys.readouterr().err
+
+
+def test_an_interrupted_finetune_leaves_no_model_the_cell_would_take(tmp_path, tiny_plant, monkeypatch):
+    from edge.config import ConfigError, config_from_dict
+    from edge.cli import main
+    from training import finetune
+
+    def interrupted(*args, **kw):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(finetune, "_write_results", interrupted)
+    out = tmp_path / "site"
+    with pytest.raises(KeyboardInterrupt):
+        main(["finetune", *map(str, tiny_plant[:2]), "--out", str(out), "--minutes", "0.01", "--batch", "2",
+              "--bn-batches", "1"])
+    assert (out / "model.onnx").exists() and not (out / "model.onnx.sha256").exists()
+    with pytest.raises(ConfigError):  # no hash beside it: refused at start, as any model without one
+        config_from_dict({"segmenter": {"model_path": str(out / "model.onnx")}})
+
+
+def test_the_cache_of_a_bundle_relabelled_in_place_is_rendered_again(tmp_path, tiny_plant):
+    import numpy as np
+
+    from training import data
+
+    bundle = tmp_path / "cap"
+    shutil.copytree(tiny_plant[0], bundle)
+    first = data.build_cache(tmp_path / "cache", [("bundles", bundle)], workers=1, log=lambda *a: None)
+    assert (np.asarray(first.arrays["crop_lab"][0]) == 2).any()
+    ribs = cv2.imread(str(bundle / "truth" / "ribs.png"), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(bundle / "truth" / "ribs.png"), ribs * 0)
+    said = []
+    again = data.build_cache(tmp_path / "cache", [("bundles", bundle)], workers=1, log=said.append)
+    assert not any("reusing" in s for s in said)
+    assert not (np.asarray(again.arrays["crop_lab"][0]) == 2).any()
+
+
+def test_a_budget_run_ends_its_schedule_at_the_step_cap_too(tmp_path, sample_bundles):
+    # a fast machine reaches --steps before the clock: the learning rate must have decayed by then
+    out = tmp_path / "ft"
+    rc = train.main(["--out", str(out), "--cache-root", str(tmp_path / "cache"), "--no-synth",
+                     "--bundles", str(sample_bundles[1]), "--init", str(train.REPO / "models" / "segment_sepunet.pt"),
+                     "--steps", "4", "--batch", "1", "--warmup", "0", "--lr", "1e-4", "--workers", "0",
+                     "--low-res-frac", "0", "--val-every", "1000", "--bn-batches", "1", "--time-budget-s", "100000",
+                     "--freeze", "bn"])
+    assert rc == 0
+    lrs = [float(line.split(" lr ")[1].split()[0]) for line in (out / "train.log").read_text().splitlines()
+           if " lr " in line and "step" in line]
+    assert lrs and lrs[-1] < 0.5e-4, lrs
+
+
+def test_rescore_names_the_base_it_scored(tmp_path):
+    from training.finetune import _base_onnx
+
+    other = tmp_path / "older.pt"
+    shutil.copyfile(train.REPO / "models" / "segment_sepunet.pt", other)
+    path, label = _base_onnx(other, tmp_path)
+    assert path is not None and "older.pt" in label and "spine pass off" in label
+    assert _base_onnx(train.REPO / "models" / "segment_sepunet.pt", tmp_path)[0] is None

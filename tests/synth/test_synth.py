@@ -233,9 +233,47 @@ def test_edge_synth_writes_readable_bundles(tmp_path, capsys):
         assert np.array_equal(b.depth_mm, again.depth_mm)
     # never overwrites; bad sizes are a usage error
     assert edge_main(["synth", "--out", str(out), "--count", "1"]) == 2
-    with pytest.raises(SystemExit) as exc:
-        edge_main(["synth", "--out", str(tmp_path / "x"), "--size", "640x480"])
-    assert exc.value.code == 2
+    for size in ("640x480", "1281x721", "1300x2000"):  # in the bundles' range, but no mode of the camera
+        with pytest.raises(SystemExit) as exc:
+            edge_main(["synth", "--out", str(tmp_path / "x"), "--size", size])
+        assert exc.value.code == 2
+
+
+def test_edge_synth_refuses_an_output_it_cannot_write_before_drawing_a_scene(tmp_path, capsys, monkeypatch):
+    import edge.synth.cmd as cmd
+
+    drawn = []
+    monkeypatch.setattr(cmd, "generate_scene", lambda *a, **kw: drawn.append(a) or generate_scene(*a, **kw))
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for out in (a_file, a_file / "sub"):
+        assert edge_main(["synth", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "is a file" in err and "Traceback" not in err
+    assert edge_main(["synth", "--out", str(tmp_path / "y"), "--frames", "101"]) == 2  # depth_NN.png: two digits
+    assert "--frames must be 1..100" in capsys.readouterr().err
+    assert drawn == []
+
+
+def test_edge_synth_on_a_full_disk_says_so_and_keeps_the_bundles_written(tmp_path, capsys, monkeypatch):
+    import errno
+
+    import edge.synth.cmd as cmd
+
+    real, calls = cmd.write_bundle, []
+
+    def fills_up(bundle, target):
+        calls.append(target)
+        if len(calls) == 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(bundle, target)
+
+    monkeypatch.setattr(cmd, "write_bundle", fills_up)
+    out = tmp_path / "scenes"
+    assert edge_main(["synth", "--out", str(out), "--count", "3", "--frames", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "No space left on device; 1 of 3 written" in err and "Traceback" not in err
+    assert read_bundle(out / "scene_00000").meta["seed"] == 0
 
 
 def test_the_spine_deepens_towards_its_ends_in_the_stated_shares():
