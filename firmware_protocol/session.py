@@ -57,7 +57,7 @@ from .port import Port
 log = logging.getLogger("firmware_protocol.link")
 
 MAX_JOB_FRAMES = c.SEQ_RING // 2 - 1     # the duplicate/gap test needs half the ring
-HELLO_RETRY_MAX_S = 0.64                 # the unanswered HELLO's repeat, doubled from hello_retry_s up to this
+HELLO_RETRY_MAX_S = 0.64                 # the HELLO's repeat, doubled from hello_retry_s by each late INFO
 QUERY_EVERY_S = 0.05                     # asking for a status after INFO, until one of this boot comes
 CLEAR_EVERY_S = 0.1
 MAX_WATCHDOG_MS = 1000                   # the longest MCU watchdog taken: a lost host stops the machine within 1 s
@@ -403,7 +403,10 @@ class McuLink:
             return self._error("version_mismatch", f"MCU speaks protocol {info.version}, "
                                f"host {c.PROTOCOL_VERSION}")
         if info.nonce != self._hello_nonce:
-            return                         # answers an older HELLO; a newer one is on its way
+            # answers an older HELLO, a newer one is on its way: the round trip is longer than the repeat (a
+            # loaded host, a slow line), so wait longer before the next, or no answer is ever the latest's
+            self._hello_every_s = min(2 * self._hello_every_s, HELLO_RETRY_MAX_S)
+            return
         bad = [f"{a}_{k}" for a in ("x", "y", "z") for k in ("lead_um", "counts_per_rev") if getattr(info, f"{a}_{k}") <= 0]
         if bad or info.max_feed_um_s <= 0:
             self._handshaking = self._hs_waiting = False
@@ -519,9 +522,6 @@ class McuLink:
 
     def _service_handshake(self, now: float) -> None:
         if self._handshaking and now - self._hello_t > self._hello_every_s:
-            if self._hello_t > 0:  # unanswered: an INFO takes longer than that to come back (a loaded host, a
-                # slow line), and one answering an older HELLO is not taken, so wait longer for the next one
-                self._hello_every_s = min(2 * self._hello_every_s, HELLO_RETRY_MAX_S)
             self._hello_t = now
             self._hello_nonce = next(self._tokens)
             self.port.write(c.encode(0, c.Hello(c.PROTOCOL_VERSION, self._hello_nonce)))

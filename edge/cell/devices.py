@@ -17,6 +17,7 @@ Fault codes: ``camera_failed``, ``camera_sdk_missing``, ``camera_config_invalid`
 
 from __future__ import annotations
 
+import errno
 import importlib
 from pathlib import Path
 from typing import Any, Protocol
@@ -54,12 +55,17 @@ def capture(camera: Camera, bundle_dir: Path) -> FrameBundle:
     """One capture, saved atomically as the cycle's bundle folder."""
     try:
         bundle = camera.capture(bundle_dir)
+        if not Path(bundle_dir).is_dir():  # a camera that returns frames without writing them
+            write_bundle(bundle, bundle_dir)
     except EdgeError:
         raise
+    except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):  # the disk, not the camera: say so
+            raise EdgeError("disk_low", f"the bundle cannot be written: {exc.strerror} ({bundle_dir}): "
+                            "free space, then press reset") from exc
+        raise EdgeError("camera_failed", f"capture failed: {type(exc).__name__}: {exc}") from exc
     except Exception as exc:  # noqa: BLE001 - any camera trouble is a camera fault, never a crash
         raise EdgeError("camera_failed", f"capture failed: {type(exc).__name__}: {exc}") from exc
-    if not Path(bundle_dir).is_dir():  # a camera that returns frames without writing them
-        write_bundle(bundle, bundle_dir)
     return bundle
 
 

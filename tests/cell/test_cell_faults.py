@@ -410,3 +410,19 @@ def test_a_completed_cycle_has_the_journal_drop_old_cycles_json(tmp_path):
     cell.complete_cycle()
     journal = [e for e in events if e[0] == "journal"]
     assert journal[-2:] == [("journal", "complete", 3), ("journal", "forget_old_json", 7)]
+
+
+@pytest.mark.parametrize("err, code", [(OSError(28, "No space left on device"), "disk_low"),
+                                       (OSError(5, "Input/output error"), "camera_failed"),
+                                       (RuntimeError("usb reset"), "camera_failed")])
+def test_a_capture_the_disk_has_no_room_for_is_disk_low_not_the_camera(tmp_path, err, code):
+    from edge.cell import devices
+    from edge.errors import EdgeError
+
+    class Camera:
+        def capture(self, bundle_dir):
+            raise err
+
+    with pytest.raises(EdgeError) as e:
+        devices.capture(Camera(), tmp_path / "cycle_000001")
+    assert e.value.code == code
