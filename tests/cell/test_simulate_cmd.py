@@ -87,3 +87,29 @@ def test_a_daemon_that_never_comes_up_leaves_no_simulated_mcu_behind(tmp_path, s
     obs = sim.run(1)
     assert obs.stuck or obs.crashes  # the daemon refused its camera (exit 78) again and again
     assert sim.mcu is not None and sim.mcu.proc is None  # stopped (before: still running)
+
+
+def test_the_summary_counts_segments_over_the_jobs_the_journal_still_holds(tmp_path):
+    """Past journal.keep_cycles the oldest jobs' JSON is gone: their executed segments must not be
+    counted against no sent ones (sent 3, executed 5 would read as segments run twice)."""
+    import json
+    from types import SimpleNamespace
+
+    from edge.cell.journal import Journal
+    from edge.cell.simulation import summarize
+    from edge.config import CellConfig, with_overrides
+
+    cfg = with_overrides(CellConfig(), journal={"path": str(tmp_path / "j.sqlite")})
+    j = Journal(cfg.journal_path)
+    for _ in range(2):
+        c = j.begin_cycle("fixture_check")
+        j.job(c, {"job_id": c, "curves": [{"curve": "G1", "segments": [[0, 0, 0]] * (c + 1)}]})
+        j.complete(c)
+    j.forget_old_json(1)
+    j.close()
+    log = tmp_path / "exec.jsonl"
+    log.write_text("".join(json.dumps({"job_id": job, "curve": "G1", "segment": k}) + "\n"
+                           for job, n in ((1, 2), (2, 3)) for k in range(n)))
+    sim = SimpleNamespace(cfg=cfg, exec_log=log, daemon_log=tmp_path / "none.log", obs=SimpleNamespace(crashes=[]))
+    s = summarize(sim, 2)
+    assert (s["segments_sent"], s["segments_executed"], s["segments_duplicated"]) == (3, 3, 0)
