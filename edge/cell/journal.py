@@ -218,8 +218,9 @@ class Journal:
     def forget_old_json(self, keep_cycles: int) -> int:
         """Drop the plan and job JSON (about 100 kB a cycle, all but all of the journal's growth) of every cycle
         but the newest ``keep_cycles``, as bundle retention drops their images; each cycle keeps its row
-        (outcome, times, fault), its states and its acks. SQLite reuses the freed pages, so the file stops
-        growing. The number of cycles dropped."""
+        (outcome, times, fault), its states and its acks. SQLite reuses the values' overflow pages, but each
+        row keeps the table page it sat on: 3-4 kB a cycle still (the JSON in a table of its own, whose rows
+        are deleted, would free those too). The number of cycles dropped."""
         cur = self.db.execute("UPDATE cycles SET plan_json = NULL, job_json = NULL WHERE id <= "
                               "(SELECT MAX(id) FROM cycles) - ? AND (plan_json IS NOT NULL OR job_json IS NOT NULL)",
                               (keep_cycles,))
