@@ -68,13 +68,22 @@ CREATE TABLE IF NOT EXISTS faults (
     code TEXT NOT NULL,
     message TEXT NOT NULL
 );
+-- a cycle's plan and job, about 100 kB: in rows of their own, so that deleting an old cycle's (retention)
+-- frees whole pages for the next ones (cycles.plan_json and job_json stay empty from schema 4 on)
+CREATE TABLE IF NOT EXISTS cycle_json (
+    cycle_id INTEGER PRIMARY KEY REFERENCES cycles(id),
+    plan_json TEXT,
+    job_json TEXT
+);
 CREATE TABLE IF NOT EXISTS resets (
     t REAL NOT NULL,
     fault_code TEXT,
     last_fault_rowid INTEGER  -- the newest fault this reset cleared (faults' rowid: no clock to trust)
 );
 """
-SCHEMA_VERSION = 3  # 1: no cycles.timing_json; 2: no resets table (both unversioned: user_version 0)
+SCHEMA_VERSION = 4  # 1: no cycles.timing_json; 2: no resets table (both unversioned: user_version 0);
+# 3: the plan and job JSON in the cycles' own rows
+SINCE = {"cycle_json": 4}  # tables an earlier version lacks, the version that added them
 COLUMNS = {
     "cycles": {"id", "started_at", "ended_at", "outcome", "bundle_path", "plan_json", "job_json",
                "cut_started_at", "timing_json", "fault_code", "fault_message"},
@@ -82,7 +91,12 @@ COLUMNS = {
     "acks": {"cycle_id", "t", "curve", "segments_acked", "segments_executed"},
     "faults": {"t", "cycle_id", "state", "code", "message"},
     "resets": {"t", "fault_code", "last_fault_rowid"},
+    "cycle_json": {"cycle_id", "plan_json", "job_json"},
 }
+
+
+CYCLE_FIELDS = ("id", "started_at", "ended_at", "outcome", "bundle_path", "cut_started_at", "timing_json",
+                "fault_code", "fault_message")
 
 
 class JournalUnusable(Exception):
@@ -126,8 +140,8 @@ class Journal:
             raise JournalUnusable(f"holds tables {', '.join(sorted(tables))}: not this cell's journal")
         if version > SCHEMA_VERSION:
             raise JournalUnusable(f"schema version {version} is newer than this release's ({SCHEMA_VERSION})")
-        if version == SCHEMA_VERSION:
-            self._check_columns()
+        if version >= 3:  # versioned: its tables must be the ones that version made
+            self._check_columns(version)
         return version, tables
 
     def _migrate(self, version: int, tables: set[str]) -> None:
@@ -140,14 +154,21 @@ class Journal:
             for statement in SCHEMA.split(";"):
                 if statement.strip():
                     self.db.execute(statement)
+            if "cycles" in tables:  # the JSON of earlier versions into its own rows
+                self.db.execute("INSERT OR IGNORE INTO cycle_json SELECT id, plan_json, job_json FROM cycles "
+                                "WHERE plan_json IS NOT NULL OR job_json IS NOT NULL")
+                self.db.execute("UPDATE cycles SET plan_json = NULL, job_json = NULL "
+                                "WHERE plan_json IS NOT NULL OR job_json IS NOT NULL")
             self._check_columns()
             self.db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
     def _columns(self, table: str) -> set[str]:
         return {r[1] for r in self.db.execute(f"PRAGMA table_info({table})")}
 
-    def _check_columns(self) -> None:
+    def _check_columns(self, version: int = SCHEMA_VERSION) -> None:
         for table, want in COLUMNS.items():
+            if SINCE.get(table, 0) > version:
+                continue
             missing = want - self._columns(table)
             if missing:
                 raise JournalUnusable(f"table {table} lacks {', '.join(sorted(missing))}: not this cell's journal")
@@ -186,16 +207,21 @@ class Journal:
         self.db.execute("UPDATE cycles SET bundle_path = ? WHERE id = ?", (path, cycle_id))
 
     def plan(self, cycle_id: int, plan_result: dict[str, Any]) -> None:
-        self.db.execute("UPDATE cycles SET plan_json = ? WHERE id = ?", (json.dumps(plan_result), cycle_id))
+        self._set_json(cycle_id, "plan_json", json.dumps(plan_result))
+
+    def _set_json(self, cycle_id: int, column: str, text: str) -> None:
+        assert column in ("plan_json", "job_json")
+        self.db.execute(f"INSERT INTO cycle_json (cycle_id, {column}) VALUES (?, ?) "
+                        f"ON CONFLICT (cycle_id) DO UPDATE SET {column} = excluded.{column}", (cycle_id, text))
 
     def job(self, cycle_id: int, job_json: dict[str, Any] | str, plan_json: dict[str, Any] | str | None = None) -> None:
         """Written before the job is sent (with the plan, in one commit): the cut counts as begun from here."""
         as_text = (lambda v: v if isinstance(v, str) else json.dumps(v))
         with self._tx():
             if plan_json is not None:
-                self.db.execute("UPDATE cycles SET plan_json = ? WHERE id = ?", (as_text(plan_json), cycle_id))
-            self.db.execute("UPDATE cycles SET job_json = ?, cut_started_at = ? WHERE id = ?",
-                            (as_text(job_json), self.clock(), cycle_id))
+                self._set_json(cycle_id, "plan_json", as_text(plan_json))
+            self._set_json(cycle_id, "job_json", as_text(job_json))
+            self.db.execute("UPDATE cycles SET cut_started_at = ? WHERE id = ?", (self.clock(), cycle_id))
 
     def timing(self, cycle_id: int, timing_ms: dict[str, float]) -> None:
         self.db.execute("UPDATE cycles SET timing_json = ? WHERE id = ?", (json.dumps(timing_ms), cycle_id))
@@ -218,11 +244,9 @@ class Journal:
     def forget_old_json(self, keep_cycles: int) -> int:
         """Drop the plan and job JSON (about 100 kB a cycle, all but all of the journal's growth) of every cycle
         but the newest ``keep_cycles``, as bundle retention drops their images; each cycle keeps its row
-        (outcome, times, fault), its states and its acks. SQLite reuses the values' overflow pages, but each
-        row keeps the table page it sat on: 3-4 kB a cycle still (the JSON in a table of its own, whose rows
-        are deleted, would free those too). The number of cycles dropped."""
-        cur = self.db.execute("UPDATE cycles SET plan_json = NULL, job_json = NULL WHERE id <= "
-                              "(SELECT MAX(id) FROM cycles) - ? AND (plan_json IS NOT NULL OR job_json IS NOT NULL)",
+        (outcome, times, fault), its states and its acks. The JSON's rows are deleted whole, so SQLite reuses
+        their pages and the file levels off. The number of cycles dropped."""
+        cur = self.db.execute("DELETE FROM cycle_json WHERE cycle_id <= (SELECT MAX(id) FROM cycles) - ?",
                               (keep_cycles,))
         return cur.rowcount
 
@@ -266,7 +290,9 @@ class Journal:
     # ------------------------------------------------------------ reading (tests, simulate, bench)
 
     def cycles(self) -> list[dict[str, Any]]:
-        cur = self.db.execute("SELECT * FROM cycles ORDER BY id")
+        own = ", ".join(f"c.{k}" for k in CYCLE_FIELDS)  # not its legacy JSON columns, empty from schema 4 on
+        cur = self.db.execute(f"SELECT {own}, j.plan_json, j.job_json FROM cycles c "
+                              "LEFT JOIN cycle_json j ON j.cycle_id = c.id ORDER BY c.id")
         names = [d[0] for d in cur.description]
         return [dict(zip(names, row)) for row in cur.fetchall()]
 

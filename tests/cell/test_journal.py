@@ -132,6 +132,18 @@ CREATE TABLE faults (t REAL NOT NULL, cycle_id INTEGER REFERENCES cycles(id), st
     code TEXT NOT NULL, message TEXT NOT NULL);
 INSERT INTO cycles (id, started_at, outcome, ended_at) VALUES (1, 1.0, 'completed', 2.0);
 """
+# Schema 3: the plan and job JSON in the cycles' own rows.
+SCHEMA_3 = """
+CREATE TABLE cycles (id INTEGER PRIMARY KEY, started_at REAL NOT NULL, ended_at REAL,
+    outcome TEXT NOT NULL DEFAULT 'running', bundle_path TEXT, plan_json TEXT, job_json TEXT,
+    cut_started_at REAL, timing_json TEXT, fault_code TEXT, fault_message TEXT);
+CREATE TABLE events (cycle_id INTEGER NOT NULL REFERENCES cycles(id), t REAL NOT NULL, state TEXT NOT NULL);
+CREATE TABLE acks (cycle_id INTEGER NOT NULL REFERENCES cycles(id), t REAL NOT NULL, curve TEXT,
+    segments_acked INTEGER NOT NULL, segments_executed INTEGER NOT NULL);
+CREATE TABLE faults (t REAL NOT NULL, cycle_id INTEGER REFERENCES cycles(id), state TEXT NOT NULL,
+    code TEXT NOT NULL, message TEXT NOT NULL);
+CREATE TABLE resets (t REAL NOT NULL, fault_code TEXT, last_fault_rowid INTEGER);
+"""
 
 
 def test_a_journal_of_the_first_release_is_brought_up_to_date(tmp_path):
@@ -182,7 +194,7 @@ def test_a_file_that_is_not_a_journal_this_release_can_write_is_refused(tmp_path
 def test_old_cycles_plan_and_job_json_are_dropped_and_the_file_levels_off(tmp_path):
     j = Journal(tmp_path / "j.sqlite")
     big = {"job_id": 0, "curves": [{"curve": "G1", "segments": [[1.0, 2.0, 3.0]] * 4000}]}
-    sizes = []
+    sizes, used = [], []
     for k in range(60):
         c = j.begin_cycle("fixture_check")
         j.state(c, "cut_G1")
@@ -191,6 +203,9 @@ def test_old_cycles_plan_and_job_json_are_dropped_and_the_file_levels_off(tmp_pa
         j.complete(c)
         j.forget_old_json(10)
         sizes.append((tmp_path / "j.sqlite").stat().st_size + (tmp_path / "j.sqlite-wal").stat().st_size)
+        if k in (19, 59):
+            used.append(j.db.execute("SELECT page_count - freelist_count FROM pragma_page_count(), "
+                                     "pragma_freelist_count()").fetchone()[0])
     rows = j.cycles()
     assert [r["id"] for r in rows if r["job_json"]] == list(range(51, 61))  # the newest ten
     assert all(r["plan_json"] is None for r in rows[:50])
@@ -201,3 +216,29 @@ def test_old_cycles_plan_and_job_json_are_dropped_and_the_file_levels_off(tmp_pa
     j.db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     settled = (tmp_path / "j.sqlite").stat().st_size
     assert settled < 1.3 * sizes[15] and settled < 25 * 150_000, (settled, sizes[15])  # before: 60 cycles' worth
+    # the pages in use level off: 40 more cycles add their states and acks, not a page each (a row's JSON set to
+    # NULL in place left its table page behind, 3-4 kB a cycle for ever)
+    assert used[1] - used[0] < 15, used
+
+
+def test_a_journal_of_schema_3_keeps_its_json_in_rows_of_their_own(tmp_path):
+    import sqlite3
+
+    from edge.cell.journal import SCHEMA_VERSION
+
+    path = tmp_path / "j.sqlite"
+    db = sqlite3.connect(path)
+    db.executescript(SCHEMA_3)
+    db.execute("INSERT INTO cycles (id, started_at, outcome, plan_json, job_json, cut_started_at) "
+               "VALUES (1, 1.0, 'completed', '{\"ok\": true}', '{\"job_id\": 1}', 2.0)")
+    db.execute("PRAGMA user_version = 3")
+    db.commit()
+    db.close()
+    j = Journal(path)
+    assert j.db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+    row = j.cycles()[0]
+    assert row["plan_json"] == '{"ok": true}' and row["job_json"] == '{"job_id": 1}' and row["outcome"] == "completed"
+    assert j.db.execute("SELECT plan_json, job_json FROM cycles").fetchone() == (None, None)
+    assert j.cut_job_ids() == {1}
+    j.close()
+
