@@ -476,20 +476,20 @@ class McuLink:
         job = self._job
         if job is not None and st.job_id == job.job.job_id and st.done:
             job.done = True
-        self._on_ack(st.next_seq, st.free, time.monotonic())
+        taken = self._on_ack(st.next_seq, st.free, time.monotonic())
         if job is not None and job.frames:
-            idx = c.seq_diff(st.next_seq, 1)
-            job.acked_in_status = idx if 0 <= idx <= job.sent else 0  # another session's numbering: none of ours
+            job.acked_in_status = taken or 0  # None: another session's numbering, none of ours
 
-    def _on_ack(self, next_seq: int, free: Optional[int], now: float, nak: bool = False) -> None:
+    def _on_ack(self, next_seq: int, free: Optional[int], now: float, nak: bool = False) -> Optional[int]:
+        """The job's frames the MCU has taken, as ``next_seq`` says; None when it is not of this job."""
         job = self._job
         if job is None or not job.frames:
             if free is not None:
                 self._free = free
-            return
+            return None
         idx = c.seq_diff(next_seq, 1)
         if not job.acked <= idx <= job.sent:
-            return                         # stale (an earlier session) or nonsense
+            return None                    # stale (an earlier session) or nonsense
         if free is not None:
             self._free = free
         if idx > job.acked and idx - 1 not in job.resent:
@@ -500,6 +500,7 @@ class McuLink:
         # latest copy of it may still be on its way.
         if nak and idx < job.sent and now > job.arrive_t[idx] + self.nak_margin_s:
             job.resend.add(idx)
+        return idx
 
     def _service(self, now: float) -> None:
         if not self.port.is_open:

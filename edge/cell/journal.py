@@ -95,8 +95,8 @@ COLUMNS = {
 }
 
 
-CYCLE_FIELDS = ("id", "started_at", "ended_at", "outcome", "bundle_path", "cut_started_at", "timing_json",
-                "fault_code", "fault_message")
+# what cycles() reads from the cycles table: all but its legacy JSON columns, empty from schema 4 on
+CYCLE_FIELDS = tuple(sorted(COLUMNS["cycles"] - COLUMNS["cycle_json"]))
 
 
 class JournalUnusable(Exception):
@@ -290,7 +290,7 @@ class Journal:
     # ------------------------------------------------------------ reading (tests, simulate, bench)
 
     def cycles(self) -> list[dict[str, Any]]:
-        own = ", ".join(f"c.{k}" for k in CYCLE_FIELDS)  # not its legacy JSON columns, empty from schema 4 on
+        own = ", ".join(f"c.{k}" for k in CYCLE_FIELDS)
         cur = self.db.execute(f"SELECT {own}, j.plan_json, j.job_json FROM cycles c "
                               "LEFT JOIN cycle_json j ON j.cycle_id = c.id ORDER BY c.id")
         names = [d[0] for d in cur.description]

@@ -4,8 +4,6 @@ too, and a failure to write it logged, never raised into the cycle."""
 from __future__ import annotations
 
 import shutil
-import time
-from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -16,9 +14,11 @@ from edge.bundle import read_bundle
 from edge.cell import devices
 from edge.cell.motion import MotionError
 from edge.cell.vision import VisionWorker
-from edge.config import CellConfig, SegmenterSection
+from edge.config import CellConfig, SegmenterSection, with_overrides
 from edge.errors import EdgeError
 from edge.overlay import draw_plan
+
+from .helpers import wait_for
 
 START_MM = (0.0, 0.0, 150.0)
 
@@ -32,16 +32,9 @@ class Log:
 
 
 def _worker(tmp_path: Path) -> tuple[VisionWorker, Log]:
-    cfg = CellConfig()
-    cfg = replace(cfg, cell=replace(cfg.cell, state_dir=tmp_path))
+    cfg = with_overrides(CellConfig(), cell={"state_dir": str(tmp_path)})
     log = Log()
     return VisionWorker(cfg, None, devices.MaskSource(SegmenterSection(source="truth")), log), log
-
-
-def _wait_for(path: Path, log: Log, timeout_s: float = 20.0) -> None:
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end and not path.exists() and not log.events:
-        time.sleep(0.02)
 
 
 def _overlay_path(worker: VisionWorker, cycle_id: int) -> Path:
@@ -55,7 +48,7 @@ def test_a_planned_cycles_overlay_shows_the_regions(tmp_path, samples_dir):
     vision = worker._plan(bundle, 5, None, lambda job: job, START_MM)
     worker.write_overlay(vision.overlay, 5)
     path = _overlay_path(worker, 5)
-    _wait_for(path, log)
+    wait_for(lambda: path.exists() or log.events, 20, what="the overlay written or its failure logged")
     assert log.events == []
     got = cv2.imread(str(path))
     expected = draw_plan(bundle.color_bgr, vision.plan.pixel, bundle.truth)
@@ -78,7 +71,7 @@ def test_a_cycle_that_could_not_be_planned_gets_its_overlay_too(tmp_path, sample
     assert err.value.code == "region_missing"
     worker.write_overlay(err.value.overlay, 6)
     path = _overlay_path(worker, 6)
-    _wait_for(path, log)
+    wait_for(lambda: path.exists() or log.events, 20, what="the overlay written or its failure logged")
     got = cv2.imread(str(path))
     assert np.array_equal(got, draw_plan(bundle.color_bgr, None, bundle.truth, error="region_missing"))
 
@@ -101,8 +94,6 @@ def test_an_overlay_that_cannot_be_written_is_logged_not_raised(tmp_path, sample
     worker.cfg.bundle_root.write_text("a file where the bundles' folder should be")
     bundle = read_bundle(samples_dir / "sample_1")
     worker.write_overlay(OverlayInputs(bundle, bundle.truth, None, "region_missing"), 8)
-    t_end = time.monotonic() + 20
-    while not log.events and time.monotonic() < t_end:
-        time.sleep(0.02)
+    wait_for(lambda: log.events, 20, what="the failure logged")
     assert [e for e, _ in log.events] == ["overlay_write_failed"]
     assert log.events[0][1]["cycle"] == 8 and "Error" in log.events[0][1]["error"]

@@ -58,6 +58,14 @@ def pump(link, mcu, seconds):
         link.poll(0.003)
 
 
+def pump_until(link, mcu, done, timeout_s):
+    """Step both ends until ``done()`` or ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and not done():
+        mcu.step()
+        link.poll(0.003)
+
+
 @pytest.fixture
 def stepped():
     made = []
@@ -179,18 +187,12 @@ def test_a_status_older_than_the_acks_says_nothing_of_the_job(stepped):
         return [f for f in out if b" STA " not in f]
 
     mcu.core.take_output = without_statuses
-    end = time.monotonic() + 5
-    while time.monotonic() < end and link.status.segments_acked < 3:
-        mcu.step()
-        link.poll(0.003)
+    pump_until(link, mcu, lambda: link.status.segments_acked >= 3, 5)
     st = link.status
     assert st.segments_acked >= 3 and st.job_id != job.job_id  # the held status predates the job
     assert st.segments_acked_in_status == 0
     mcu.core.take_output = real_take
-    end = time.monotonic() + 5
-    while time.monotonic() < end and link.status.job_id != job.job_id:
-        mcu.step()
-        link.poll(0.003)
+    pump_until(link, mcu, lambda: link.status.job_id == job.job_id, 5)
     st = link.status
     assert held_back and st.job_id == job.job_id and st.segments_acked_in_status > 0
     link.close()
@@ -213,9 +215,6 @@ def test_a_round_trip_longer_than_the_hello_repeat_still_completes_the_handshake
     mcu.core.take_output = late
     link = McuLink(mcu.path, open_timeout_s=3.0)
     link.connect()
-    end = time.monotonic() + 3.5
-    while time.monotonic() < end and link.info is None:
-        mcu.step()
-        link.poll(0.003)
+    pump_until(link, mcu, lambda: link.info is not None, 3.5)
     assert link.info is not None and not link._errors, link._errors
     link.close()
