@@ -262,12 +262,13 @@ class Cell:
         self.journal.complete(self.cycle_id)
         self.cycles_completed += 1
         log.info("cycle_completed", cycle=self.cycle_id, cycle_count=self.cycles_completed)
-        self.journal.forget_old_json(self.cfg.journal.keep_cycles)  # queued like any write: the loop does not wait
         self.prune_later()
         self.cycle_id = None
 
     def prune_later(self) -> None:
-        """Bundle retention off the main loop, one pass at a time; the current cycle's bundle stays."""
+        """Retention of the cycles past journal.keep_cycles, off the main loop: their plan and job JSON
+        (a queued journal write, like any), and their bundles (one pass at a time; the current cycle's stays)."""
+        self.journal.forget_old_json(self.cfg.journal.keep_cycles)
         if self._pruning is not None and not self._pruning.done():
             return
         j = self.cfg.journal

@@ -2,8 +2,8 @@
 
 Every cycle writes its bundle (colour, depth, masks) and overlay under
 ``<state_dir>/bundles``; ``prune_bundles`` removes the oldest beyond
-``journal.keep_cycles`` cycles or ``journal.max_bundle_mb`` MB (run after each
-cycle, off the main loop). ``Volume.free_mb()`` is what the cell checks at
+``journal.keep_cycles`` cycles or ``journal.max_bundle_mb`` MB (run at start and
+after each cycle, off the main loop). ``Volume.free_mb()`` is what the cell checks at
 start and before each cycle (fault ``disk_low`` below
 ``journal.min_free_mb``) and what the journal writer checks before each write.
 ``FileVolume`` is the simulated cell's disk: the free space is read from a

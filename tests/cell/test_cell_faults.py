@@ -5,6 +5,8 @@ The same paths run end to end against the real devices in test_cell_e2e.py.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from edge.cell.cell import Cell, Devices
@@ -349,7 +351,6 @@ def test_the_status_map_shows_no_safe_interlock_from_a_lost_link():
 @pytest.mark.parametrize("where", ["capture", "plan", "cut_G1"])
 def test_a_push_rod_that_leaves_home_during_the_cycle_stops_it(where):
     """The rod shares the table with the saw: before, only the fixture check looked at it."""
-    from dataclasses import replace
 
     cell, dev, events, _ = make_cell()
     if where == "cut_G1":
@@ -410,6 +411,17 @@ def test_a_completed_cycle_has_the_journal_drop_old_cycles_json(tmp_path):
     cell.complete_cycle()
     journal = [e for e in events if e[0] == "journal"]
     assert journal[-2:] == [("journal", "complete", 3), ("journal", "forget_old_json", 7)]
+
+
+def test_a_faulted_cycle_has_the_journal_drop_old_cycles_json_too(tmp_path):
+    """A cell that only ever faults still keeps no more than journal.keep_cycles cycles' JSON."""
+    cell, dev, events, _ = make_cell(journal={"keep_cycles": 5}, cell={"state_dir": str(tmp_path)})
+    into_cut(cell, dev, events)
+    dev.interlocks.io = replace(dev.interlocks.io, guard_closed=False)
+    cell.tick()
+    assert cell.state == "fault"
+    journal = [e[1:] for e in events if e[0] == "journal"]
+    assert ("forget_old_json", 5) in journal[journal.index(next(e for e in journal if e[0] == "fault")):]
 
 
 @pytest.mark.parametrize("err, code", [(OSError(28, "No space left on device"), "disk_low"),
