@@ -146,6 +146,27 @@ def photometric(rng: np.random.Generator, img: np.ndarray, lab: np.ndarray) -> t
     return img, lab
 
 
+def random_convolution(rng: np.random.Generator, img: np.ndarray) -> np.ndarray:
+    """The image through a random 3->3 channel convolution, mixed with itself (RandConv, Xu et al. 2021).
+
+    Colour and local contrast are scrambled while edges and texture stay where they are, so a
+    network has to know a class by its structure rather than its colour. Kernels are 1-5 px, small
+    enough not to move an edge by more than 2 px; each output channel keeps its input's mean and spread."""
+    f = img.astype(np.float32)
+    mean, std = f.reshape(-1, 3).mean(0), f.reshape(-1, 3).std(0) + 1e-3
+    z = (f - mean) / std
+    k = int(rng.choice((1, 3, 5)))
+    w = rng.normal(0.0, 1.0 / math.sqrt(3 * k * k), (3, 3, k, k)).astype(np.float32)  # out, in, y, x
+    out = np.zeros_like(z)
+    for o in range(3):
+        for i in range(3):
+            out[..., o] += cv2.filter2D(z[..., i], -1, w[o, i], borderType=cv2.BORDER_REFLECT)
+    o_mean, o_std = out.reshape(-1, 3).mean(0), out.reshape(-1, 3).std(0) + 1e-6
+    conv = (out - o_mean) / o_std * std + mean
+    alpha = rng.uniform(0.0, 1.0)
+    return np.clip(alpha * f + (1 - alpha) * conv + 0.5, 0, 255).astype(np.uint8)
+
+
 def shrink(img: np.ndarray, lab: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Area-downscale an input and its labels (ignored pixels stay ignored where they dominate)."""
     small = cv2.resize(img, size, interpolation=cv2.INTER_AREA)

@@ -112,9 +112,10 @@ def _band_ends(lab: np.ndarray) -> tuple[int, int] | None:
 
 
 def _window(rng: np.random.Generator, img: np.ndarray, lab: np.ndarray, width: int,
-            at_end: bool = False) -> tuple[np.ndarray, np.ndarray]:
+            at_end: bool = False, randconv: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """A training window of ``width`` along the strip, shifted across, mirrored, recoloured.
-    ``at_end``: placed so that one of the band's ends lies in it, at least END_MARGIN_PX inside."""
+    ``at_end``: placed so that one of the band's ends lies in it, at least END_MARGIN_PX inside.
+    ``randconv``: recoloured by a random convolution as well (augment.random_convolution)."""
     h, w = lab.shape
     ends = _band_ends(lab) if at_end and w > width else None
     if ends is not None:
@@ -137,16 +138,20 @@ def _window(rng: np.random.Generator, img: np.ndarray, lab: np.ndarray, width: i
         img, lab = img[:, ::-1], lab[:, ::-1]
     if rng.random() < 0.5:
         img, lab = img[::-1], lab[::-1]
-    return augment.photometric(rng, np.ascontiguousarray(img), np.ascontiguousarray(lab))
+    img, lab = augment.photometric(rng, np.ascontiguousarray(img), np.ascontiguousarray(lab))
+    return (augment.random_convolution(rng, img) if randconv else img), lab
 
 
-def _batch(rng, strips, n: int, width: int, end_share: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
-    """``n`` windows of random strips; ``end_share`` of them (on average) hold one of the band's ends."""
+def _batch(rng, strips, n: int, width: int, end_share: float = 0.0,
+           randconv_share: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """``n`` windows of random strips; ``end_share`` of them (on average) hold one of the band's ends,
+    ``randconv_share`` are put through a random convolution."""
     pairs = []
     for _ in range(n):
         img, lab = strips[int(rng.integers(len(strips)))]
         at_end = bool(end_share) and rng.random() < end_share  # no draw at 0: the recipe's windows as before
-        pairs.append(_window(rng, img, lab, width, at_end))
+        randconv = bool(randconv_share) and rng.random() < randconv_share  # likewise
+        pairs.append(_window(rng, img, lab, width, at_end, randconv))
     x = torch.from_numpy(np.stack([im.transpose(2, 0, 1) for im, _ in pairs]).astype(np.float32))
     return normalise(x), torch.from_numpy(np.stack([lb for _, lb in pairs]).astype(np.int64))
 
@@ -212,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--window", type=int, default=256, help="strip px along the band per training sample")
     p.add_argument("--end-share", type=float, default=0.0,
                    help="share of training windows placed on one of the band's ends (0: anywhere along the strip)")
+    p.add_argument("--randconv-share", type=float, default=0.0,
+                   help="share of training windows recoloured by a random convolution (0: none)")
     p.add_argument("--init", type=Path, help="start from these weights (a strip run's final.pt, models/spine_strip.pt)")
     p.add_argument("--lr", type=float, default=2e-3)
     p.add_argument("--seed", type=int, default=5)
@@ -219,8 +226,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2, help="processes rendering the scenes")
     p.add_argument("--export", type=Path, help="write the ONNX model here")
     args = p.parse_args(argv)
-    if not 0.0 <= args.end_share <= 1.0:
-        p.error(f"--end-share: a share from 0 to 1, got {args.end_share}")
+    for name in ("end_share", "randconv_share"):
+        if not 0.0 <= getattr(args, name) <= 1.0:
+            p.error(f"--{name.replace('_', '-')}: a share from 0 to 1, got {getattr(args, name)}")
     if args.scene_seed not in TRAIN_SEEDS or args.scene_seed + args.scenes - 1 not in TRAIN_SEEDS:
         p.error(f"--scene-seed: the scenes must lie in the training seeds {TRAIN_SEEDS.start}..{TRAIN_SEEDS.stop - 1}")
     log = start_run(args)  # seeds torch: the fresh network's weights come after it
@@ -237,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
         for g in opt.param_groups:
             g["lr"] = lr
         net.train()
-        x, y = _batch(rng, strips, args.batch, args.window, args.end_share)
+        x, y = _batch(rng, strips, args.batch, args.window, args.end_share, args.randconv_share)
         loss = loss_of(net(x), y)
         opt.zero_grad()
         loss.backward()

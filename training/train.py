@@ -41,8 +41,9 @@ class Stream(torch.utils.data.Dataset):
     """Sample k = augmented view of a scene chosen by rng(seed, k)."""
 
     def __init__(self, caches: list[data.Cache], weights: list[float], seed: int, full_frac: float, length: int,
-                 low_res_until: int = 0):
+                 low_res_until: int = 0, randconv_share: float = 0.0):
         self.caches, self.seed, self.full_frac, self.length = caches, seed, full_frac, length
+        self.randconv_share = randconv_share  # share of samples recoloured by augment.random_convolution
         self.low_res_until = low_res_until  # samples before this index are shrunk to LOW_RES (faster early steps)
         w = np.asarray(weights, float)
         self.weights = w / w.sum()
@@ -58,6 +59,8 @@ class Stream(torch.utils.data.Dataset):
         img = np.asarray(cache.arrays[f"{view}_img"][i])
         lab = np.asarray(cache.arrays[f"{view}_lab"][i])
         img, lab = augment.sample(rng, img, lab, view)
+        if self.randconv_share and rng.random() < self.randconv_share:  # no draw at 0: samples as before
+            img = augment.random_convolution(rng, img)
         if k < self.low_res_until:
             img, lab = augment.shrink(img, lab, LOW_RES)
         return torch.from_numpy(img.transpose(2, 0, 1).copy()), torch.from_numpy(lab.astype(np.int64))
@@ -145,6 +148,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--ema", type=float, default=0.995)
     p.add_argument("--low-res-frac", type=float, default=0.5, help="share of steps (the first ones) at 384x216")
     p.add_argument("--full-frac", type=float, default=0.25, help="share of whole-frame (locate pass) views")
+    p.add_argument("--randconv-share", type=float, default=0.0,
+                   help="share of training samples recoloured by a random convolution (0: none)")
     p.add_argument("--seed", type=int, default=20261213)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--workers", type=int, default=1, help="data-loader processes")
@@ -162,7 +167,10 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
                         "and the first two stages' weights fixed (no backward through the full-resolution layers)")
     p.add_argument("--finalise-only", action="store_true", help="skip training: pick and export the final weights from last.pt")
     p.add_argument("--export", type=Path, help="export the final EMA weights to this ONNX file")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if not 0.0 <= args.randconv_share <= 1.0:
+        p.error(f"--randconv-share: a share from 0 to 1, got {args.randconv_share}")
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -244,7 +252,8 @@ def run(args: argparse.Namespace) -> int:
             save_atomic({"network": args.network, "model": ema.state, "step": step}, args.out / "final.pt")
 
     stream = Stream(caches, weights, args.seed, args.full_frac, args.steps * args.batch,
-                    low_res_until=int(args.low_res_frac * args.steps) * args.batch)
+                    low_res_until=int(args.low_res_frac * args.steps) * args.batch,
+                    randconv_share=args.randconv_share)
     loader = torch.utils.data.DataLoader(stream, batch_size=args.batch, sampler=Subset(step * args.batch, args.steps * args.batch),
                                          num_workers=args.workers, persistent_workers=False, prefetch_factor=4 if args.workers else None)
     t0 = time.monotonic()
