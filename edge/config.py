@@ -182,7 +182,7 @@ class JournalSection:
     path: str = _opt("", "SQLite cycle journal; empty = <state_dir>/journal.sqlite")
     keep_cycles: int = _opt(2000, "keep the bundles (images, overlay) and the journal's plan and job JSON of at most "
                             "this many recent cycles; older bundles are removed, older cycles keep their journal row, "
-                            "states, acks and faults", lo=1)
+                            "states, acks and faults", lo=1, hi=10_000_000)
     max_bundle_mb: float = _opt(10000.0, "and at most this many MB of bundles in all (the oldest go first)", lo=1.0)
     min_free_mb: float = _opt(1000.0, "fault disk_low at start and before a cycle when the state directory's volume has less free", lo=0.0)
     write_reserve_mb: float = _opt(100.0, "journal writes are refused (journal_failed) below this much free space, "

@@ -28,6 +28,7 @@ Fault codes (``CameraError.code``):
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
 import time
 from datetime import datetime, timezone
@@ -153,6 +154,10 @@ def finish_capture(*, color_bgr: np.ndarray, raw_depth: np.ndarray, camera: Came
         dest = write_bundle(bundle, bundle_dir)
     except FileExistsError as exc:
         raise CameraError("bundle_write_failed", f"{exc} (captures are never overwritten)") from None
-    except (OSError, ValueError) as exc:
+    except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):  # the disk, not the camera: the cell's disk_low says so
+            raise
+        raise CameraError("bundle_write_failed", f"cannot write the bundle to {bundle_dir}: {exc}") from None
+    except ValueError as exc:
         raise CameraError("bundle_write_failed", f"cannot write the bundle to {bundle_dir}: {exc}") from None
     return dataclasses.replace(bundle, path=str(dest))

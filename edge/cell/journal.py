@@ -83,6 +83,7 @@ CREATE TABLE IF NOT EXISTS resets (
 """
 SCHEMA_VERSION = 4  # 1: no cycles.timing_json; 2: no resets table (both unversioned: user_version 0);
 # 3: the plan and job JSON in the cycles' own rows
+MIGRATE_BATCH_CYCLES = 20  # about 2 MB of JSON a transaction, moving schema 3's JSON
 SINCE = {"cycle_json": 4}  # tables an earlier version lacks, the version that added them
 COLUMNS = {
     "cycles": {"id", "started_at", "ended_at", "outcome", "bundle_path", "plan_json", "job_json",
@@ -142,10 +143,14 @@ class Journal:
             raise JournalUnusable(f"schema version {version} is newer than this release's ({SCHEMA_VERSION})")
         if version >= 3:  # versioned: its tables must be the ones that version made
             self._check_columns(version)
+        elif tables:  # unversioned (schemas 1 and 2): the tables it has must be this journal's, less timing_json
+            for table in tables & COLUMNS.keys():
+                self._check_table(table, COLUMNS[table] - {"timing_json"})
         return version, tables
 
     def _migrate(self, version: int, tables: set[str]) -> None:
-        """Create or bring the schema up to SCHEMA_VERSION, in one transaction."""
+        """Create or bring the schema up to SCHEMA_VERSION; the version is set last, so an upgrade cut short
+        (a kill, systemd's start timeout, a full disk) is taken up again at the next open."""
         if version == SCHEMA_VERSION:
             return
         with self._tx():
@@ -154,13 +159,29 @@ class Journal:
             for statement in SCHEMA.split(";"):
                 if statement.strip():
                     self.db.execute(statement)
-            if "cycles" in tables:  # the JSON of earlier versions into its own rows
+            self._check_columns()  # before any row is read: another program's table is refused, not half-read
+        if "cycles" in tables:
+            self._move_json_rows()
+        self.db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+    def _move_json_rows(self) -> None:
+        """Earlier versions' JSON (cycles.plan_json, job_json) into cycle_json, newest first, a batch per
+        transaction with the WAL checkpointed after each: a batch's rows freed in cycles are the next
+        batch's pages, so the file and its WAL grow by about one batch, not by the whole journal's JSON."""
+        below = 2**63 - 1  # the batches walk down the ids: no batch reads a row an earlier one emptied
+        while True:
+            ids = [r[0] for r in self.db.execute(
+                "SELECT id FROM cycles WHERE (plan_json IS NOT NULL OR job_json IS NOT NULL) AND id < ? "
+                f"ORDER BY id DESC LIMIT {MIGRATE_BATCH_CYCLES}", (below,))]
+            if not ids:
+                return
+            below = ids[-1]
+            marks = ",".join("?" * len(ids))
+            with self._tx():
                 self.db.execute("INSERT OR IGNORE INTO cycle_json SELECT id, plan_json, job_json FROM cycles "
-                                "WHERE plan_json IS NOT NULL OR job_json IS NOT NULL")
-                self.db.execute("UPDATE cycles SET plan_json = NULL, job_json = NULL "
-                                "WHERE plan_json IS NOT NULL OR job_json IS NOT NULL")
-            self._check_columns()
-            self.db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                                f"WHERE id IN ({marks})", ids)
+                self.db.execute(f"UPDATE cycles SET plan_json = NULL, job_json = NULL WHERE id IN ({marks})", ids)
+            self.db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
 
     def _columns(self, table: str) -> set[str]:
         return {r[1] for r in self.db.execute(f"PRAGMA table_info({table})")}
@@ -169,9 +190,12 @@ class Journal:
         for table, want in COLUMNS.items():
             if SINCE.get(table, 0) > version:
                 continue
-            missing = want - self._columns(table)
-            if missing:
-                raise JournalUnusable(f"table {table} lacks {', '.join(sorted(missing))}: not this cell's journal")
+            self._check_table(table, want)
+
+    def _check_table(self, table: str, want: set[str]) -> None:
+        missing = want - self._columns(table)
+        if missing:
+            raise JournalUnusable(f"table {table} lacks {', '.join(sorted(missing))}: not this cell's journal")
 
     def close(self) -> None:
         self.db.close()

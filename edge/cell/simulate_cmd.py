@@ -50,7 +50,8 @@ def table(summary: dict, vision: list[float]) -> str:
         vision = sorted(vision)
         lines.append(f"{'vision (capture to job sent)':<30} median {vision[len(vision) // 2]:.1f} ms")
     lines.append(f"segments sent {summary['segments_sent']}, executed {summary['segments_executed']}, "
-                 f"duplicated {summary['segments_duplicated']}")
+                 f"duplicated {summary['segments_duplicated']}, "
+                 f"of jobs the journal never recorded {summary['segments_of_unjournalled_jobs']}")
     t, c = summary["tick_ms"], summary["tick_cpu_ms"]
     lines.append(f"tick_ms p50 {t['p50']:.1f}, p99 {t['p99']:.1f}, max {t['max']:.1f} over {t['ticks']} ticks "
                  f"(main thread's CPU: p50 {c['p50']:.1f}, p99 {c['p99']:.1f}, max {c['max']:.1f}); "

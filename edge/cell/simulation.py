@@ -428,8 +428,12 @@ def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
                 sent += sum(len(c["segments"]) for c in json.loads(r["job_json"])["curves"])
                 held.add(r["id"])
         from firmware_protocol.sim import read_exec_log
-        kept = [e for e in read_exec_log(sim.exec_log) if e["job_id"] in held]
-        executed, duplicated = len(kept), len(kept) - len({(e["job_id"], e["curve"], e["segment"]) for e in kept})
+        ran = read_exec_log(sim.exec_log)
+        executed = sum(e["job_id"] in held for e in ran)  # against segments_sent: the same jobs
+        # exactly once, and only what the cell sent: over everything the MCU ran, held or not
+        duplicated = len(ran) - len({(e["job_id"], e["curve"], e["segment"]) for e in ran})
+        journalled = j.cut_job_ids()
+        unjournalled = sum(e["job_id"] not in journalled for e in ran)
         completed = sum(r["outcome"] == "completed" for r in rows)
         faulted = sum(r["outcome"] in ("faulted", "interrupted") for r in rows)
         return {
@@ -442,6 +446,7 @@ def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
             "segments_sent": sent,
             "segments_executed": executed,
             "segments_duplicated": duplicated,
+            "segments_of_unjournalled_jobs": unjournalled,
             **tick_ms(sim.daemon_log),
             "daemon_crashes": len(sim.obs.crashes),
         }

@@ -67,14 +67,11 @@ def run(args: argparse.Namespace) -> int:
     if not 1 <= args.frames <= MAX_FRAMES:
         print(f"edge synth: --frames must be 1..{MAX_FRAMES}, got {args.frames}", file=sys.stderr)
         return EXIT_USAGE
-    refusal = _out_refusal(out)
+    targets = [out / f"scene_{i:05d}" for i in range(args.count)]
+    clash = [t for t in targets if t.exists()]  # first: a second run into the same --out is the likely mistake
+    refusal = f"{clash[0]} already exists; choose another --out" if clash else _out_refusal(out)
     if refusal:
         print(f"edge synth: {refusal}", file=sys.stderr)
-        return EXIT_USAGE
-    targets = [out / f"scene_{i:05d}" for i in range(args.count)]
-    clash = [t for t in targets if t.exists()]
-    if clash:
-        print(f"edge synth: {clash[0]} already exists; choose another --out", file=sys.stderr)
         return EXIT_USAGE
     t0 = time.perf_counter()
     for i, target in enumerate(targets):

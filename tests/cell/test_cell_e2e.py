@@ -92,6 +92,7 @@ def test_clean_cycles(tmp_path):
     # the only fault outside a cycle: the MCU boots latched, the operator's first reset unlocks it
     assert [f["code"] for f in s["faults"]] == ["mcu_fault_reset"]
     assert s["segments_executed"] == s["segments_sent"] > 0 and s["segments_duplicated"] == 0
+    assert s["segments_of_unjournalled_jobs"] == 0
     assert set(s["state_ms"]) == set(ALL_STATES)
     check_journal_complete(sim)
     overlays = sorted((sim.out / "state" / "bundles").glob("*_overlay.png"))

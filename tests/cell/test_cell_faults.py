@@ -438,3 +438,23 @@ def test_a_capture_the_disk_has_no_room_for_is_disk_low_not_the_camera(tmp_path,
     with pytest.raises(EdgeError) as e:
         devices.capture(Camera(), tmp_path / "cycle_000001")
     assert e.value.code == code
+
+
+def test_a_real_camera_whose_bundle_the_disk_has_no_room_for_is_disk_low(tmp_path, monkeypatch):
+    """The synthetic camera writes through finish_capture, as the Kinect and replay cameras do."""
+    import errno
+
+    from edge.camera import base
+    from edge.camera.factory import open_camera
+    from edge.cell import devices
+    from edge.errors import EdgeError
+    from tests.camera.scenes import scene_fn
+
+    def full_disk(bundle, folder):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(base, "write_bundle", full_disk)
+    with open_camera("synthetic", seed=40, n_frames=2, min_valid=1, size=(1280, 720), scene_fn=scene_fn) as cam:
+        with pytest.raises(EdgeError) as e:
+            devices.capture(cam, tmp_path / "cycle_000001")
+    assert e.value.code == "disk_low"  # before: bundle_write_failed, a camera fault

@@ -44,6 +44,7 @@ def test_rendered_config_round_trips(tmp_path):
     ({"modbus": []}, "modbus"),
     ({"journal": {"write_reserve_mb": 500.0, "min_free_mb": 100.0}}, "journal.write_reserve_mb"),
     ({"journal": {"keep_cycles": 0}}, "journal.keep_cycles"),
+    ({"journal": {"keep_cycles": 10 ** 20}}, "journal.keep_cycles"),  # before: the journal writer wedged on it
     ({"cell": {"cut_deadline_factor": 0.5}}, "cell.cut_deadline_factor"),
     ({"cell": {"reset_timeout_s": 0.0}}, "cell.reset_timeout_s"),
     ({"mcu": {"poll_s": 0.004}}, "mcu.poll_s"),  # gone: a tick never waits on the serial line

@@ -242,3 +242,80 @@ def test_a_journal_of_schema_3_keeps_its_json_in_rows_of_their_own(tmp_path):
     assert j.cut_job_ids() == {1}
     j.close()
 
+
+
+def _schema_3_journal(path, cycles: int, pad: int) -> None:
+    import sqlite3
+
+    db = sqlite3.connect(path)
+    db.executescript(SCHEMA_3)
+    for k in range(1, cycles + 1):
+        db.execute("INSERT INTO cycles (id, started_at, outcome, plan_json, job_json) VALUES (?, 1.0, 'completed', ?, ?)",
+                   (k, '{"pad": "%s", "k": %d}' % ("p" * pad, k), '{"job_id": %d}' % k))
+    db.execute("PRAGMA user_version = 3")
+    db.commit()
+    db.close()
+
+
+def test_moving_schema_3s_json_grows_the_file_by_about_a_batch_not_by_all_of_it(tmp_path, monkeypatch):
+    """A journal on a nearly full disk must still upgrade: the JSON moves a batch at a time."""
+    from edge.cell import journal as journal_mod
+
+    monkeypatch.setattr(journal_mod, "MIGRATE_BATCH_CYCLES", 5)
+    path = tmp_path / "j.sqlite"
+    _schema_3_journal(path, cycles=200, pad=50_000)  # 10 MB of JSON, 250 kB a batch
+    before = path.stat().st_size
+    j = Journal(path)
+    wal = tmp_path / "j.sqlite-wal"
+    grown = path.stat().st_size + (wal.stat().st_size if wal.exists() else 0) - before
+    assert grown < 2_000_000, f"grew {grown / 1e6:.1f} MB moving {before / 1e6:.1f} MB"  # before: about 2 x 10 MB
+    rows = j.cycles()
+    assert len(rows) == 200 and all(r["job_json"] == '{"job_id": %d}' % r["id"] for r in rows)
+    assert all(r["plan_json"].endswith('"k": %d}' % r["id"]) for r in rows)
+
+
+def test_an_upgrade_cut_short_is_taken_up_at_the_next_open(tmp_path, monkeypatch):
+    import sqlite3
+
+    from edge.cell import journal as journal_mod
+
+    monkeypatch.setattr(journal_mod, "MIGRATE_BATCH_CYCLES", 4)
+    path = tmp_path / "j.sqlite"
+    _schema_3_journal(path, cycles=30, pad=100)
+    calls = {"n": 0}
+    real_tx = Journal._tx
+
+    def killed_after_three(self):
+        calls["n"] += 1
+        if calls["n"] > 3:  # the schema's transaction and two batches committed, then systemd's timeout
+            raise KeyboardInterrupt
+        return real_tx(self)
+
+    monkeypatch.setattr(Journal, "_tx", killed_after_three)
+    with pytest.raises(KeyboardInterrupt):
+        Journal(path)
+    db = sqlite3.connect(path)
+    assert db.execute("PRAGMA user_version").fetchone()[0] == 3  # not claimed done
+    assert db.execute("SELECT COUNT(*) FROM cycle_json").fetchone()[0] == 8
+    db.close()
+    monkeypatch.setattr(Journal, "_tx", real_tx)
+    j = Journal(path)
+    assert j.db.execute("PRAGMA user_version").fetchone()[0] == journal_mod.SCHEMA_VERSION
+    assert [r["job_json"] for r in j.cycles()] == ['{"job_id": %d}' % k for k in range(1, 31)]
+
+
+def test_an_unversioned_file_with_another_programs_cycles_table_is_refused_untouched(tmp_path):
+    import sqlite3
+
+    from edge.cell.journal import JournalUnusable
+
+    path = tmp_path / "j.sqlite"
+    db = sqlite3.connect(path)
+    db.execute("CREATE TABLE cycles (id INTEGER PRIMARY KEY, started_at REAL, outcome TEXT)")
+    db.execute("INSERT INTO cycles VALUES (1, 1.0, 'ok')")
+    db.commit()
+    db.close()
+    before = path.read_bytes()
+    with pytest.raises(JournalUnusable, match="lacks"):  # before: OperationalError 'no such column: plan_json'
+        Journal(path)
+    assert path.read_bytes() == before

@@ -27,6 +27,7 @@ def test_one_percent_corruption_and_drops_at_line_speed(tmp_path):
     states = [name for _, name in obs.states]
     assert "awaiting_reset" in states and "fault" not in states, states
     assert s["segments_executed"] == s["segments_sent"] > 0 and s["segments_duplicated"] == 0
+    assert s["segments_of_unjournalled_jobs"] == 0
     rows = check_journal_complete(sim)
     curves = json.loads(rows[0]["job_json"])["curves"]
     wanted = [(c["curve"], i) for c in curves for i in range(len(c["segments"]))]

@@ -27,7 +27,7 @@ def _summary(**over):
     return {"cycles_requested": 1, "time_scale": 4.0, "cycles_completed": 1, "cycles_faulted": 0,
             "faults": [{"cycle": None, "code": "mcu_fault_reset"}, {"cycle": 1, "code": "estop"}],
             "state_ms": {"capture": 120.0, "cut_G1": 2500.0}, "segments_sent": 10, "segments_executed": 10,
-            "segments_duplicated": 0, "tick_ms": {"p50": 1.2, "p99": 8.0, "max": 40.4, "ticks": 2500},
+            "segments_duplicated": 0, "segments_of_unjournalled_jobs": 0, "tick_ms": {"p50": 1.2, "p99": 8.0, "max": 40.4, "ticks": 2500},
             "tick_cpu_ms": {"p50": 0.7, "p99": 1.2, "max": 2.5, "ticks": 2500}, "daemon_crashes": 0, **over}
 
 
@@ -113,3 +113,9 @@ def test_the_summary_counts_segments_over_the_jobs_the_journal_still_holds(tmp_p
     sim = SimpleNamespace(cfg=cfg, exec_log=log, daemon_log=tmp_path / "none.log", obs=SimpleNamespace(crashes=[]))
     s = summarize(sim, 2)
     assert (s["segments_sent"], s["segments_executed"], s["segments_duplicated"]) == (3, 3, 0)
+    # a segment run twice in a job whose JSON is gone, and motion of a job the journal never recorded, still show
+    with log.open("a") as f:
+        f.write(json.dumps({"job_id": 1, "curve": "G1", "segment": 1}) + "\n")
+        f.write(json.dumps({"job_id": 77, "curve": "G1", "segment": 0}) + "\n")
+    s = summarize(sim, 2)
+    assert (s["segments_executed"], s["segments_duplicated"], s["segments_of_unjournalled_jobs"]) == (3, 1, 1)

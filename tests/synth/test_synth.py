@@ -232,7 +232,9 @@ def test_edge_synth_writes_readable_bundles(tmp_path, capsys):
         assert np.array_equal(b.truth["spine"], again.truth["spine"])
         assert np.array_equal(b.depth_mm, again.depth_mm)
     # never overwrites; bad sizes are a usage error
+    capsys.readouterr()
     assert edge_main(["synth", "--out", str(out), "--count", "1"]) == 2
+    assert "scene_00000 already exists; choose another --out" in capsys.readouterr().err  # not "is a folder"
     for size in ("640x480", "1281x721", "1300x2000"):  # in the bundles' range, but no mode of the camera
         with pytest.raises(SystemExit) as exc:
             edge_main(["synth", "--out", str(tmp_path / "x"), "--size", size])
