@@ -84,8 +84,8 @@ class SegmenterSection:
 
 @dataclass(frozen=True)
 class PlannerSection:
-    save_overlay: bool = _opt(True, "write overlay.png (regions, key points, curves; a cycle not planned: "
-                               "its regions and its fault code) beside each cycle's bundle")
+    save_overlay: bool = _opt(True, "write cycle_NNNNNN_overlay.png (regions, key points, curves; a cycle not planned: "
+                               "its regions and its fault code) beside each cycle's bundle folder")
 
 
 @dataclass(frozen=True)

@@ -118,15 +118,22 @@ def _check_work(work: Path | None, out: Path) -> None:
         raise ValueError(f"--work {work} and --out {out} overlap; give them folders apart")
 
 
-def _base_onnx(base: Path, work: Path) -> tuple[str | None, str]:
-    """The ONNX file that stands for the base weights in the 'before' figures, and a label for it."""
+SHIPPED_LABEL = "the shipped model"
+
+
+def _base_onnx(base: Path, work: Path, was_shipped: bool = False) -> tuple[str | None, str, bool | None]:
+    """The ONNX file that stands for the base weights in the 'before' figures, a label for it and the spine
+    pass to score it with (None: as `spine_pass = "auto"` decides). ``was_shipped``: these weights were the
+    shipped model when the run was made (a rescore from git), so they are scored as the shipped model was."""
     if base.resolve() == DEFAULT_BASE.resolve():
-        return None, f"the shipped model ({default_model_path().name})"  # None: load_default, hash-checked
+        return None, f"{SHIPPED_LABEL} ({default_model_path().name})", None  # None: load_default, hash-checked
     net, _ = export.load_checkpoint(base)
     path = work / "base.onnx"
     export.export(net, path)
+    if was_shipped:
+        return str(path), f"{_shown(base)} (exported; the spine pass on, as when it was {SHIPPED_LABEL})", True
     # not the shipped file, so `spine_pass = "auto"` leaves the pass off for it, as for the adapted model
-    return str(path), f"{_shown(base)} (exported; the spine pass off)"
+    return str(path), f"{_shown(base)} (exported; the spine pass off)", None
 
 
 def _number_refusal(args: argparse.Namespace) -> str | None:
@@ -197,18 +204,20 @@ def _check_out(out: Path) -> None:
         raise ValueError(f"--out {out} cannot be written ({nearest} is {'not a folder' if not nearest.is_dir() else 'read-only'})")
 
 
-def _evaluate(model: str | None, groups: dict[str, list[Path]], threads: int) -> dict[str, tuple[list, dict]]:
+def _evaluate(model: str | None, groups: dict[str, list[Path]], threads: int,
+              spine_pass: bool | None = None) -> dict[str, tuple[list, dict]]:
     out = {}
     for name, folders in groups.items():
         if folders:
-            out[name] = eval_cmd.evaluate_bundles(model, folders, threads=threads)
+            opts = {} if spine_pass is None else {"spine_pass": spine_pass}
+            out[name] = eval_cmd.evaluate_bundles(model, folders, threads=threads, **opts)
     return out
 
 
 def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path], tests: list[Path], work: Path, t_start: float) -> int:
     groups = {"held_out": held, "test": tests}
-    base_model, base_label = _base_onnx(args.base, work)
-    before = _evaluate(base_model, groups, args.threads)
+    base_model, base_label, base_spine_pass = _base_onnx(args.base, work)
+    before = _evaluate(base_model, groups, args.threads, base_spine_pass)
     targv = ["--out", str(work / "run"), "--cache-root", str(work / "cache"), "--no-synth",
              "--bundles", *map(str, train_set), "--init", str(args.base),
              "--steps", str(RESERVE_STEPS), "--time-budget-s", str(args.minutes * 60), "--batch", str(args.batch),
@@ -301,8 +310,9 @@ def rescore(out: Path, threads: int = 2, base_file: Path | None = None) -> int:
         return 2
     groups = {"held_out": [Path(b) for b in facts["held_out"]], "test": [Path(b) for b in facts["test"]]}
     with tempfile.TemporaryDirectory(prefix="edge-rescore-") as tmp:
-        base_model, facts["base"]["before_model"] = _base_onnx(base, Path(tmp))
-        before = _evaluate(base_model, groups, threads)
+        was_shipped = facts["base"].get("before_model", "").startswith(SHIPPED_LABEL)
+        base_model, facts["base"]["before_model"], spine_pass = _base_onnx(base, Path(tmp), was_shipped)
+        before = _evaluate(base_model, groups, threads, spine_pass)
     _write_results(out, facts, before, _evaluate(str(model), groups, threads))
     return 0
 

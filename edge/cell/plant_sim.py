@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import re
 import threading
 import time
 from dataclasses import dataclass
@@ -185,7 +186,8 @@ class PlantIo:
 
 
 class SimCamera:
-    """Serves ``sources`` (bundle folders) in turn; counts captures from 1."""
+    """Serves ``sources`` (bundle folders) in turn, by cycle number: the cell's ``cycle_NNNNNN`` bundle folder
+    names it (so a restarted daemon goes on counting where the journal is), else captures counted from 1."""
 
     def __init__(self, sources: list[str], fail_at: list[int] | tuple = (), implausible_at: list[int] | tuple = (),
                  frame_wait_s: float = 0.0):
@@ -199,16 +201,18 @@ class SimCamera:
 
     def capture(self, bundle_dir: str | os.PathLike) -> FrameBundle:
         self.count += 1
-        if self.count in self.fail_at:
-            raise EdgeError("camera_failed", f"simulated camera failure at capture {self.count}")
+        named = re.fullmatch(r"cycle_(\d+)", Path(bundle_dir).name)
+        n = int(named.group(1)) if named else self.count
+        if n in self.fail_at:
+            raise EdgeError("camera_failed", f"simulated camera failure at capture {n}")
         if self.frame_wait_s:
             time.sleep(self.frame_wait_s)
-        src = self.bundles[(self.count - 1) % len(self.bundles)]
+        src = self.bundles[(n - 1) % len(self.bundles)]
         color, truth = src.color_bgr, src.truth
-        if self.count in self.implausible_at:
+        if n in self.implausible_at:
             color, truth = _without_ribs(src)
         b = FrameBundle(color_bgr=color, depth_mm=src.depth_mm, camera=src.camera, T_base_camera=src.T_base_camera,
-                        meta={**src.meta, "source": "simulated cell", "capture": self.count},
+                        meta={**src.meta, "source": "simulated cell", "capture": n},
                         raw_depth_mm=(), truth=truth)
         path = write_bundle(b, bundle_dir)
         return FrameBundle(b.color_bgr, b.depth_mm, b.camera, b.T_base_camera, b.meta, (), b.truth, str(path))

@@ -30,8 +30,9 @@ Fault spec (``--faults``, comma separated; each fires once):
 ``mcu-idle@Gk``        the MCU drops its job and reports idle mid-Gk
 ``mcu-silent@Gk``      the MCU's transmitter goes quiet mid-Gk for 3 s (it
                        still hears the host and keeps moving)
-``camera-fail@N``      the N-th capture fails
-``implausible@N``      the N-th capture shows a carcass without ribs
+``camera-fail@N``      the capture of cycle N fails (cycles numbered by the
+                       journal, so across daemon restarts too)
+``implausible@N``      cycle N's capture shows a carcass without ribs
 ``serial-corrupt=P``   each serial byte corrupted with probability P
 ``serial-drop=P``      each serial frame dropped with probability P
 ``start-in-fault``     in every fault, start is pressed before reset

@@ -76,6 +76,7 @@ def check_state_dir(cfg: CellConfig) -> None:
 def check_install(cfg: CellConfig):
     """Step 1: the camera and the mask source, or an InstallError."""
     check_state_dir(cfg)
+    refuse_if_in_use(cfg)  # before the camera: the running daemon holds it, and a busy Kinect says less
     try:
         masks = devices.MaskSource(cfg.segmenter)
         camera = devices.open_camera(cfg.camera)
@@ -86,13 +87,36 @@ def check_install(cfg: CellConfig):
     return camera, masks
 
 
+def _lock_folders(cfg: CellConfig) -> list[Path]:
+    return list(dict.fromkeys((Path(cfg.cell.state_dir), cfg.journal_path.parent)))
+
+
+def _in_use(folder: Path) -> InstallError:
+    return InstallError("state_dir_in_use", f"{folder} is in use by another edge daemon (edge-cell.lock is "
+                        "held): stop it first (cell.state_dir, journal.path)")
+
+
+def refuse_if_in_use(cfg: CellConfig) -> None:
+    """state_dir_in_use at once when another daemon holds the lock; creates nothing, holds nothing."""
+    for folder in _lock_folders(cfg):
+        try:
+            f = open(folder / "edge-cell.lock")  # noqa: SIM115 - closed below, which drops a lock taken
+        except OSError:
+            continue  # no lock file (a first start) or none readable: lock_state decides
+        with f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise _in_use(folder) from None
+
+
 def lock_state(cfg: CellConfig):
     """One daemon per state directory and journal: an exclusive lock held until exit (its open file).
 
     A second daemon (``edge run`` by hand beside the service) would mark the first one's running cut
     interrupted and clear its fault latch."""
     held = []
-    for folder in dict.fromkeys((Path(cfg.cell.state_dir), cfg.journal_path.parent)):
+    for folder in _lock_folders(cfg):
         folder.mkdir(parents=True, exist_ok=True)
         f = open(folder / "edge-cell.lock", "a+")  # noqa: SIM115 - held open for the daemon's life
         try:
@@ -101,8 +125,7 @@ def lock_state(cfg: CellConfig):
             f.close()
             for g in held:
                 g.close()
-            raise InstallError("state_dir_in_use", f"{folder} is in use by another edge daemon (edge-cell.lock is "
-                               "held): stop it first (cell.state_dir, journal.path)") from None
+            raise _in_use(folder) from None
         held.append(f)
     return held
 

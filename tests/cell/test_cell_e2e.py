@@ -153,6 +153,13 @@ def test_camera_failure(tmp_path):
     assert rows[1]["outcome"] == "completed"
 
 
+def test_a_camera_failure_keeps_its_cycle_number_across_a_daemon_restart(tmp_path):
+    """camera-fail@N names a cycle: the daemon killed in fault and started again still fails cycle 2."""
+    sim, obs, s = run(tmp_path, 2, "estop@G3,kill@fault,camera-fail@2")
+    assert (2, "camera_failed") in cycle_faults(s)  # before: the restarted daemon counted captures from 1
+    assert "unreset_fault" in [f["code"] for f in s["faults"]]  # it did start again, in fault
+
+
 def test_implausible_carcass_is_never_cut(tmp_path):
     sim, obs, s = run(tmp_path, 2, "implausible@1")
     (cycle, code), = cycle_faults(s)

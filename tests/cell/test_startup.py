@@ -134,7 +134,7 @@ def test_one_daemon_per_state_directory(tmp_path):
         f.close()
 
 
-def test_a_second_daemon_on_a_running_cells_state_dir_exits_78_and_touches_nothing(tmp_path, sample_bundles):
+def test_a_second_daemon_on_a_running_cells_state_dir_exits_78_and_touches_nothing(tmp_path):
     from edge.cell.journal import Journal
 
     cfg = _cfg(tmp_path)
@@ -144,9 +144,9 @@ def test_a_second_daemon_on_a_running_cells_state_dir_exits_78_and_touches_nothi
     j.state(c, "cut_G2")
     held = lock_state(cfg)
     try:
-        r = edge_run(tmp_path, segmenter={"source": "truth"},
-                     camera={"kind": "sim", "options": {"sources": [str(sample_bundles[0])]}})
+        r = edge_run(tmp_path, segmenter={"source": "truth"}, camera={"kind": "synthetic"})
         assert r.returncode == EXIT_INSTALL and "state_dir_in_use" in r.stdout + r.stderr
+        assert "camera_opened" not in r.stdout + r.stderr  # the running daemon's camera is left alone
         assert [x["outcome"] for x in j.cycles()] == ["running"]  # before: marked interrupted under the cut
     finally:
         for f in held:

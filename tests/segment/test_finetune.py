@@ -156,6 +156,13 @@ def test_edge_finetune_end_to_end_on_a_tiny_budget(tmp_path, tiny_plant, capsys)
     for when in ("before", "after"):
         assert again[when]["held_out"]["summary"] == facts[when]["held_out"]["summary"]
     assert (out / "card.md").read_text() == card
+    # the shipped weights moved on: the base from git is scored as the shipped model was, the spine pass on
+    older = tmp_path / "older.pt"
+    shutil.copyfile(train.REPO / "models" / "segment_sepunet.pt", older)
+    assert rescore(out, base_file=older) == 0
+    moved = json.loads((out / "finetune.json").read_text())
+    assert "older.pt" in moved["base"]["before_model"] and "spine pass on" in moved["base"]["before_model"]
+    assert moved["before"]["held_out"]["summary"]["spine_pass"] == facts["before"]["held_out"]["summary"]["spine_pass"]
 
 
 def test_edge_finetune_refuses_bad_input_before_training(tmp_path, tiny_plant, capsys):
@@ -310,6 +317,8 @@ def test_rescore_names_the_base_it_scored(tmp_path):
 
     other = tmp_path / "older.pt"
     shutil.copyfile(train.REPO / "models" / "segment_sepunet.pt", other)
-    path, label = _base_onnx(other, tmp_path)
-    assert path is not None and "older.pt" in label and "spine pass off" in label
+    path, label, spine_pass = _base_onnx(other, tmp_path)
+    assert path is not None and "older.pt" in label and "spine pass off" in label and spine_pass is None
+    path, label, spine_pass = _base_onnx(other, tmp_path, was_shipped=True)
+    assert "spine pass on" in label and spine_pass is True
     assert _base_onnx(train.REPO / "models" / "segment_sepunet.pt", tmp_path)[0] is None
