@@ -349,7 +349,7 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
               f"(`edge.segment.evaluate`): a plan is within {TOLERANCE_MM:.0f} mm when all key points and curves are; "
               "curves and key points are also counted one by one; a bundle whose truth masks the planner itself refuses "
               "is not counted. Segmented as the cell does by default (edges refined, the body from the depth, "
-              f"flips {DEFAULT_FLIPS}, the spine pass on for the shipped model and off for any other (the adapted one, a base given as other weights), as "
+              f"flips {DEFAULT_FLIPS}, the spine pass on for the shipped model, also one since replaced (a base from git), and off for any other (the adapted one, a base given as other weights), as "
               "`[segmenter] spine_pass = \"auto\"` has it); a bundle that the cell's confidence gate "
               "would refuse counts as a miss (nothing would be cut). Curves are compared in x-y of the robot base "
               "frame, key points in 3-D (CUTTING.md's Conditioning). The controls plan the truth masks eroded, and "
