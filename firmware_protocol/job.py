@@ -1,6 +1,6 @@
 """The motion job the cell hands to the link, in robot base-frame millimetres.
 
-Data model per the contract with the cell (issue 6). ``validate_job`` is the
+Data model per the contract with the cell. ``validate_job`` is the
 host-side check before anything is sent; ``job_messages`` turns a job into the
 sequenced wire messages (axis counts via ``axes``); ``job_from_curves`` is a
 plain builder (approach, plunge, cut, retract) for tools and tests.

@@ -95,14 +95,13 @@ def _session(data: bytes, path: Path, intra_op_threads: int):
 
 
 # Below these mean probabilities (preprocess.region_confidence) the masks are
-# refused (segmentation_unsure). Re-measured for the shipped model (round 16,
-# the mirrored pass and the spine pass on): on 200 held-out scenes of the
+# refused (segmentation_unsure). Measured for the shipped model (the mirrored
+# pass and the spine pass on; its card has the history): on 200 held-out scenes of the
 # project's generator (1.10; 1.9 and 1.8 the same to 0.003) the lowest were
 # ribs 0.970, spine 0.933; on the other generator's three samples ribs >= 0.989,
 # spine >= 0.957; a red ellipse without bones (tests/segment/test_quality.py), whose
 # masks the planner's area checks let through with an earlier model, gives
-# ribs 0.923 and spine 0.655 (refused on both; round 9 gave ribs 0.965, spine
-# 0.665). The cell's defaults ([segmenter] in edge/config.py) are these numbers
+# ribs 0.923 and spine 0.655 (refused on both). The cell's defaults ([segmenter] in edge/config.py) are these numbers
 # (tests/segment/test_gate.py).
 MIN_CONFIDENCE = {"ribs": 0.95, "spine": 0.88}
 # The extra passes of flip averaging: axes of the (1, 3, H, W) input mirrored in

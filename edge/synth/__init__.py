@@ -1,4 +1,4 @@
-"""The project's own synthetic carcass generator (issue 2, item 5).
+"""The project's own synthetic carcass generator.
 
 ``generate_scene(seed)`` returns a ``FrameBundle`` of a half-carcass on the
 cutting table in the canonical anatomy of CUTTING.md, brought into any of the
