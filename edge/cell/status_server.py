@@ -21,7 +21,9 @@ import threading
 from dataclasses import dataclass
 
 from pymodbus.constants import ExcCodes
+from pymodbus.exceptions import NoSuchIdException
 from pymodbus.pdu import ExceptionResponse
+from pymodbus.pdu.bit_message import ReadCoilsRequest, ReadDiscreteInputsRequest
 from pymodbus.pdu.register_message import ReadHoldingRegistersRequest, ReadInputRegistersRequest
 from pymodbus.server import ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
@@ -59,6 +61,8 @@ class _CheckedRead:
         self.address, self.count = struct.unpack(">HH", data) if len(data) == 4 else (0, 0)
 
     async def datastore_update(self, context, device_id: int):
+        if device_id not in context.device_ids():  # pymodbus answers 0B, and logs one line, not a KeyError's trace
+            raise NoSuchIdException(device_id)
         if not 1 <= self.count <= self.MAX_COUNT:      # also a PDU of the wrong length
             return ExceptionResponse(self.function_code, ExcCodes.ILLEGAL_VALUE)
         return await super().datastore_update(context, device_id)
@@ -69,6 +73,21 @@ class _ReadHolding(_CheckedRead, ReadHoldingRegistersRequest):
 
 
 class _ReadInput(_CheckedRead, ReadInputRegistersRequest):
+    pass
+
+
+class _NoBits:
+    """FC1/FC2: the map has no coils or discrete inputs (pymodbus would read its registers' bits as them)."""
+
+    async def datastore_update(self, context, device_id: int):
+        return ExceptionResponse(self.function_code, ExcCodes.ILLEGAL_FUNCTION)
+
+
+class _ReadCoils(_NoBits, ReadCoilsRequest):
+    pass
+
+
+class _ReadDiscrete(_NoBits, ReadDiscreteInputsRequest):
     pass
 
 
@@ -122,7 +141,7 @@ class StatusServer:
             device = SimDevice(id=self.device_id, action=self._fill, simdata=[
                 SimData(0, count=REGISTER_COUNT, values=0, datatype=DataType.REGISTERS, readonly=True)])
             self._server = ModbusTcpServer(device, address=(self.host, self.port),
-                                           custom_pdu=[_ReadHolding, _ReadInput])
+                                           custom_pdu=[_ReadHolding, _ReadInput, _ReadCoils, _ReadDiscrete])
             self._loop = asyncio.get_running_loop()
             await self._server.serve_forever(background=True)
             self._ready.set()

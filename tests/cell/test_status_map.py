@@ -113,3 +113,16 @@ def test_reads_beyond_the_map_get_illegal_data_address(server):
     assert _raw(server.port, b"\x03\x00\x0a\x00\x07") == b"\x83\x02"    # 10..16: one past the map
     assert _raw(server.port, b"\x04\x00\x00\x00\x7d") == b"\x84\x02"
     assert _raw(server.port, b"\x03\x00\x0a\x00\x06")[:2] == b"\x03\x0c"  # 10..15: 6 registers
+
+
+def test_a_read_for_another_unit_id_gets_gateway_target_failed(server, caplog):
+    """A SCADA set to the wrong unit id: exception 0B, not a device failure with a traceback in the log."""
+    assert _raw(server.port, b"\x03\x00\x00\x00\x02", unit=7) == b"\x83\x0b"
+    assert _raw(server.port, b"\x04\x00\x00\x00\x02", unit=0) == b"\x84\x0b"
+    assert _raw(server.port, b"\x03\x00\x00\x00\x02")[:2] == b"\x03\x04"  # its own unit id as before
+    assert "Traceback" not in caplog.text
+
+
+def test_the_map_has_no_coils_or_discrete_inputs(server):
+    assert _raw(server.port, b"\x01\x00\x00\x00\x08") == b"\x81\x01"  # before: its registers' bits, as coils
+    assert _raw(server.port, b"\x02\x00\x00\x00\x08") == b"\x82\x01"
