@@ -310,8 +310,9 @@ def rescore(out: Path, threads: int = 2, base_file: Path | None = None) -> int:
         return 2
     groups = {"held_out": [Path(b) for b in facts["held_out"]], "test": [Path(b) for b in facts["test"]]}
     with tempfile.TemporaryDirectory(prefix="edge-rescore-") as tmp:
-        was_shipped = facts["base"].get("before_model", "").startswith(SHIPPED_LABEL)
+        was_shipped = facts["base"].get("scored_as_shipped", facts["base"].get("before_model", "").startswith(SHIPPED_LABEL))
         base_model, facts["base"]["before_model"], spine_pass = _base_onnx(base, Path(tmp), was_shipped)
+        facts["base"]["scored_as_shipped"] = was_shipped  # kept: the label changes, a second rescore must not
         before = _evaluate(base_model, groups, threads, spine_pass)
     _write_results(out, facts, before, _evaluate(str(model), groups, threads))
     return 0

@@ -3,7 +3,9 @@
 Every camera (``kinect``, ``replay``, ``synthetic``) is opened once, then
 asked for one capture per cycle: ``capture(bundle_dir)`` gathers the frames,
 averages the depth, checks the frames are sane, writes the bundle atomically
-into ``bundle_dir`` and returns it. Any trouble is a ``CameraError``.
+into ``bundle_dir`` and returns it. Any trouble is a ``CameraError``, but a full
+disk (ENOSPC, EDQUOT), which is raised as its ``OSError`` for the cell to call
+``disk_low`` (edge/cell/devices.py).
 
 Fault codes (``CameraError.code``):
 
@@ -19,7 +21,7 @@ Fault codes (``CameraError.code``):
 - ``color_black``: the colour image is black (lens covered, lights off)
 - ``color_saturated``: the colour image is blown out
 - ``handeye_invalid``: the hand-eye file is missing or unusable
-- ``bundle_write_failed``: the bundle could not be written (disk, existing folder)
+- ``bundle_write_failed``: the bundle could not be written (an I/O error, an existing folder)
 - ``replay_empty``: the replay folder holds no bundle
 - ``replay_exhausted``: every recorded bundle was served and ``loop`` is off
 - ``replay_bundle_invalid``: a recorded bundle fails validation (file named)

@@ -35,6 +35,9 @@ NEED_FAULT = {"estop_ok": "estop", "guard_closed": "guard_open", "fixture_clampe
               "push_rod_retracted": "push_rod_moved"}
 NEED_TEXT = {"estop_ok": "e-stop pressed (or its circuit broken)", "guard_closed": "guard opened",
              "fixture_clamped": "the fixture released", "push_rod_retracted": "the push rod left its retracted switch"}
+# A start is refused while a journal write has waited this long (a healthy one takes milliseconds): the
+# writes of the cycle before must be in before a new one begins. Mid-cycle, journal.stall_s decides.
+START_JOURNAL_LAG_S = 0.25
 
 
 @dataclass
@@ -242,7 +245,7 @@ class Cell:
             return "push rod not retracted"
         if not self.mcu.is_open:
             return "motion controller not connected"
-        if self.journal.error:
+        if self.journal.behind(START_JOURNAL_LAG_S):  # a start adds writes: the last ones must be in
             return "the journal cannot be written"
         return None
 

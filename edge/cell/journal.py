@@ -137,10 +137,12 @@ class Journal:
         """The schema version and tables, or JournalUnusable for a file this release must not write."""
         version = int(self.db.execute("PRAGMA user_version").fetchone()[0])
         tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-        if version == 0 and tables and "cycles" not in tables:
-            raise JournalUnusable(f"holds tables {', '.join(sorted(tables))}: not this cell's journal")
         if version > SCHEMA_VERSION:
             raise JournalUnusable(f"schema version {version} is newer than this release's ({SCHEMA_VERSION})")
+        if version < 0 or 0 < version < 3:  # schemas 1 and 2 were unversioned: another program's number
+            raise JournalUnusable(f"schema version {version} was never a journal's: not this cell's journal")
+        if version == 0 and tables and "cycles" not in tables:
+            raise JournalUnusable(f"holds tables {', '.join(sorted(tables))}: not this cell's journal")
         if version >= 3:  # versioned: its tables must be the ones that version made
             self._check_columns(version)
         elif tables:  # unversioned (schemas 1 and 2): the tables it has must be this journal's, less timing_json
@@ -168,18 +170,20 @@ class Journal:
         """Earlier versions' JSON (cycles.plan_json, job_json) into cycle_json, newest first, a batch per
         transaction with the WAL checkpointed after each: a batch's rows freed in cycles are the next
         batch's pages, so the file and its WAL grow by about one batch, not by the whole journal's JSON."""
-        below = 2**63 - 1  # the batches walk down the ids: no batch reads a row an earlier one emptied
+        below = None  # the batches walk down the ids: no batch reads a row an earlier one emptied
         while True:
             ids = [r[0] for r in self.db.execute(
-                "SELECT id FROM cycles WHERE (plan_json IS NOT NULL OR job_json IS NOT NULL) AND id < ? "
-                f"ORDER BY id DESC LIMIT {MIGRATE_BATCH_CYCLES}", (below,))]
+                "SELECT id FROM cycles WHERE (plan_json IS NOT NULL OR job_json IS NOT NULL) AND (? IS NULL OR id < ?) "
+                f"ORDER BY id DESC LIMIT {MIGRATE_BATCH_CYCLES}", (below, below))]
             if not ids:
                 return
             below = ids[-1]
             marks = ",".join("?" * len(ids))
-            with self._tx():
-                self.db.execute("INSERT OR IGNORE INTO cycle_json SELECT id, plan_json, job_json FROM cycles "
-                                f"WHERE id IN ({marks})", ids)
+            with self._tx():  # a row already there keeps what it holds and gains what it lacks
+                self.db.execute("INSERT INTO cycle_json SELECT id, plan_json, job_json FROM cycles "
+                                f"WHERE id IN ({marks}) ON CONFLICT(cycle_id) DO UPDATE SET "
+                                "plan_json = COALESCE(cycle_json.plan_json, excluded.plan_json), "
+                                "job_json = COALESCE(cycle_json.job_json, excluded.job_json)", ids)
                 self.db.execute(f"UPDATE cycles SET plan_json = NULL, job_json = NULL WHERE id IN ({marks})", ids)
             self.db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
 

@@ -52,12 +52,16 @@ class JournalWriter:
     @property
     def error(self) -> str | None:
         """Why the journal cannot be written now; None while it can."""
+        return self.behind(self.stall_s)
+
+    def behind(self, limit_s: float) -> str | None:
+        """``error``, with a write waiting longer than ``limit_s`` counted as one (a start asks more)."""
         with self._cv:
             err = self._error
             head_t = self._queue[0][3] if self._queue else None
         if err is not None:
             return f"{type(err).__name__}: {err}"
-        if head_t is not None and self.clock() - head_t > self.stall_s:
+        if head_t is not None and self.clock() - head_t > limit_s:
             return f"a journal write has waited {self.clock() - head_t:.1f} s"
         return None
 

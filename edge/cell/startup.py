@@ -87,8 +87,15 @@ def check_install(cfg: CellConfig):
     return camera, masks
 
 
+LOCK_RETRY_S = 0.2  # a trial start's probe holds the lock for an instant: the service waits that out
+
+
 def _lock_folders(cfg: CellConfig) -> list[Path]:
-    return list(dict.fromkeys((Path(cfg.cell.state_dir), cfg.journal_path.parent)))
+    """The state directory and the journal's folder, once each however they are spelt (a link, a ..)."""
+    folders = {}
+    for folder in (Path(cfg.cell.state_dir), cfg.journal_path.parent):
+        folders.setdefault(folder.resolve(), folder)
+    return list(folders.values())
 
 
 def _in_use(folder: Path) -> InstallError:
@@ -99,15 +106,18 @@ def _in_use(folder: Path) -> InstallError:
 def refuse_if_in_use(cfg: CellConfig) -> None:
     """state_dir_in_use at once when another daemon holds the lock; creates nothing, holds nothing."""
     for folder in _lock_folders(cfg):
-        try:
-            f = open(folder / "edge-cell.lock")  # noqa: SIM115 - closed below, which drops a lock taken
+        try:  # non-blocking: a lock path that is a FIFO must not hang the start
+            fd = os.open(folder / "edge-cell.lock", os.O_RDONLY | os.O_NONBLOCK)
         except OSError:
             continue  # no lock file (a first start) or none readable: lock_state decides
-        with f:
-            try:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                raise _in_use(folder) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise _in_use(folder) from None
+        except OSError:
+            pass  # not a file flock takes: lock_state decides
+        finally:
+            os.close(fd)  # drops the shared lock at once
 
 
 def lock_state(cfg: CellConfig):
@@ -119,13 +129,19 @@ def lock_state(cfg: CellConfig):
     for folder in _lock_folders(cfg):
         folder.mkdir(parents=True, exist_ok=True)
         f = open(folder / "edge-cell.lock", "a+")  # noqa: SIM115 - held open for the daemon's life
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            f.close()
-            for g in held:
-                g.close()
-            raise _in_use(folder) from None
+        end = time.monotonic() + LOCK_RETRY_S
+        while True:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() < end:
+                    time.sleep(0.01)
+                    continue
+                f.close()
+                for g in held:
+                    g.close()
+                raise _in_use(folder) from None
         held.append(f)
     return held
 

@@ -68,8 +68,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"edge synth: --frames must be 1..{MAX_FRAMES}, got {args.frames}", file=sys.stderr)
         return EXIT_USAGE
     targets = [out / f"scene_{i:05d}" for i in range(args.count)]
-    clash = [t for t in targets if t.exists()]  # first: a second run into the same --out is the likely mistake
-    refusal = f"{clash[0]} already exists; choose another --out" if clash else _out_refusal(out)
+    try:
+        clash = [t for t in targets if t.exists()]  # first: a second run into the same --out is the likely mistake
+        refusal = f"{clash[0]} already exists; choose another --out" if clash else _out_refusal(out)
+    except OSError as exc:  # a folder this user cannot search
+        refusal = f"--out {out}: {exc.strerror}"
     if refusal:
         print(f"edge synth: {refusal}", file=sys.stderr)
         return EXIT_USAGE

@@ -125,8 +125,12 @@ class FakeJournal:
     def __init__(self, events: list):
         self.events = events
         self.error: str | None = None
+        self.lag: str | None = None  # what behind() adds to error: a write waiting, not yet failed
         self.raise_on_fault = False
         self.rows: list[tuple] = []
+
+    def behind(self, limit_s: float) -> str | None:
+        return self.error or self.lag
 
     def _write(self, *row) -> Future:
         self.events.append(("journal",) + row)

@@ -458,3 +458,16 @@ def test_a_real_camera_whose_bundle_the_disk_has_no_room_for_is_disk_low(tmp_pat
         with pytest.raises(EdgeError) as e:
             devices.capture(cam, tmp_path / "cycle_000001")
     assert e.value.code == "disk_low"  # before: bundle_write_failed, a camera fault
+
+
+def test_a_start_waits_for_the_journal_to_take_the_last_cycles_writes():
+    cell, dev, events, _ = make_cell()
+    dev.journal.lag = "a journal write has waited 0.3 s"
+    dev.interlocks.press("start")
+    cell.tick()
+    assert cell.state == "idle"  # refused, nothing begun
+    assert not [e for e in events if e[:2] == ("journal", "begin")]
+    dev.journal.lag = None
+    dev.interlocks.press("start")
+    cell.tick()
+    assert cell.state == "fixture_check"

@@ -319,3 +319,48 @@ def test_an_unversioned_file_with_another_programs_cycles_table_is_refused_untou
     with pytest.raises(JournalUnusable, match="lacks"):  # before: OperationalError 'no such column: plan_json'
         Journal(path)
     assert path.read_bytes() == before
+
+
+@pytest.mark.parametrize("version", [1, 2, -3])
+def test_a_file_with_a_version_no_journal_ever_had_is_refused_untouched(tmp_path, version):
+    import sqlite3
+
+    from edge.cell.journal import JournalUnusable
+
+    path = tmp_path / "j.sqlite"
+    db = sqlite3.connect(path)
+    db.execute("CREATE TABLE users (name TEXT)")
+    db.execute("INSERT INTO users VALUES ('someone')")
+    db.execute(f"PRAGMA user_version = {version}")
+    db.commit()
+    db.close()
+    before = path.read_bytes()
+    with pytest.raises(JournalUnusable, match="not this cell's journal"):  # before: made a journal, version 4
+        Journal(path)
+    assert path.read_bytes() == before
+
+
+def test_every_cycles_json_is_moved_whatever_its_id_and_a_row_already_there_keeps_both(tmp_path, monkeypatch):
+    import sqlite3
+
+    from edge.cell import journal as journal_mod
+
+    monkeypatch.setattr(journal_mod, "MIGRATE_BATCH_CYCLES", 2)
+    path = tmp_path / "j.sqlite"
+    ids = [-5, 0, 3, 1000, 2**62, 2**63 - 1]
+    db = sqlite3.connect(path)
+    db.executescript(SCHEMA_3)
+    for k in ids:
+        db.execute("INSERT INTO cycles (id, started_at, outcome, plan_json, job_json) VALUES (?, 1.0, 'completed', ?, ?)",
+                   (k, '{"plan": %d}' % k, '{"job": %d}' % k))
+    db.execute("CREATE TABLE cycle_json (cycle_id INTEGER PRIMARY KEY REFERENCES cycles(id), plan_json TEXT, job_json TEXT)")
+    db.execute("INSERT INTO cycle_json VALUES (3, '{\"plan\": \"kept\"}', NULL)")  # an upgrade cut short, then edited
+    db.execute("PRAGMA user_version = 3")
+    db.commit()
+    db.close()
+    j = Journal(path)
+    got = {r["id"]: (r["plan_json"], r["job_json"]) for r in j.cycles()}
+    want = {k: ('{"plan": %d}' % k, '{"job": %d}' % k) for k in ids}
+    want[3] = ('{"plan": "kept"}', '{"job": 3}')
+    assert got == want  # before: the largest id's JSON stayed behind, and cycle 3's job was dropped
+    assert j.db.execute("SELECT COUNT(*) FROM cycles WHERE plan_json IS NOT NULL OR job_json IS NOT NULL").fetchone()[0] == 0

@@ -46,6 +46,24 @@ def test_a_locked_journal_is_an_error_then_every_queued_write_lands(tmp_path):
     w.close()
 
 
+def test_a_write_still_waiting_is_behind_for_a_start_before_it_is_an_error(tmp_path):
+    """SQLite waits out its busy timeout before a locked journal fails: a start must not begin meanwhile."""
+    path = tmp_path / "j.sqlite"
+    j = Journal(path, busy_timeout_s=2.0)
+    w = JournalWriter(j, retry_s=0.05)
+    w.begin_cycle(1, "fixture_check").result(5)
+    other = sqlite3.connect(path, isolation_level=None)
+    other.execute("BEGIN EXCLUSIVE")
+    fut = w.complete(1)
+    lag = wait_for(lambda: w.behind(0.25), what="the write counted as behind")
+    assert "waited" in lag and w.error is None and not fut.done()  # not yet an error mid-cycle
+    other.execute("COMMIT")
+    other.close()
+    fut.result(5)
+    assert w.behind(0.25) is None
+    w.close()
+
+
 def test_below_the_reserve_writes_are_refused_before_sqlite_is_asked(tmp_path):
     vol = FakeVolume(free_mb=10.0)
     j = Journal(tmp_path / "j.sqlite")

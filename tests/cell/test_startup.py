@@ -10,6 +10,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -132,6 +133,55 @@ def test_one_daemon_per_state_directory(tmp_path):
         f.close()  # the first daemon exits (or dies: the kernel drops its lock)
     for f in lock_state(cfg):
         f.close()
+
+
+def test_a_trial_starts_probe_never_turns_the_service_away(tmp_path):
+    """refuse_if_in_use holds the lock for an instant; a service starting in that instant waits it out."""
+    from edge.cell.startup import refuse_if_in_use
+
+    cfg = _cfg(tmp_path)
+    for f in lock_state(cfg):
+        f.close()  # the lock file exists, as after any earlier start
+    stop = threading.Event()
+
+    def probe():
+        while not stop.is_set():
+            try:
+                refuse_if_in_use(cfg)
+            except InstallError:
+                pass  # the service held it just then: the trial start is the one refused, rightly
+
+    t = threading.Thread(target=probe)
+    t.start()
+    try:
+        for _ in range(300):  # before: refused state_dir_in_use about one time in fifteen
+            for f in lock_state(cfg):
+                f.close()
+    finally:
+        stop.set()
+        t.join()
+
+
+def test_the_journal_in_the_state_directory_spelt_another_way_is_one_lock(tmp_path):
+    (tmp_path / "link").symlink_to(tmp_path / "state", target_is_directory=True)
+    (tmp_path / "state").mkdir()
+    for journal in (tmp_path / "state" / ".." / "state" / "journal.sqlite", tmp_path / "link" / "journal.sqlite"):
+        cfg = with_overrides(_cfg(tmp_path), journal={"path": str(journal)})
+        held = lock_state(cfg)  # before: state_dir_in_use, the daemon against itself
+        assert len(held) == 1
+        held[0].close()
+
+
+def test_a_lock_path_that_is_a_fifo_does_not_hang_the_start(tmp_path):
+    from edge.cell.startup import refuse_if_in_use
+
+    cfg = _cfg(tmp_path)
+    (tmp_path / "state").mkdir()
+    os.mkfifo(tmp_path / "state" / "edge-cell.lock")
+    t = threading.Thread(target=refuse_if_in_use, args=(cfg,), daemon=True)  # daemon: a hang fails, not stalls
+    t.start()
+    t.join(2.0)
+    assert not t.is_alive()  # before: blocked for ever opening it
 
 
 def test_a_second_daemon_on_a_running_cells_state_dir_exits_78_and_touches_nothing(tmp_path):

@@ -163,6 +163,9 @@ def test_edge_finetune_end_to_end_on_a_tiny_budget(tmp_path, tiny_plant, capsys)
     moved = json.loads((out / "finetune.json").read_text())
     assert "older.pt" in moved["base"]["before_model"] and "spine pass on" in moved["base"]["before_model"]
     assert moved["before"]["held_out"]["summary"]["spine_pass"] == facts["before"]["held_out"]["summary"]["spine_pass"]
+    assert rescore(out, base_file=older) == 0  # and again: still scored as the shipped model was
+    again = json.loads((out / "finetune.json").read_text())
+    assert "spine pass on" in again["base"]["before_model"]
 
 
 def test_edge_finetune_refuses_bad_input_before_training(tmp_path, tiny_plant, capsys):
