@@ -153,18 +153,22 @@ def parse_camera(obj: Any, name: str = "camera.json") -> CameraIntrinsics:
         if not FOCAL_PER_WIDTH[0] * w <= f <= FOCAL_PER_WIDTH[1] * w:
             raise BundleError(name, f"'{key}' = {f:g} px is no lens's focal length for an image {w} px wide "
                                     f"({FOCAL_PER_WIDTH[0]:g}..{FOCAL_PER_WIDTH[1]:g} x the width)")
-    return CameraIntrinsics(
-        width=w, height=h, fx=fx, fy=fy,
-        cx=_number(name, obj, "cx"), cy=_number(name, obj, "cy"),
-        distortion=tuple(float(c) for c in coeffs),
-    )
+    cx, cy = _number(name, obj, "cx"), _number(name, obj, "cy")
+    for key, c, side in (("cx", cx, w), ("cy", cy, h)):
+        if not 0.0 <= c <= side:  # a principal point off the sensor is a typo, not a lens
+            raise BundleError(name, f"'{key}' = {c:g} px lies outside the image (0..{side})")
+    return CameraIntrinsics(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy,
+                            distortion=tuple(float(c) for c in coeffs))
 
 
 def parse_handeye(obj: Any, name: str = "handeye.json") -> np.ndarray:
     if not isinstance(obj, dict) or "T_base_camera" not in obj:
         raise BundleError(name, "must be an object with 'T_base_camera'")
+    rows = obj["T_base_camera"]
+    if not (isinstance(rows, list) and all(isinstance(r, list) and all(_finite(v) for v in r) for r in rows)):
+        raise BundleError(name, "'T_base_camera' must be a 4x4 array of numbers")  # not strings or booleans
     try:
-        T = np.array(obj["T_base_camera"], dtype=np.float64)
+        T = np.array(rows, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):
         raise BundleError(name, "'T_base_camera' must be a 4x4 array of numbers") from None
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):

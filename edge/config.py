@@ -251,6 +251,8 @@ def _check_value(key: str, value: Any, typ: Any, meta: dict) -> Any:
     elif typ is str:
         if not isinstance(value, str):
             raise ConfigError("config_invalid", f"{key}: must be a string, got {value!r}")
+        if "\0" in value:  # no path or name holds one; the OS would refuse it later, as a traceback
+            raise ConfigError("config_invalid", f"{key}: must not contain a NUL character")
     elif typ is dict:
         if not isinstance(value, dict):
             raise ConfigError("config_invalid", f"{key}: must be a table, got {value!r}")
@@ -380,6 +382,8 @@ def load_config(path: str | Path) -> CellConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("config_invalid", f"{path}: not valid TOML: {exc}{_line_of(text, str(exc))}") from exc
+    except RecursionError:  # arrays or tables nested hundreds deep: no cell.toml is
+        raise ConfigError("config_invalid", f"{path}: not valid TOML: nested too deep") from None
     return config_from_dict(data)
 
 

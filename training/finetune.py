@@ -295,20 +295,29 @@ def rescore(out: Path, threads: int = 2, base_file: Path | None = None) -> int:
     and rewrite its tables, finetune.json and card.md. Run from where the fine-tune ran (its paths are as given).
     The base must be the weights the run started from (their SHA-256 as recorded): ``base_file`` when they
     are no longer at the recorded path (the shipped weights move on), e.g. taken from git."""
-    facts = json.loads((out / "finetune.json").read_text())
+    try:
+        facts = json.loads((out / "finetune.json").read_text())
+        model, recorded = out / facts["model"]["file"], Path(facts["base"]["file"])
+        model_sha, base_sha = str(facts["model"]["sha256"]), str(facts["base"]["sha256"])
+        groups = {g: [Path(b) for b in facts[g]] for g in ("held_out", "test")}
+    except (OSError, ValueError, KeyError, TypeError) as exc:  # ValueError: JSONDecodeError too
+        print(f"{out / 'finetune.json'}: not a fine-tune's record ({type(exc).__name__}: {exc})", file=sys.stderr)
+        return 2
     for key in ("before", "after"):
         facts.pop(key, None)
-    model = out / facts["model"]["file"]
-    if sha256_of_file(model) != facts["model"]["sha256"]:
+    if not model.is_file() or sha256_of_file(model) != model_sha:
         print(f"{model} is not the model finetune.json records", file=sys.stderr)
         return 2
-    recorded = Path(facts["base"]["file"])
     base = base_file or (recorded if recorded.is_absolute() else REPO / recorded)  # as _shown wrote it
-    if not base.is_file() or sha256_of_file(base) != facts["base"]["sha256"]:
-        print(f"{base} is not the base finetune.json records (SHA-256 {facts['base']['sha256'][:12]}...): the "
+    if not base.is_file() or sha256_of_file(base) != base_sha:
+        print(f"{base} is not the base finetune.json records (SHA-256 {base_sha[:12]}...): the "
               "'before' column would be another model's; give those weights with --base FILE", file=sys.stderr)
         return 2
-    groups = {"held_out": [Path(b) for b in facts["held_out"]], "test": [Path(b) for b in facts["test"]]}
+    try:
+        check_labelled([b for g in groups.values() for b in g])
+    except ValueError as exc:  # BundleError is one: a bundle moved or damaged since the run
+        print(f"{out / 'finetune.json'}: its bundles cannot be scored: {exc}", file=sys.stderr)
+        return 2
     with tempfile.TemporaryDirectory(prefix="edge-rescore-") as tmp:
         was_shipped = facts["base"].get("scored_as_shipped", facts["base"].get("before_model", "").startswith(SHIPPED_LABEL))
         base_model, facts["base"]["before_model"], spine_pass = _base_onnx(base, Path(tmp), was_shipped)

@@ -56,7 +56,10 @@ def load_positions(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], np.n
     except UnicodeDecodeError:
         raise CalibrationError("positions_invalid", f"{p}: not a text file") from None
     if p.suffix.lower() == ".csv":
-        rows = list(csv.reader(text.splitlines()))
+        try:
+            rows = list(csv.reader(text.splitlines()))
+        except csv.Error as exc:  # a field over the csv module's limit (a stray quote swallowing the file)
+            raise CalibrationError("positions_invalid", f"{p}: not a readable CSV ({exc})") from None
         if not rows or [c.strip() for c in rows[0]] != ["capture", "x_mm", "y_mm", "z_mm"]:
             raise CalibrationError("positions_invalid", f"{p}: first line must be 'capture,x_mm,y_mm,z_mm'")
         entries = [(r[0].strip() if r else "", r[1:], f"{p}:{i + 2}") for i, r in enumerate(rows[1:]) if any(c.strip() for c in r)]

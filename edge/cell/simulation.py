@@ -392,10 +392,12 @@ class Simulation:
                 self.plant.set(guard_closed=True)
                 self.plant.clamp(True)
                 time.sleep(sim.clamp_s / sim.time_scale + delay)
-                done_before = self._completed
+                done_before, kills_before = self._completed, len(self.obs.kills)
                 self.plant.press("start")
                 self._wait(lambda s: s not in ("idle", None), 5, "the cycle to start", self._inject)
-                s = self._wait(lambda s: s == "fault" or (s == "idle" and self._completed > done_before),
+                # ended: faulted, completed, or the daemon stopped before any cut and came back idle
+                s = self._wait(lambda s: s == "fault" or (s == "idle" and (self._completed > done_before or
+                                                                           len(self.obs.kills) > kills_before)),
                                sim.cycle_timeout_s, "the cycle to end", self._inject)
                 if s == "fault":
                     self._recover()

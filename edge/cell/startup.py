@@ -45,7 +45,7 @@ from .mcu import Mcu
 from .notify import Notifier
 from .status import StatusPublisher
 from .status_server import StatusServer
-from .vision import VisionWorker
+from .vision import VisionWorker, join_work
 from .volume import open_volume
 
 log = get_logger("edge.cell")
@@ -87,6 +87,7 @@ def check_install(cfg: CellConfig):
     return camera, masks
 
 
+WORK_JOIN_S = 8.0  # the capture or plan in hand, at exit: well inside the unit's TimeoutStopSec (15 s)
 LOCK_RETRY_S = 0.2  # a trial start's probe holds the lock for an instant: the service waits that out
 
 
@@ -201,7 +202,8 @@ class Started:
         if self.notifier:
             self.notifier.stopping()
         for step in (lambda: self.mcu.stop(), lambda: self.interlocks.safe_off(), lambda: self.mcu.close(),
-                     lambda: self.interlocks.close(), lambda: getattr(self.camera, "close", lambda: None)(),
+                     lambda: self.interlocks.close(), self._finish_work,
+                     lambda: getattr(self.camera, "close", lambda: None)(),
                      lambda: self.server.stop(), lambda: self.writer.close(), lambda: self.journal.close(),
                      lambda: [f.close() for f in self.locks]):
             try:
@@ -210,6 +212,13 @@ class Started:
                 pass  # not opened
             except Exception as exc:  # noqa: BLE001 - at exit
                 log.warning("shutdown_step_failed", error=f"{type(exc).__name__}: {exc}")
+
+
+    def _finish_work(self) -> None:
+        """The capture or plan in hand finishes (bounded, within systemd's stop timeout) before the camera
+        closes and the interpreter ends: the saw is already off and the outputs safe."""
+        if not join_work(WORK_JOIN_S):
+            log.warning("shutdown_work_unfinished", timeout_s=WORK_JOIN_S)
 
 
 def retry_until(deadline: float, fn: Callable[[], None], what: str, stop: threading.Event,

@@ -91,6 +91,19 @@ class _ReadDiscrete(_NoBits, ReadDiscreteInputsRequest):
     pass
 
 
+MAX_CLIENTS = 16  # a line's SCADA, an HMI, a laptop: more connections than this are leaks or a flood
+
+
+class _BoundedServer(ModbusTcpServer):
+    """At most MAX_CLIENTS connections: a new one closes the oldest, so idle clients that never hang up
+    cannot use up the daemon's file descriptors (and with them its Modbus and serial reconnects)."""
+
+    def callback_new_connection(self):
+        while len(self.active_connections) >= MAX_CLIENTS:
+            next(iter(self.active_connections.values())).close()
+        return super().callback_new_connection()
+
+
 @dataclass(frozen=True)
 class StatusSnapshot:
     packml_state: int = PACKML["stopped"]    # the defaults are "starting"
@@ -140,8 +153,8 @@ class StatusServer:
         async def main():
             device = SimDevice(id=self.device_id, action=self._fill, simdata=[
                 SimData(0, count=REGISTER_COUNT, values=0, datatype=DataType.REGISTERS, readonly=True)])
-            self._server = ModbusTcpServer(device, address=(self.host, self.port),
-                                           custom_pdu=[_ReadHolding, _ReadInput, _ReadCoils, _ReadDiscrete])
+            self._server = _BoundedServer(device, address=(self.host, self.port),
+                                          custom_pdu=[_ReadHolding, _ReadInput, _ReadCoils, _ReadDiscrete])
             self._loop = asyncio.get_running_loop()
             await self._server.serve_forever(background=True)
             self._ready.set()

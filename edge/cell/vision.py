@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+import weakref
 from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,9 @@ from .jobtypes import job_to_json
 from .motion import MotionError, plan_motion
 
 
+_WORKERS: "weakref.WeakSet[threading.Thread]" = weakref.WeakSet()
+
+
 def in_thread(fn: Callable, *args, name: str = "cell-work") -> Future:
     """``fn(*args)`` in a new daemon thread; its result or exception in the future."""
     fut: Future = Future()
@@ -38,8 +42,20 @@ def in_thread(fn: Callable, *args, name: str = "cell-work") -> Future:
         except BaseException as exc:  # noqa: BLE001 - handed to the main loop
             fut.set_exception(exc)
 
-    threading.Thread(target=run, name=name, daemon=True).start()
+    t = threading.Thread(target=run, name=name, daemon=True)
+    _WORKERS.add(t)
+    t.start()
     return fut
+
+
+def join_work(timeout_s: float) -> bool:
+    """Wait up to ``timeout_s`` for the capture, plan and retention threads still running; True when none is.
+    At exit: the interpreter's teardown under a thread still in native code (a PNG being written, the
+    network running) aborts the process (SIGABRT) instead of exiting 0."""
+    end = time.monotonic() + timeout_s
+    for t in list(_WORKERS):
+        t.join(max(0.0, end - time.monotonic()))
+    return not any(t.is_alive() for t in list(_WORKERS))
 
 
 @dataclass

@@ -131,6 +131,8 @@ def test_malformed_json(bundle_dir):
     ({"width": 1281.5}, "'width' must be a positive integer"),
     ({"distortion": {"model": "rational", "coeffs": [0.0] * 5}}, "8 finite numbers"),
     ({"distortion": {"model": "brown", "coeffs": [0.0] * 8}}, "'distortion' must be"),
+    ({"cx": -1e12}, "'cx' = -1e+12 px lies outside the image"),  # before: accepted
+    ({"cy": 1e12}, "'cy' = 1e+12 px lies outside the image"),
 ])
 def test_bad_camera_values(bundle_dir, patch, words):
     cam = json.loads((bundle_dir / "camera.json").read_text())
@@ -162,6 +164,9 @@ def test_reflection_is_not_rigid(bundle_dir):
 @pytest.mark.parametrize("value,words", [
     ([[1, 0, 0], [0, 1, 0], [0, 0, 1]], "4x4"),
     ("eye", "4x4"),
+    ([["1", "0", "0", "1e3"], ["0", "1", "0", "0"], ["0", "0", "1", "0"], ["0", "0", "0", "1"]], "array of numbers"),
+    ([[True, False, False, False], [False, True, False, False], [False, False, True, False],
+      [False, False, False, True]], "array of numbers"),  # before: both read as a rigid transform
     ([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 1, 1]], "last row"),
 ])
 def test_bad_transform_shapes(bundle_dir, value, words):

@@ -39,6 +39,7 @@ def test_csv(tmp_path):
     ("p.json", '{"positions": [{"capture": "a", "robot_mm": "555"}]}', "list of 3 numbers"),  # before: 5, 5, 5
     ("p.json", '{"positions": [{"capture": "a", "robot_mm": [true, false, 1]}]}', "list of 3 numbers"),
     ("p.json", '{"marker_offset_mm": "000", "positions": []}', "list of 3 numbers"),  # before: a zero offset
+    ("p.csv", "capture,x_mm,y_mm,z_mm\na," + "1" * 140000 + ",2,3\n", "not a readable CSV"),  # before: _csv.Error
 ])
 def test_bad_files_are_refused_with_the_place(tmp_path, name, text, needle):
     f = tmp_path / name

@@ -359,3 +359,36 @@ def test_sighup_stops_the_daemon_as_sigterm_does(tmp_path):
         assert "loop_stats" in sim.daemon_log.read_text()
     finally:
         sim.stop()
+
+
+def test_sigterm_while_a_capture_runs_is_a_clean_exit(tmp_path):
+    """systemctl restart mid-capture: the capture in hand finishes, then exit 0 (before: SIGABRT, -6)."""
+    import signal
+
+    from .helpers import wait_for
+
+    sim = Simulation(fast_config(), tmp_path / "sim", FaultSpec.parse(""), seed=1)
+    sim.start()
+    try:
+        sim._recover()
+        wait_for(lambda: sim.plant.outputs.get("cell_ready"), 10, what="cell ready on the line")
+        for _ in range(3):
+            sim.plant.clamp(True)
+            sim.plant.press("start")
+            sim._wait(lambda s: s in ("capture", "plan", "fault"), 10, "capture")
+            sim.daemon.send_signal(signal.SIGTERM)
+            assert sim.daemon.wait(20) == 0
+            assert "terminate called" not in sim.daemon_log.read_text()
+            sim._start_daemon()
+            sim._wait(lambda s: s in ("idle", "fault", "awaiting_reset"), 30, "up")
+            sim.plant.clamp(False)
+            sim._recover()
+    finally:
+        sim.stop()
+
+
+def test_a_daemon_stopped_before_any_cut_comes_back_idle_and_the_run_goes_on(tmp_path):
+    """sigterm@capture: no cut had begun, so no fault; the simulation's operator starts the next cycle."""
+    sim, obs, s = run(tmp_path, 2, "sigterm@capture")
+    assert obs.stuck is None, obs.stuck  # before: waited cycle_timeout_s for an end that never came
+    assert s["daemon_crashes"] == 0 and s["cycles_completed"] >= 1

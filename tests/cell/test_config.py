@@ -53,6 +53,8 @@ def test_rendered_config_round_trips(tmp_path):
     ({"modbus": {"host": " "}}, "modbus.host"),
     ({"modbus": {"status": {"host": ""}}}, "modbus.status.host"),
     ({"cell": {"state_dir": ""}}, "cell.state_dir"),
+    ({"cell": {"state_dir": "/var/lib/a\0b"}}, "cell.state_dir"),  # before: ValueError traceback, exit 1
+    ({"segmenter": {"model_path": "a\0b"}}, "segmenter.model_path"),
 ])
 def test_bad_values_are_refused_naming_the_key(data, key):
     with pytest.raises(ConfigError) as e:
@@ -78,6 +80,11 @@ def test_bad_toml_and_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="not UTF-8") as e:
         load_config(latin1)
     assert e.value.code == "config_unreadable"  # exit 78: systemd does not restart it
+    deep = tmp_path / "deep.toml"
+    deep.write_text("[camera.options]\nx = " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ConfigError, match="nested too deep") as e:  # before: RecursionError, exit 1
+        load_config(deep)
+    assert e.value.code == "config_invalid"
 
 
 def test_edge_run_exits_78_on_a_bad_config(tmp_path):

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import struct
+import time
 
 import pytest
 
@@ -126,3 +128,20 @@ def test_a_read_for_another_unit_id_gets_gateway_target_failed(server, caplog):
 def test_the_map_has_no_coils_or_discrete_inputs(server):
     assert _raw(server.port, b"\x01\x00\x00\x00\x08") == b"\x81\x01"  # before: its registers' bits, as coils
     assert _raw(server.port, b"\x02\x00\x00\x00\x08") == b"\x82\x01"
+
+
+def test_idle_clients_that_never_hang_up_cannot_use_up_the_daemons_files(server):
+    """Each held connection is a file descriptor; past MAX_CLIENTS the oldest is closed."""
+    from edge.cell.status_server import MAX_CLIENTS
+
+    fds = lambda: len(os.listdir("/proc/self/fd"))  # noqa: E731
+    before = fds()
+    held = [socket.create_connection(("127.0.0.1", server.port), timeout=2.0) for _ in range(4 * MAX_CLIENTS)]
+    try:
+        time.sleep(0.3)
+        # ours are 4 x MAX_CLIENTS; the server's side may hold at most MAX_CLIENTS (before: one per client)
+        assert fds() - before <= len(held) + MAX_CLIENTS + 2
+        assert _raw(server.port, b"\x03\x00\x00\x00\x02")[:2] == b"\x03\x04"  # a new client is still served
+    finally:
+        for c in held:
+            c.close()

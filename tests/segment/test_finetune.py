@@ -234,6 +234,26 @@ def test_rescore_refuses_a_base_that_is_not_the_recorded_one(tmp_path, capsys):
     assert "is not the base finetune.json records" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("record", ['{"model": {"file": "model.onnx"', '{"base": {}}', "[1, 2]", None])
+def test_rescore_of_a_record_it_cannot_read_says_so(tmp_path, capsys, record):
+    import hashlib
+
+    from training.finetune import rescore
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "model.onnx").write_bytes(b"a model")
+    base = train.REPO / "models" / "segment_sepunet.pt"
+    if record is None:  # a well-formed record whose held-out bundle is gone
+        record = json.dumps({"model": {"file": "model.onnx", "sha256": hashlib.sha256(b"a model").hexdigest()},
+                             "base": {"file": "models/segment_sepunet.pt",
+                                      "sha256": hashlib.sha256(base.read_bytes()).hexdigest()},
+                             "held_out": [str(tmp_path / "gone")], "test": []})
+    (out / "finetune.json").write_text(record)
+    assert rescore(out) == 2  # before: JSONDecodeError, KeyError, TypeError or BundleError tracebacks
+    assert "finetune.json" in capsys.readouterr().err
+
+
 def test_edge_finetune_refuses_a_base_that_is_not_a_segment_network_before_any_work(tmp_path, tiny_plant, capsys):
     from edge.cli import main
 
