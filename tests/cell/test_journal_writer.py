@@ -27,13 +27,18 @@ def test_writes_land_in_order_and_the_job_future_resolves(tmp_path):
     assert j.cycles()[0]["cut_started_at"] is not None
 
 
-def test_a_locked_journal_is_an_error_then_every_queued_write_lands(tmp_path):
-    path = tmp_path / "j.sqlite"
-    j = Journal(path, busy_timeout_s=0.05)
+def _cycle_then_locked(path, busy_timeout_s: float):
+    """A journal and its writer with cycle 1 begun, and another connection holding the file locked."""
+    j = Journal(path, busy_timeout_s=busy_timeout_s)
     w = JournalWriter(j, retry_s=0.05)
     w.begin_cycle(1, "fixture_check").result(5)
     other = sqlite3.connect(path, isolation_level=None)
     other.execute("BEGIN EXCLUSIVE")
+    return j, w, other
+
+
+def test_a_locked_journal_is_an_error_then_every_queued_write_lands(tmp_path):
+    j, w, other = _cycle_then_locked(tmp_path / "j.sqlite", 0.05)
     futs = [w.state(1, s) for s in ("capture", "plan", "cut_G1")]
     err = wait_for(lambda: w.error, what="the writer's error")
     assert "locked" in err and not futs[0].done()
@@ -48,12 +53,7 @@ def test_a_locked_journal_is_an_error_then_every_queued_write_lands(tmp_path):
 
 def test_a_write_still_waiting_is_behind_for_a_start_before_it_is_an_error(tmp_path):
     """SQLite waits out its busy timeout before a locked journal fails: a start must not begin meanwhile."""
-    path = tmp_path / "j.sqlite"
-    j = Journal(path, busy_timeout_s=2.0)
-    w = JournalWriter(j, retry_s=0.05)
-    w.begin_cycle(1, "fixture_check").result(5)
-    other = sqlite3.connect(path, isolation_level=None)
-    other.execute("BEGIN EXCLUSIVE")
+    j, w, other = _cycle_then_locked(tmp_path / "j.sqlite", 2.0)
     fut = w.complete(1)
     lag = wait_for(lambda: w.behind(0.25), what="the write counted as behind")
     assert "waited" in lag and w.error is None and not fut.done()  # not yet an error mid-cycle
