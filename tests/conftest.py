@@ -44,6 +44,7 @@ MAY_SKIP_IN_CI = (
     "tests/segment/test_strip_training.py",  # the spine pass's training: torch
     "tests/segment/test_export.py",     # the ONNX export: torch and onnx
     "tests/segment/test_soup.py",       # the mean of runs' weights: torch
+    "tests/segment/test_randconv.py",   # the random-convolution augmentation: torch
 )
 
 
