@@ -95,13 +95,22 @@ MAX_CLIENTS = 16  # a line's SCADA, an HMI, a laptop: more connections than this
 
 
 class _BoundedServer(ModbusTcpServer):
-    """At most MAX_CLIENTS connections: a new one closes the oldest, so idle clients that never hang up
-    cannot use up the daemon's file descriptors (and with them its Modbus and serial reconnects)."""
+    """At most MAX_CLIENTS connected sockets: each new one closes the oldest past the limit, so idle clients
+    that never hang up cannot use up the daemon's file descriptors (and with them its Modbus and serial
+    reconnects). Counted when a connection has its socket: asyncio makes a burst's protocols first."""
 
     def callback_new_connection(self):
-        while len(self.active_connections) >= MAX_CLIENTS:
-            next(iter(self.active_connections.values())).close()
-        return super().callback_new_connection()
+        handler = super().callback_new_connection()
+        made = handler.connection_made
+
+        def connection_made(transport):
+            made(transport)
+            live = [p for p in self.active_connections.values() if p.transport]
+            for oldest in live[: max(0, len(live) - MAX_CLIENTS)]:
+                oldest.close()
+
+        handler.connection_made = connection_made
+        return handler
 
 
 @dataclass(frozen=True)

@@ -136,9 +136,14 @@ def test_idle_clients_that_never_hang_up_cannot_use_up_the_daemons_files(server)
 
     fds = lambda: len(os.listdir("/proc/self/fd"))  # noqa: E731
     before = fds()
-    held = [socket.create_connection(("127.0.0.1", server.port), timeout=2.0) for _ in range(4 * MAX_CLIENTS)]
+    held = []
+    for _ in range(4 * MAX_CLIENTS):  # a burst: all connecting before the server's loop accepts one
+        c = socket.socket()
+        c.setblocking(False)
+        c.connect_ex(("127.0.0.1", server.port))
+        held.append(c)
     try:
-        time.sleep(0.3)
+        time.sleep(0.5)
         # ours are 4 x MAX_CLIENTS; the server's side may hold at most MAX_CLIENTS (before: one per client)
         assert fds() - before <= len(held) + MAX_CLIENTS + 2
         assert _raw(server.port, b"\x03\x00\x00\x00\x02")[:2] == b"\x03\x04"  # a new client is still served
