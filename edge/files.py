@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import stat
@@ -12,6 +13,11 @@ from pathlib import Path
 # process's umask gives a new file (read once here, before any thread could race os.umask)
 _UMASK = os.umask(0)
 os.umask(_UMASK)
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """The disk (or the user's quota) has no room: the fault is the disk's, not the writer's."""
+    return isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT)
 
 
 def nearest_existing(path: str | os.PathLike) -> Path:

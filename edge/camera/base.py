@@ -30,7 +30,6 @@ Fault codes (``CameraError.code``):
 from __future__ import annotations
 
 import dataclasses
-import errno
 import json
 import time
 from datetime import datetime, timezone
@@ -43,6 +42,7 @@ from edge.bundle import BundleError, CameraIntrinsics, FrameBundle, parse_handey
 from edge.camera import checks
 from edge.camera.averaging import average_depth
 from edge.errors import EdgeError
+from edge.files import is_disk_full
 
 
 class CameraError(EdgeError):
@@ -156,10 +156,8 @@ def finish_capture(*, color_bgr: np.ndarray, raw_depth: np.ndarray, camera: Came
         dest = write_bundle(bundle, bundle_dir)
     except FileExistsError as exc:
         raise CameraError("bundle_write_failed", f"{exc} (captures are never overwritten)") from None
-    except OSError as exc:
-        if exc.errno in (errno.ENOSPC, errno.EDQUOT):  # the disk, not the camera: the cell's disk_low says so
+    except (OSError, ValueError) as exc:
+        if is_disk_full(exc):  # the disk, not the camera: the cell's disk_low says so
             raise
-        raise CameraError("bundle_write_failed", f"cannot write the bundle to {bundle_dir}: {exc}") from None
-    except ValueError as exc:
         raise CameraError("bundle_write_failed", f"cannot write the bundle to {bundle_dir}: {exc}") from None
     return dataclasses.replace(bundle, path=str(dest))

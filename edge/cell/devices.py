@@ -17,7 +17,6 @@ Fault codes: ``camera_failed``, ``camera_sdk_missing``, ``camera_config_invalid`
 
 from __future__ import annotations
 
-import errno
 import importlib
 from pathlib import Path
 from typing import Any, Protocol
@@ -27,6 +26,7 @@ import numpy as np
 from edge.bundle import FrameBundle, write_bundle
 from edge.config import CameraSection, SegmenterSection, expected_model_sha256
 from edge.errors import EdgeError
+from edge.files import is_disk_full
 
 
 class Camera(Protocol):
@@ -59,12 +59,10 @@ def capture(camera: Camera, bundle_dir: Path) -> FrameBundle:
             write_bundle(bundle, bundle_dir)
     except EdgeError:
         raise
-    except OSError as exc:
-        if exc.errno in (errno.ENOSPC, errno.EDQUOT):  # the disk, not the camera: say so
+    except Exception as exc:  # noqa: BLE001 - any camera trouble is a camera fault, never a crash
+        if is_disk_full(exc):  # the disk, not the camera: say so
             raise EdgeError("disk_low", f"the bundle cannot be written: {exc.strerror} ({bundle_dir}): "
                             "free space, then press reset") from exc
-        raise EdgeError("camera_failed", f"capture failed: {type(exc).__name__}: {exc}") from exc
-    except Exception as exc:  # noqa: BLE001 - any camera trouble is a camera fault, never a crash
         raise EdgeError("camera_failed", f"capture failed: {type(exc).__name__}: {exc}") from exc
     return bundle
 

@@ -104,6 +104,14 @@ def _in_use(folder: Path) -> InstallError:
                         "held): stop it first (cell.state_dir, journal.path)")
 
 
+def _try_lock(f) -> bool:
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except BlockingIOError:
+        return False
+
+
 def refuse_if_in_use(cfg: CellConfig) -> None:
     """state_dir_in_use at once when another daemon holds the lock; creates nothing, holds nothing."""
     for folder in _lock_folders(cfg):
@@ -131,18 +139,12 @@ def lock_state(cfg: CellConfig):
         folder.mkdir(parents=True, exist_ok=True)
         f = open(folder / "edge-cell.lock", "a+")  # noqa: SIM115 - held open for the daemon's life
         end = time.monotonic() + LOCK_RETRY_S
-        while True:
-            try:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                if time.monotonic() < end:
-                    time.sleep(0.01)
-                    continue
-                f.close()
-                for g in held:
+        while not _try_lock(f):
+            if time.monotonic() >= end:
+                for g in (f, *held):
                     g.close()
-                raise _in_use(folder) from None
+                raise _in_use(folder)
+            time.sleep(0.01)
         held.append(f)
     return held
 
@@ -212,7 +214,6 @@ class Started:
                 pass  # not opened
             except Exception as exc:  # noqa: BLE001 - at exit
                 log.warning("shutdown_step_failed", error=f"{type(exc).__name__}: {exc}")
-
 
     def _finish_work(self) -> None:
         """The capture or plan in hand finishes (bounded, within systemd's stop timeout) before the camera
