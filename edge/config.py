@@ -300,9 +300,12 @@ def _cross_checks(cfg: CellConfig) -> None:
         raise ConfigError("config_invalid", f"{key}: {why}")
 
     for key, value in (("cell.state_dir", cfg.cell.state_dir), ("mcu.port", cfg.mcu.port),
-                       ("modbus.host", cfg.modbus.host), ("modbus.status.host", cfg.modbus.status.host)):
+                       ("modbus.host", cfg.modbus.host), ("modbus.status.host", cfg.modbus.status.host),
+                       ("cell.name", cfg.cell.name)):
         if not value.strip():
             bad(key, "must not be empty")
+    if cfg.journal.path and not cfg.journal.path.strip():  # empty means the default; blanks would be a file named so
+        bad("journal.path", "must be empty (the default) or a path, not blanks")
     if m.cut_height_mm < m.table_clearance_mm:
         bad("motion.cut_height_mm", f"{m.cut_height_mm} is below motion.table_clearance_mm {m.table_clearance_mm}")
     for axis in "xyz":
@@ -409,16 +412,27 @@ def with_overrides(cfg: CellConfig, **sections: dict[str, Any]) -> CellConfig:
 # ---------------------------------------------------------------- the example file
 
 
+_TOML_ESCAPES = {"\\": "\\\\", '"': '\\"', "\n": "\\n", "\t": "\\t", "\r": "\\r"}
+
+
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, str):  # a TOML basic string: backslash, quote and every control character escaped
+        return '"' + "".join(_TOML_ESCAPES.get(c) or (f"\\u{ord(c):04x}" if ord(c) < 0x20 or c == "\x7f" else c)
+                             for c in v) + '"'
     if isinstance(v, float):
         return repr(v)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
     return str(v)
+
+
+def _toml_key(k: str) -> str:
+    """A bare key where TOML allows one, else a quoted key."""
+    return k if k and all(c.isascii() and (c.isalnum() or c in "-_") for c in k) else _toml_value(k)
 
 
 def _render(obj: Any, table: str, out: list[str]) -> None:
@@ -438,7 +452,7 @@ def _render(obj: Any, table: str, out: list[str]) -> None:
         out.append(f"# {f.metadata.get('doc', '')}")
         if isinstance(v, dict):
             out.append(f"[{table}.{f.name}]")
-            out.extend(f"{k} = {_toml_value(x)}" for k, x in v.items())
+            out.extend(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items())
         else:
             _render(v, f"{table}.{f.name}", out)
 

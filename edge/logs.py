@@ -3,8 +3,9 @@
 The standard library's loggers (pymodbus, firmware_protocol) are routed to
 the same renderer, so journald gets one format.
 
-``setup_logging(level, fmt)`` once at start; then ``get_logger(__name__)``
-everywhere. ``fmt = "auto"`` picks JSON when stderr is not a terminal, which
+``setup_logging(level, fmt, cell=name)`` once at start; then ``get_logger(__name__)``
+everywhere. With ``cell``, every line carries it as ``cell``, so the logs of
+several cells gathered in one place say which line each came from. ``fmt = "auto"`` picks JSON when stderr is not a terminal, which
 is the case under systemd (journald stores one JSON object per line).
 """
 
@@ -18,7 +19,7 @@ import structlog
 _LEVELS = {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}
 
 
-def setup_logging(level: str = "info", fmt: str = "auto", stream=None) -> None:
+def setup_logging(level: str = "info", fmt: str = "auto", stream=None, cell: str | None = None) -> None:
     stream = stream or sys.stderr
     if fmt == "auto":
         fmt = "console" if getattr(stream, "isatty", lambda: False)() else "json"
@@ -28,6 +29,8 @@ def setup_logging(level: str = "info", fmt: str = "auto", stream=None) -> None:
     # link), each in one write under its lock: two writers on one stream could splice a long line with
     # another thread's into one that is no JSON. A library's traceback is rendered as structlog's are.
     shared = [structlog.stdlib.add_log_level, structlog.processors.TimeStamper(fmt="iso", utc=True)]
+    if cell is not None:
+        shared.append(_add_cell(cell))
     handler = logging.StreamHandler(stream)
     handler.setFormatter(structlog.stdlib.ProcessorFormatter(
         processors=[structlog.stdlib.ProcessorFormatter.remove_processors_meta,
@@ -45,6 +48,13 @@ def setup_logging(level: str = "info", fmt: str = "auto", stream=None) -> None:
         logger_factory=structlog.stdlib.LoggerFactory(),
         cache_logger_on_first_use=False,
     )
+
+
+def _add_cell(name: str):
+    def add(_logger, _method, event: dict) -> dict:
+        event.setdefault("cell", name)
+        return event
+    return add
 
 
 def get_logger(name: str | None = None, **bound):

@@ -24,6 +24,6 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"edge run: bad configuration: {exc.message}", file=sys.stderr)
         return EXIT_CONFIG
-    setup_logging(cfg.logging.level, cfg.logging.format)
+    setup_logging(cfg.logging.level, cfg.logging.format, cell=cfg.cell.name)
     from edge.cell.daemon import run_cell
     return run_cell(cfg)

@@ -356,7 +356,10 @@ def test_sighup_stops_the_daemon_as_sigterm_does(tmp_path):
         assert sim.daemon.wait(20) == 0  # before: killed by the signal (-1), no shutdown
         wait_for(lambda: sim.plant.outputs.get("light_red") and not sim.plant.outputs.get("cell_ready"), 5,
                  what="the safe outputs written at exit")
-        assert "loop_stats" in sim.daemon_log.read_text()
+        text = sim.daemon_log.read_text()
+        assert "loop_stats" in text
+        lines = [json.loads(line) for line in text.splitlines() if line.startswith("{")]
+        assert lines and {line.get("cell") for line in lines} == {sim.cfg.cell.name}  # every line names its cell
     finally:
         sim.stop()
 

@@ -26,6 +26,18 @@ def test_rendered_config_round_trips(tmp_path):
     assert load_config(p) == cfg
 
 
+def test_any_accepted_string_renders_as_toml_that_reads_back(tmp_path):
+    """edge simulate writes its daemon's config with render_example: a value load_config accepted (a control
+    character, a quote, a key TOML cannot leave bare, an inline table) must come back the same, not as a
+    file the daemon refuses (before: a newline in a string made the daemon exit 78 for ever)."""
+    cfg = config_from_dict({"cell": {"name": 'line\nbreak\ttab "q" \\ \x07\x7f \u00e4'},
+                            "camera": {"kind": "replay", "options": {"folder": "a\rb", "odd key.x": 1,
+                                                                      "nested": {"k": "v\n"}}}})
+    p = tmp_path / "c.toml"
+    p.write_text(render_example(cfg))
+    assert load_config(p) == cfg
+
+
 @pytest.mark.parametrize("data, key", [
     ({"modbus": {"port": 70000}}, "modbus.port"),
     ({"modbus": {"inputs": {"start": "zero"}}}, "modbus.inputs.start"),
@@ -55,6 +67,8 @@ def test_rendered_config_round_trips(tmp_path):
     ({"cell": {"state_dir": ""}}, "cell.state_dir"),
     ({"cell": {"state_dir": "/var/lib/a\0b"}}, "cell.state_dir"),  # before: ValueError traceback, exit 1
     ({"segmenter": {"model_path": "a\0b"}}, "segmenter.model_path"),
+    ({"journal": {"path": "  "}}, "journal.path"),  # before: a journal file named by the blanks, in the cwd
+    ({"cell": {"name": " "}}, "cell.name"),
 ])
 def test_bad_values_are_refused_naming_the_key(data, key):
     with pytest.raises(ConfigError) as e:

@@ -26,6 +26,16 @@ def test_json_lines_when_not_a_tty():
     assert lines[1]["event"] == "port /dev/pts/9 gone" and lines[1]["level"] == "warning"
 
 
+def test_every_line_names_the_cell_when_given():
+    """cell.name is what tells the lines of several cells apart where their logs are gathered."""
+    out = io.StringIO()
+    setup_logging("info", "json", stream=out, cell="line-3")
+    get_logger("t").info("state", state="idle")
+    logging.getLogger("pymodbus").warning("connection lost")
+    lines = [json.loads(line) for line in out.getvalue().splitlines()]
+    assert [line["cell"] for line in lines] == ["line-3", "line-3"]
+
+
 def test_key_value_on_a_terminal():
     out = Tty()
     setup_logging("debug", "auto", stream=out)
