@@ -6,11 +6,12 @@ reads 1 when safe, so a broken wire reads unsafe.
 
 - Debounce: an input counts once it has been stable for ``debounce_ms``;
   but a safety input (e-stop healthy, guard closed) going unsafe counts at
-  once, a trip must never wait. The fixture is debounced (the saw shakes its
-  sensor), yet a clamp that reads released again and again must not pass
-  for clamped: the time it reads released adds up, clamped time drains it at
-  half the rate, and ``debounce_ms`` of it is a release (a sensor released
-  half the time trips within about four debounce times; a lone bounce never).
+  once, a trip must never wait. The fixture and the push rod's retracted
+  switch are debounced (the saw shakes their sensors), yet a need that reads
+  lost again and again must not pass for met: the time it reads lost adds
+  up, met time drains it at half the rate, and ``debounce_ms`` of it is a
+  loss (a sensor lost half the time trips within about four debounce times;
+  a lone bounce never).
 - Edges: the start and reset buttons act on their rising edge only; the
   first sample after a (re)connect sets the baseline, so a button held while
   the link came back does nothing.
@@ -41,8 +42,8 @@ from edge.errors import EdgeError
 
 INPUTS = ("start", "reset", "estop_ok", "guard_closed", "fixture_clamped", "push_rod_retracted", "push_rod_extended")
 SAFETY = ("estop_ok", "guard_closed")
-CHATTER = ("fixture_clamped",)  # debounced needs whose released time adds up
-CHATTER_DRAIN = 0.5  # clamped time drains the released time at this rate
+CHATTER = ("fixture_clamped", "push_rod_retracted")  # debounced needs whose time lost adds up
+CHATTER_DRAIN = 0.5  # time met drains the time lost at this rate
 RECONNECT_EVERY_S = 0.5
 OUTPUT_REFRESH_S = 0.5  # outputs are rewritten this often even when unchanged
 

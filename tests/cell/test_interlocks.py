@@ -198,28 +198,32 @@ def _polls(il) -> bool:
         return False
 
 
-def poll(f, pattern, period_s=0.02, t0=0.0):
-    """Feed the filter one fixture reading per poll; the times at which the cell sees it released."""
+def poll(f, pattern, period_s=0.02, t0=0.0, name="fixture_clamped"):
+    """Feed the filter one reading of ``name`` per poll; the times at which the cell sees it lost."""
     seen = []
-    for k, clamped in enumerate(pattern):
+    for k, met in enumerate(pattern):
         t = t0 + (k + 1) * period_s
-        if not f.update({**RAW, "fixture_clamped": clamped}, t).fixture_clamped:
+        if not getattr(f.update({**RAW, name: met}, t), name):
             seen.append(t)
     return seen
 
 
-def clamped_filter():
+def clamped_filter(name="fixture_clamped"):
     f = InputFilter(debounce_s=0.03)
-    f.update({**RAW, "fixture_clamped": True}, 0.0)
+    f.update({**RAW, name: True}, 0.0)
     return f
 
 
-def test_a_fixture_that_chatters_is_released():
-    seen = poll(clamped_filter(), [k % 2 == 1 for k in range(50)])  # released every other 50 Hz poll
-    assert seen and seen[0] <= 0.02 + 4 * 0.03 + 1e-9  # within four debounce times of the first released reading
-    assert seen == [t for t in (0.02 * (k + 1) for k in range(50)) if t >= seen[0] - 1e-9]  # and stays released
-    assert not poll(clamped_filter(), [k % 3 != 0 for k in range(150)])  # released one poll in three: bounces
-    assert not poll(clamped_filter(), [True] * 10 + [False] + [True] * 50)  # a lone bounce never
+@pytest.mark.parametrize("name", ["fixture_clamped", "push_rod_retracted"])
+def test_a_need_that_chatters_is_lost(name):
+    """Both are needs of every cut that a shaken sensor bounces; the push rod's switch, lost two polls in three,
+    before: never seen lost (each retracted reading cleared the pending change), and the cut went on."""
+    seen = poll(clamped_filter(name), [k % 2 == 1 for k in range(50)], name=name)  # lost every other 50 Hz poll
+    assert seen and seen[0] <= 0.02 + 4 * 0.03 + 1e-9  # within four debounce times of the first lost reading
+    assert seen == [t for t in (0.02 * (k + 1) for k in range(50)) if t >= seen[0] - 1e-9]  # and stays lost
+    assert poll(clamped_filter(name), [k % 3 == 0 for k in range(50)], name=name)  # lost two polls in three
+    assert not poll(clamped_filter(name), [k % 3 != 0 for k in range(150)], name=name)  # one in three: bounces
+    assert not poll(clamped_filter(name), [True] * 10 + [False] + [True] * 50, name=name)  # a lone bounce never
 
 
 def test_a_steady_release_counts_after_the_debounce_as_before():
