@@ -76,6 +76,7 @@ class FakeMcu:
         return job
 
     def start_job(self, job) -> None:
+        self.events.append("job_sent")  # so a test sees it against the journal's write-ahead commit
         self.jobs.append(job)
 
     def close(self) -> None:
@@ -127,6 +128,8 @@ class FakeJournal:
         self.error: str | None = None
         self.lag: str | None = None  # what behind() adds to error: a write waiting, not yet failed
         self.raise_on_fault = False
+        self.hold_jobs = False  # job(): a commit left pending (the writer's fsync still waiting) until released
+        self.held: list[Future] = []
         self.rows: list[tuple] = []
 
     def behind(self, limit_s: float) -> str | None:
@@ -152,7 +155,13 @@ class FakeJournal:
         return self._write("plan", cycle_id)
 
     def job(self, cycle_id, job_json, plan_json=None):
-        return self._write("job", cycle_id)
+        if not self.hold_jobs:
+            return self._write("job", cycle_id)
+        self.events.append(("journal", "job", cycle_id))
+        self.rows.append(("job", cycle_id))
+        fut: Future = Future()
+        self.held.append(fut)
+        return fut
 
     def timing(self, cycle_id, timing):
         return self._write("timing", cycle_id)

@@ -56,7 +56,40 @@ def into_cut(cell, dev, events):
     cell.tick()  # the job's write-ahead commit
     cell.tick()  # committed: sent
     assert cell.state == "cut_G1" and dev.mcu.jobs == [JOB]
-    assert events.index(("journal", "job", cell.cycle_id)) < len(events)
+    assert events.index(("journal", "job", cell.cycle_id)) < events.index("job_sent")  # write-ahead
+
+
+def plan_result(dev):
+    dev.vision.finished = True
+    dev.vision.result_value = type("V", (), {"job": JOB, "job_text": "{}", "plan_text": "{}", "timing_ms": {},
+                                             "prepared": JOB, "overlay": None})()
+
+
+def test_no_job_reaches_the_mcu_before_its_commit():
+    """The write-ahead rule: after a crash the journal must know of every job the MCU may have run; so while the
+    commit waits (the writer's fsync), tick after tick, nothing is sent; a failed commit never sends."""
+    for fails in (False, True):
+        cell, dev, events, _ = make_cell()
+        dev.journal.hold_jobs = True
+        dev.interlocks.press("start")
+        cell.tick()
+        cell.tick()
+        dev.vision.finished, dev.vision.result_value = True, type("B", (), {"path": "/b"})()
+        cell.tick()
+        assert cell.state == "plan"
+        plan_result(dev)
+        for _ in range(5):
+            cell.tick()
+        assert cell.state == "plan" and dev.mcu.jobs == [] and "job_sent" not in events
+        if fails:
+            dev.journal.held[0].set_exception(OSError(28, "No space left on device"))
+        else:
+            dev.journal.held[0].set_result(None)
+        cell.tick()
+        if fails:
+            assert cell.state == "fault" and dev.mcu.jobs == [] and "job_sent" not in events
+        else:
+            assert cell.state == "cut_G1" and dev.mcu.jobs == [JOB]
 
 
 def test_fault_path_order_stop_then_outputs_then_state_then_journal():
@@ -190,12 +223,19 @@ def test_estop_during_resetting_faults():
 
 
 def test_io_lost_in_fault_keeps_it_in_fault_without_reset():
+    """A reset press seen before the I/O was lost must not start a reset once the other reason to refuse it
+    (here a failing journal) is gone: without the I/O nobody can see the interlocks the reset needs."""
     from edge.cell.interlocks import InterlockError
     cell, dev, events, _ = make_cell(initial="fault")
+    dev.journal.error = "journal_failed"
     dev.interlocks.press("reset")
-    dev.interlocks.error = InterlockError("modbus_lost", "gone")
-    cell.tick()
+    cell.tick()  # seen, and refused: the journal is failing
     assert cell.state == "fault"
+    dev.interlocks.error = InterlockError("modbus_lost", "gone")
+    dev.journal.error = None
+    for _ in range(3):
+        cell.tick()
+        assert cell.state == "fault"
 
 
 @pytest.mark.parametrize("st, cut_jobs, code", [
@@ -348,26 +388,38 @@ def test_the_status_map_shows_no_safe_interlock_from_a_lost_link():
     assert server.got[-1].interlock_bits & 0b11111 == 0, bin(server.got[-1].interlock_bits)
 
 
-@pytest.mark.parametrize("where", ["capture", "plan", "cut_G1"])
-def test_a_push_rod_that_leaves_home_during_the_cycle_stops_it(where):
-    """The rod shares the table with the saw: before, only the fixture check looked at it."""
+def into_state(cell, dev, events, where):
+    dev.interlocks.press("start")
+    cell.tick()
+    if where in ("capture", "plan"):
+        cell.tick()
+    if where == "plan":
+        dev.vision.finished, dev.vision.result_value = True, type("B", (), {"path": "/b"})()
+        cell.tick()
+        dev.vision.finished = False
+    assert cell.state == where
 
+
+LOST = {"estop_ok": ("estop", {}), "guard_closed": ("guard_open", {}), "fixture_clamped": ("fixture_released", {}),
+        "push_rod_retracted": ("push_rod_moved", {"push_rod_extended": True})}
+
+
+@pytest.mark.parametrize("where, need", [("fixture_check", n) for n in ("estop_ok", "guard_closed")] +
+                         [(w, n) for w in ("capture", "plan", "cut_G1") for n in LOST])
+def test_a_need_lost_during_the_cycle_stops_it_at_once(where, need):
+    """Each need of each working state, lost, is its own fault in the same tick, the saw stopped (the state
+    table's needs are the rule; this checks them against SAFETY.md's list, not against themselves). The push
+    rod shares the table with the saw: before, only the fixture check looked at it."""
     cell, dev, events, _ = make_cell()
     if where == "cut_G1":
         into_cut(cell, dev, events)
     else:
-        dev.interlocks.press("start")
-        cell.tick()
-        cell.tick()
-        if where == "plan":
-            dev.vision.finished, dev.vision.result_value = True, type("B", (), {"path": "/b"})()
-            cell.tick()
-            dev.vision.finished = False
-    assert cell.state == where
+        into_state(cell, dev, events, where)
     events.clear()
-    dev.interlocks.io = replace(dev.interlocks.io, push_rod_retracted=False, push_rod_extended=True)
+    code, also = LOST[need]
+    dev.interlocks.io = replace(dev.interlocks.io, **{need: False, **also})
     cell.tick()
-    assert cell.state == "fault" and cell.last_fault == "push_rod_moved"
+    assert cell.state == "fault" and cell.last_fault == code
     assert "stop" in events  # the saw stopped at once
 
 

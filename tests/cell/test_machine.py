@@ -79,8 +79,13 @@ def test_every_state_has_its_columns():
     for s in STATES:
         assert callable(s.on_tick) and callable(s.outputs)
         assert "estop_ok" in s.needs or s.name == "fault"  # the e-stop is watched everywhere but in fault
-    for name in WORKING:
-        assert "guard_closed" in spec_of(name).needs
+    # SAFETY.md's list, written out: a table that drops a need from a state fails here (before, WORKING was
+    # made from the table itself, so a state without the guard simply left it)
+    safe, clamped = {"estop_ok", "guard_closed"}, {"estop_ok", "guard_closed", "fixture_clamped", "push_rod_retracted"}
+    assert {s.name: set(s.needs) for s in STATES} == {
+        "idle": {"estop_ok"}, "fixture_check": safe, "capture": clamped, "plan": clamped, "cut": clamped,
+        "push_out": safe, "fault": set(), "resetting": safe}
+    assert WORKING == ("fixture_check", "capture", "plan", "cut", "push_out")
     for name in ("capture", "plan", "cut_G3"):
         assert "fixture_clamped" in spec_of(name).needs
     # a state that can wait for something has a deadline, and its own fault when it passes
