@@ -29,8 +29,9 @@ must know:
   failed port once as ``link_lost`` (the link then reopens the port by itself
   every ``reconnect_s``; while it is down ``poll`` returns the last status
   with state ``fault`` and fault_code ``link_lost``), a silent MCU once as
-  ``link_timeout``. Any of these abandons the job for good: nothing is ever
-  resumed or resent.
+  ``link_timeout`` (with a job running, its STOP repeated as ``stop()``'s).
+  Any of these abandons the job for good: nothing is ever resumed or resent.
+  Errors seen in one pass are raised one per call, oldest first.
 - ``stop()`` is not a fault: after it the MCU is ``stopped`` and the next
   ``start_job`` is the explicit new start. ``clear_fault()`` also unlocks it.
 - Extras: ``query_status()`` (a status round trip, waited for),
@@ -178,8 +179,14 @@ class McuLink:
         self._begin_handshake(limit=True)
 
     def open(self) -> McuInfo:
-        self.connect()
-        self._wait_for(lambda: self.handshake_done, time.monotonic() + self.open_timeout_s + 0.5)
+        """``connect`` and wait for the handshake; on failure the port is closed again before the error is
+        raised (the port and the link hold each other: left open, its fds would wait for the cyclic GC)."""
+        try:
+            self.connect()
+            self._wait_for(lambda: self.handshake_done, time.monotonic() + self.open_timeout_s + 0.5)
+        except BaseException:
+            self.close()
+            raise
         return self.info
 
     @property
@@ -250,10 +257,9 @@ class McuLink:
         """Immediate STOP; safe from any thread; never raises."""
         try:
             with self._wlock:
-                self._stop_pending = True
                 self._pending = None
                 self._abandon("stop")
-                self._send_stop(time.monotonic(), flush=True)
+                self._send_stop(time.monotonic(), flush=True, repeat=True)
         except Exception:  # noqa: BLE001 - a STOP must never raise into the caller
             log.exception("STOP failed on %s", self.url)
 
@@ -342,13 +348,18 @@ class McuLink:
         self._stale = True                 # what we knew of the MCU is from before the loss
         self._error("link_lost", f"serial port {self.url} failed: {err}")
 
-    def _send_stop(self, now: float, flush: bool) -> None:
+    def _send_stop(self, now: float, flush: bool, repeat: bool = False) -> None:
+        """A STOP and a Q behind it; with ``repeat``, repeated until the answer to such a Q shows it stopped."""
+        # a status already on the wire, or an unsolicited one, may predate the STOP's arrival: the answer
+        # to a Q sent behind it cannot (the MCU decodes frames in order), so only that ends the repeats.
+        # The token is taken before the repeats are armed: the polling thread, reading a status between
+        # the two, would otherwise hold it against the previous STOP's token and end them at once.
+        self._stop_token = token = next(self._tokens)
+        if repeat:
+            self._stop_pending = True
         self.port.send_stop(flush)
         self._stop_t = now
-        # a status already on the wire, or an unsolicited one, may predate the STOP's arrival: the answer
-        # to a Q sent behind it cannot (the MCU decodes frames in order), so only that ends the repeats
-        self._stop_token = next(self._tokens)
-        self.port.write(c.encode(0, c.Query(self._stop_token)))
+        self.port.write(c.encode(0, c.Query(token)))
 
     # ================================================================ pumping
     def _pump(self, deadline: float, until: Callable[[], bool] = lambda: False) -> None:
@@ -513,8 +524,8 @@ class McuLink:
             with self._wlock:
                 had_job = self._abandon("link_timeout") or self._pending is not None
                 self._pending = None
-            if had_job:
-                self._send_stop(now, flush=True)
+            if had_job:  # repeated as stop()'s is: a silent MCU may still hear us, and a lost STOP is no stop
+                self._send_stop(now, flush=True, repeat=True)
             self._error("link_timeout", f"no frame from the MCU for {self.silence_timeout_s} s")
         self._service_clear(now)
         self._stream(now)
@@ -618,10 +629,11 @@ class McuLink:
         clearing = self._clear is not None and not self._clear["done"]
         if clearing and (code == "mcu_reset" or code.startswith("mcu_fault_")):
             return                         # what the operator's reset is there to clear
-        self._errors.append(McuError(code, message))
+        if all(e.code != code for e in self._errors):
+            self._errors.append(McuError(code, message))
 
     def _raise_pending(self) -> None:
+        """The oldest error not yet raised, one per call: a fault and a reboot read in one pass are both
+        reported (``_error`` queues no code twice, so a storm of one error stays one)."""
         if self._errors:
-            err = self._errors.pop(0)
-            self._errors.clear()
-            raise err
+            raise self._errors.pop(0)

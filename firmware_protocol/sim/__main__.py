@@ -130,9 +130,8 @@ class PtyServer:
                     if err.errno not in (errno.EAGAIN, errno.EIO):
                         raise
             data = self.rx_noise.corrupt_bytes(self.rx_wire.pop_ready(now))
-            for line in self.splitter.feed(data):
-                for copy in self.rx_noise.frames(line):
-                    self.core.on_line(copy, now)
+            # one pass: the ACKs its lines earn go out merged (PROTOCOL.md §6)
+            self.core.on_lines([copy for line in self.splitter.feed(data) for copy in self.rx_noise.frames(line)], now)
             self.core.tick(now)
             if self.core.reboots != reboots:
                 reboots = self.core.reboots

@@ -146,12 +146,24 @@ class McuCore:
     # ------------------------------------------------------------ input
     def _bad_line(self, now: float, reason: str) -> None:
         self.bad_streak += 1
-        if self.bad_streak >= self.cfg.storm_lines:
-            self._latch(now, "checksum_storm")
+        if self.bad_streak == self.cfg.storm_lines:  # latched and announced once, not once per line after it
+            self._latch(now, "checksum_storm", announce=self.session)
         if self.session:
             self._nak(now, reason)
 
+    def on_lines(self, lines, now: float) -> None:
+        """The lines read in one pass: each handled in order, and the ACKs they earn merged into one
+        (PROTOCOL.md §6, §9), sent after them."""
+        for line in lines:
+            self._on_line(line, now)
+        if self.ack_pending:
+            self._ack()
+
     def on_line(self, line: bytes, now: float) -> None:
+        """One line, alone in its pass."""
+        self.on_lines((line,), now)
+
+    def _on_line(self, line: bytes, now: float) -> None:
         if not line:
             return
         try:
@@ -172,8 +184,6 @@ class McuCore:
                 self._status(now)         # tells a host that lost track of us who we are
         else:
             self._sequenced(frame.seq, msg, now)
-        if self.ack_pending:
-            self._ack()
 
     def _out_of_band(self, msg: c.Message, now: float) -> None:
         if isinstance(msg, c.Hello):
@@ -311,12 +321,13 @@ class McuCore:
         if self.at_rest:
             self.state = STOPPED
 
-    def _latch(self, now: float, code: str) -> None:
+    def _latch(self, now: float, code: str, announce: bool = True) -> None:
         self._halt_motion(freeze=(code == "stall"))
         self.rx_job = None
         if self.state != FAULT:
             self.state, self.fault = FAULT, code
-        self._status(now)
+        if announce:
+            self._status(now)
 
     # ------------------------------------------------------------ time
     def tick(self, now: float) -> None:

@@ -101,6 +101,39 @@ def test_checksum_storm_latches():
     assert (core.state, core.fault) == ("fault", "checksum_storm")
 
 
+def test_a_storm_is_announced_once_and_outside_a_session_never():
+    """§6: outside a session a bad line gets no answer; a storm latches and its STA goes out once (before: one
+    STA per bad line after the sixteenth, each on top of its NAK, which is the storm the rule forbids)."""
+    core, _ = _core()
+    _out(core)                                       # the boot's own BOOT and STA
+    answers = []
+    for _ in range(40):
+        core.on_line(b">1 SEG garbage*0000", 0.0)
+        answers.append(len(core.take_output()))
+    assert answers == [0] * 40 and (core.state, core.fault) == ("fault", "reset")  # latched before: reset stays
+    core, _ = _core()
+    _session(core)
+    out = []
+    for _ in range(40):
+        core.on_line(b">1 SEG garbage*0000", 0.0)
+        out.append([type(m).__name__ for m in _out(core)])
+    assert (core.state, core.fault) == ("fault", "checksum_storm")
+    assert out[15] == ["Status", "Nak"] and all(o == ["Nak"] for i, o in enumerate(out) if i != 15)
+
+
+def test_the_acks_of_one_pass_are_merged_into_one():
+    """§6 and §9: six frames and a heartbeat read in one pass earn one ACK (before: seven)."""
+    core, _ = _core()
+    _session(core)
+    frames = _job_frames(3)
+    lines = [c.encode(i + 1, m)[:-1] for i, m in enumerate(frames)] + [c.encode(0, c.Heartbeat())[:-1]]
+    core.on_lines(lines, 0.0)
+    acks = [m for m in _out(core) if isinstance(m, c.Ack)]
+    assert len(acks) == 1 and acks[0].next_seq == len(frames) + 1
+    core.on_line(c.encode(0, c.Heartbeat())[:-1], 0.0)  # a line alone in its pass still gets its own
+    assert [type(m) for m in _out(core)] == [c.Ack]
+
+
 def test_our_own_frames_looped_back_are_bad_lines():
     """A wiring fault that echoes the MCU's TX into its RX: NAKed in a session, and 16 latch the storm."""
     core, _ = _core()

@@ -39,9 +39,7 @@ class SteppedMcu:
                 data = os.read(self.master, 65536)
             except BlockingIOError:
                 data = b""
-            for line in self.lines.feed(data):
-                if not self.lose(line):
-                    self.core.on_line(line, now)
+            self.core.on_lines([line for line in self.lines.feed(data) if not self.lose(line)], now)
         self.core.tick(now)
         for frame in self.core.take_output():
             os.write(self.master, frame)
@@ -128,14 +126,7 @@ def test_an_info_with_no_counts_per_rev_is_an_axis_mismatch_not_a_crash(stepped)
     link.close()
 
 
-def test_a_line_that_stops_draining_never_stalls_poll_and_is_lost(stepped):
-    mcu = stepped()
-    link = McuLink(mcu.path)
-    link.connect()
-    pump(link, mcu, 0.3)
-    assert link.handshake_done
-    # the MCU stops reading (hung firmware, a stuck adapter): the line's buffer fills
-    fd = os.open(mcu.path, os.O_WRONLY | os.O_NONBLOCK | os.O_NOCTTY)
+def fill_the_line(fd):
     for _ in range(100):  # the kernel moves bytes on between its buffers late (a loaded machine):
         taken = 0         # fill until a pause frees nothing more, or the link's frames would fit for minutes
         try:
@@ -146,6 +137,35 @@ def test_a_line_that_stops_draining_never_stalls_poll_and_is_lost(stepped):
         if taken == 0:
             break
         time.sleep(0.05)
+
+
+def test_a_stop_on_a_line_that_stopped_draining_goes_out_at_once(stepped):
+    """STOP drops what the OS still holds for the line to find room for itself; it never waits on it."""
+    mcu = stepped()
+    link = McuLink(mcu.path)
+    link.connect()
+    pump(link, mcu, 0.3)
+    fd = os.open(mcu.path, os.O_WRONLY | os.O_NONBLOCK | os.O_NOCTTY)
+    fill_the_line(fd)
+    stops = link.counters["stops_sent"]
+    t = time.monotonic()
+    link.stop()
+    assert time.monotonic() - t < 0.05
+    assert link.counters["stops_sent"] == stops + 1  # written, not only logged as not sent
+    os.close(fd)
+    link.close()
+
+
+def test_a_line_that_stops_draining_never_stalls_poll_and_is_lost(stepped):
+    mcu = stepped()
+    link = McuLink(mcu.path)
+    link.connect()
+    pump(link, mcu, 0.3)
+    assert link.handshake_done
+    # the MCU stops reading (hung firmware, a stuck adapter): the line's buffer fills
+    fd = os.open(mcu.path, os.O_WRONLY | os.O_NONBLOCK | os.O_NOCTTY)
+
+    fill_the_line(fd)
     longest, lost = 0.0, None
     end = time.monotonic() + 3.0
     while time.monotonic() < end and lost is None:
@@ -161,7 +181,7 @@ def test_a_line_that_stops_draining_never_stalls_poll_and_is_lost(stepped):
     assert lost is not None and lost.code == "link_lost", lost
     assert longest < 0.05, longest                 # before: 0.5 s on every poll, waiting on the write
     t = time.monotonic()
-    link.stop()                                     # and a STOP still goes out at once
+    link.stop()                                     # the port is down now: stop() neither waits nor raises
     assert time.monotonic() - t < 0.05
     link.close()
 
@@ -218,3 +238,113 @@ def test_a_round_trip_longer_than_the_hello_repeat_still_completes_the_handshake
     pump_until(link, mcu, lambda: link.info is not None, 3.5)
     assert link.info is not None and not link._errors, link._errors
     link.close()
+
+
+def running_link(mcu, points=10):
+    link = McuLink(mcu.path)
+    link.connect()
+    pump(link, mcu, 0.3)
+    link.begin_clear()
+    pump(link, mcu, 0.3)
+    link.start_job(five_curve_job(points=points))
+    return link
+
+
+def test_a_stop_from_another_thread_is_repeated_whatever_status_the_poller_reads_meanwhile(stepped):
+    """stop() is the one method safe from another thread. A status read by the polling thread while that
+    STOP is being written answers an older Q: it must not end the repeats (before, the repeats were armed
+    before the STOP's token was taken, so an idle status from before it ended them and a lost STOP stayed lost)."""
+    mcu = stepped(lose=lambda line: b"STOP" in line)  # every copy of every STOP lost
+    link = running_link(mcu)
+    pump_until(link, mcu, lambda: link._job is not None and link._job.sent > 0, 2.0)
+    old = c.Status("idle", "C0FFEE01", 0, None, None, 0, 0, 0, False, None, 1, 32, 0, False, link._stop_token)
+    real = link.port.send_stop
+
+    def send_stop(flush):  # the polling thread's turn, in the middle of the STOP's write
+        link._on_status(old)
+        return real(flush)
+
+    link.port.send_stop = send_stop
+    link.stop()
+    assert link._stop_pending
+    link.port.send_stop = real
+    stops = link.counters["stops_sent"]
+    pump(link, mcu, 1.0)
+    assert link.counters["stops_sent"] > stops  # repeated, as PROTOCOL.md §8 has it
+    link.close()
+
+
+def test_a_fault_and_a_reboot_read_in_one_pass_are_both_raised(stepped):
+    """Before: poll raised the first error of a pass and dropped the rest, so the reboot went unreported."""
+    mcu = stepped()
+    link = running_link(mcu)
+    pump(link, mcu, 0.3)
+    core = mcu.core
+    core._latch(time.monotonic(), "stall")          # STA fault stall, then the board resets: BOOT, STA fault reset
+    core.reboots += 1
+    core._boot(time.monotonic())
+    os.write(mcu.master, b"".join(core.take_output()))
+    raised = []
+    end = time.monotonic() + 1.5
+    while time.monotonic() < end:
+        mcu.step()
+        try:
+            link.poll(0.01)
+        except McuError as e:
+            raised.append(e.code)
+    assert raised == ["mcu_fault_stall", "mcu_reset"]
+    link.close()
+
+
+def test_a_link_timeout_mid_job_repeats_its_stop(stepped):
+    """The MCU's transmitter dies mid-job and the first STOPs are lost: the link stops hearing it, and its STOP
+    must be repeated like stop()'s (before: sent once; the heartbeats kept the MCU's watchdog fed and the
+    queue ran out with the saw on)."""
+    lost = [3]
+
+    def lose(line):
+        if b"STOP" in line and lost[0] > 0:
+            lost[0] -= 1
+            return True
+        return False
+
+    mcu = stepped(lose=lose)
+    link = running_link(mcu, points=40)
+    pump_until(link, mcu, lambda: mcu.executed, 3.0)
+    mcu.core.mute_until = float("inf")               # its transmitter dead: nothing more reaches the host
+    err = None
+    end = time.monotonic() + 3.0
+    while err is None and time.monotonic() < end:
+        mcu.step()
+        try:
+            link.poll(0.003)
+        except McuError as e:
+            err = e
+    assert err is not None and err.code == "link_timeout"
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:
+        mcu.step()
+        try:
+            link.poll(0.003)
+        except McuError:
+            pass
+    assert lost[0] == 0 and mcu.core.state != "running" and not mcu.core.saw_on
+    link.close()
+
+
+@pytest.mark.parametrize("how", ["open", "with"])
+def test_a_failed_open_closes_the_port_again(stepped, how):
+    """An MCU that never answers: open() (and ``with McuLink``) raise handshake_failed with the port closed
+    (before: left open, five fds a try until the cyclic GC found the port and the link holding each other)."""
+    mcu = stepped()
+    mcu.core.on_line = lambda line, now: None        # a dead MCU: reads, never answers
+    mcu.core.on_lines = lambda lines, now: None
+    mcu.core.take_output()
+    link = McuLink(mcu.path, open_timeout_s=0.3)
+    with pytest.raises(McuError) as e:
+        if how == "open":
+            link.open()
+        else:
+            with link:
+                pass
+    assert e.value.code == "handshake_failed" and not link.port.is_open
