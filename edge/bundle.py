@@ -196,6 +196,21 @@ def _named_under(prefix: str):
         raise BundleError(prefix + exc.file, exc.problem) from None
 
 
+@contextmanager
+def _readable(root: Path, shown: str):
+    """An OSError inside (a file or folder the user may not read, an I/O error) is a BundleError naming the
+    file under ``root`` (the folder itself as ``shown``), not a traceback."""
+    try:
+        yield
+    except OSError as exc:
+        where = Path(exc.filename) if exc.filename else root
+        try:
+            name = str(where.relative_to(root))
+        except ValueError:  # outside the folder (a link's target): its own path
+            name = str(where)
+        raise BundleError(shown if name == "." else name, f"cannot be read ({exc.strerror or exc})") from None
+
+
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
@@ -258,9 +273,9 @@ def _read_png(folder: Path, name: str, dtype: type, channels: int, size: tuple[i
 def read_bundle(folder: str | os.PathLike, with_truth: bool = True, prefix: str = "") -> FrameBundle:
     """Read and validate a bundle folder; raises BundleError naming the file (after ``prefix``)."""
     root = Path(folder)
-    if not root.is_dir():
-        raise BundleError(str(folder), "not a bundle folder")
-    with _named_under(prefix):
+    with _named_under(prefix), _readable(root, str(folder)):
+        if not root.is_dir():
+            raise BundleError(str(folder), "not a bundle folder")
         return _read_bundle(root, with_truth, str(folder))
 
 
@@ -297,13 +312,14 @@ def _check_depth_range(depth: np.ndarray) -> None:
 
 
 MASK_NAMES = ("body", "ribs", "spine")
+MAX_RAW_FRAMES = 100  # depth_NN.png: two digits
 
 
 def read_masks(folder: str | os.PathLike, size: tuple[int, int] | None = None, prefix: str = "") -> dict[str, np.ndarray]:
     """Read body/ribs/spine masks (8-bit, 0 or 255) as bool arrays."""
     root = Path(folder)
     out = {}
-    with _named_under(prefix):
+    with _named_under(prefix), _readable(root, str(folder)):
         for name in MASK_NAMES:
             img = _read_png(root, f"{name}.png", np.uint8, 1, size)
             if 0 < int(img.max()) <= 127:
@@ -369,6 +385,17 @@ def write_bundle(bundle: FrameBundle, folder: str | os.PathLike) -> Path:
         raise ValueError("depth_mm must be uint16")
     if (bundle.camera.width, bundle.camera.height) != (w, h):
         raise ValueError("camera size does not match the images")
+    if len(bundle.raw_depth_mm) > MAX_RAW_FRAMES:
+        raise ValueError(f"{len(bundle.raw_depth_mm)} raw depth frames: at most {MAX_RAW_FRAMES} "
+                         "(depth_00.png .. depth_99.png) are read back")
+    for i, frame in enumerate(bundle.raw_depth_mm):
+        if frame.shape != (h, w) or frame.dtype != np.uint16:
+            raise ValueError(f"raw depth frame {i} must be ({h}, {w}) uint16 like depth_mm")
+    for name, arr in (bundle.truth or {}).items():
+        if name not in (*MASK_NAMES, "depth_true"):
+            raise ValueError(f"truth {name!r}: no reader reads it (truth is {', '.join(MASK_NAMES)}, depth_true)")
+        if np.shape(arr) != (h, w) or (name == "depth_true" and arr.dtype != np.uint16):
+            raise ValueError(f"truth {name} must be ({h}, {w}){' uint16' if name == 'depth_true' else ''}")
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
     try:
         _write_png(tmp / "color.png", bundle.color_bgr)

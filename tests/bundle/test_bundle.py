@@ -49,10 +49,33 @@ def test_writer_leaves_nothing_when_it_fails(tmp_path):
     bad = make_bundle()
     object.__setattr__(bad, "meta", {"x": object()})  # json falls back to str(): still writes
     write_bundle(bad, tmp_path / "ok")
-    broken = FrameBundle(bad.color_bgr, bad.depth_mm.astype(np.int32), bad.camera, bad.T_base_camera)
-    with pytest.raises(ValueError):
+    circular: dict = {}
+    circular["self"] = circular  # fails in json.dumps, after the images are in the temp folder
+    broken = FrameBundle(bad.color_bgr, bad.depth_mm, bad.camera, bad.T_base_camera, meta=circular)
+    with pytest.raises(ValueError, match="Circular"):
         write_bundle(broken, tmp_path / "broken")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["ok"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ok"]  # the temp folder, images and all, removed
+
+
+@pytest.mark.parametrize("what, words", [("raw_size", "raw depth frame 0"), ("raw_dtype", "raw depth frame 0"),
+                                         ("raw_count", "at most 100"), ("truth_size", "truth body"),
+                                         ("truth_name", "no reader reads it")])
+def test_writer_refuses_what_the_reader_would_refuse_or_drop(tmp_path, what, words):
+    """A capture is evidence: one written that no tool can open again, or read back with frames missing, is
+    lost (before: written, then refused by read_bundle, or depth_100.png and on silently never read)."""
+    b = make_bundle()
+    h, w = b.depth_mm.shape
+    raw = {"raw_size": (np.zeros((h - 20, w), np.uint16),), "raw_dtype": (np.zeros((h, w), np.uint8),),
+           "raw_count": (b.depth_mm,) * 101}.get(what, ())
+    truth = dict(b.truth)
+    if what == "truth_size":
+        truth["body"] = truth["body"][:-20]
+    if what == "truth_name":
+        truth["bones"] = truth["body"]
+    with pytest.raises(ValueError, match=words):
+        write_bundle(FrameBundle(b.color_bgr, b.depth_mm, b.camera, b.T_base_camera, raw_depth_mm=raw,
+                                 truth=truth), tmp_path / "b")
+    assert not list(tmp_path.iterdir())
 
 
 def _expect(folder: Path, file: str, words: str):
@@ -272,3 +295,37 @@ def _png(width: int, height: int) -> bytes:
 def test_a_png_header_claiming_a_huge_image_is_refused_before_decoding(bundle_dir, name):
     (bundle_dir / name).write_bytes(_png(100_000, 100_000))  # before: cv2.error (its pixel limit), a traceback
     _expect(bundle_dir, name, "does not match")
+
+
+def _as_a_plain_user(argv: list[str]) -> list[str]:
+    """The cell runs as its own user; root reads any file, so as root the check drops the two capabilities
+    that let it (setpriv, util-linux), as the service user would lack them."""
+    if os.geteuid() != 0:
+        return argv
+    setpriv = shutil.which("setpriv")
+    assert setpriv, "running as root, the unreadable-file check needs setpriv (util-linux) to drop DAC override"
+    caps = "-dac_override,-dac_read_search"
+    return [setpriv, f"--inh-caps={caps}", f"--bounding-set={caps}", *argv]
+
+
+@pytest.mark.parametrize("unreadable", ["camera.json", "color.png", "truth/spine.png", "."])
+def test_a_file_or_folder_that_cannot_be_read_is_refused_naming_it(tmp_path, unreadable):
+    """`edge plan` on a bundle the service user may not read: exit 2 naming the file (before: a
+    PermissionError traceback, exit 1)."""
+    import subprocess
+    import sys
+
+    from ..conftest import REPO
+
+    b = tmp_path / "b"
+    shutil.copytree(REPO / "docs" / "samples" / "sample_1", b)
+    (b / unreadable).chmod(0)
+    try:
+        run = subprocess.run(_as_a_plain_user([sys.executable, "-m", "edge", "plan", str(b), "--masks",
+                                               str(b / "truth")]), capture_output=True, text=True, timeout=120)
+    finally:
+        (b / unreadable).chmod(0o755)
+    assert run.returncode == 2, run.stderr[-2000:]
+    assert "Traceback" not in run.stderr and "cannot be read" in run.stderr + run.stdout
+    named = str(b) if unreadable == "." else unreadable.split("/")[-1]
+    assert named in run.stderr + run.stdout

@@ -127,11 +127,14 @@ def test_every_curve_ends_on_the_body_outline_and_g3_g5_stop_before_the_spine(po
     m = scenes.masks(**pose, flip_v=fv, flip_h=fh)
     p = _plan(m)
     to_out = _dist_to_outside(m["body"])
+    to_body = cv2.distanceTransform((~m["body"]).astype(np.uint8), cv2.DIST_L2, 5)
     to_spine = cv2.distanceTransform((~m["spine"]).astype(np.uint8), cv2.DIST_L2, 5)
 
     def near_edge(pt, extra=None):
+        """Within 1.5 px of the outline from either side (a ray that overshoots the body lands outside it,
+        far from it: before, every point outside the body counted as on the outline)."""
         u, v = int(round(pt[0])), int(round(pt[1]))
-        d = to_out[v, u] if m["body"][v, u] else 0.0
+        d = to_out[v, u] if m["body"][v, u] else to_body[v, u]
         if extra is not None:
             d = min(d, extra[v, u])
         return d <= 1.5
