@@ -51,6 +51,7 @@ def table(summary: dict, vision: list[float]) -> str:
         lines.append(f"{'vision (capture to job sent)':<30} median {vision[len(vision) // 2]:.1f} ms")
     lines.append(f"segments sent {summary['segments_sent']}, executed {summary['segments_executed']}, "
                  f"duplicated {summary['segments_duplicated']}, "
+                 f"missing from completed cycles {summary['segments_missing_in_completed_cycles']}, "
                  f"of jobs the journal never recorded {summary['segments_of_unjournalled_jobs']}")
     t, c = summary["tick_ms"], summary["tick_cpu_ms"]
     lines.append(f"tick_ms p50 {t['p50']:.1f}, p99 {t['p99']:.1f}, max {t['max']:.1f} over {t['ticks']} ticks "
@@ -121,4 +122,18 @@ def run(args: argparse.Namespace) -> int:
     if obs.stuck:
         print(f"edge simulate: {obs.stuck}", file=sys.stderr)
         return 1
+    broken = exactly_once_broken(summary)
+    if broken:
+        print(f"edge simulate: {broken}", file=sys.stderr)
+        return 1
     return 0
+
+
+def exactly_once_broken(summary: dict) -> str | None:
+    """What the run broke of the cell's promise to the MCU, whatever faults it injected: every segment of a
+    completed cycle run, none twice, none of a job the journal never recorded."""
+    bad = [f"{summary[k]} {what}" for k, what in (
+        ("segments_duplicated", "segments run twice"),
+        ("segments_missing_in_completed_cycles", "segments of completed cycles never run"),
+        ("segments_of_unjournalled_jobs", "segments of jobs the journal never recorded")) if summary[k]]
+    return "; ".join(bad) or None

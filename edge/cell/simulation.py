@@ -424,17 +424,26 @@ def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
             ends = [t for t, _ in ev[1:]] + [r["ended_at"]]
             for (t, s), t_end in zip(ev, ends):
                 per_state.setdefault(s, []).append((t_end - t) * 1000)
-        sent, held = 0, set()  # counted over the jobs the journal still holds (journal.keep_cycles)
-        for r in rows:
-            if r["job_json"]:
-                import json
-                sent += sum(len(c["segments"]) for c in json.loads(r["job_json"])["curves"])
-                held.add(r["id"])
+        import json
+
         from firmware_protocol.sim import read_exec_log
         ran = read_exec_log(sim.exec_log)
-        executed = sum(e["job_id"] in held for e in ran)  # against segments_sent: the same jobs
+        ran_once = {(e["job_id"], e["curve"], e["segment"]) for e in ran}
+        # counted over the jobs the journal still holds (journal.keep_cycles); executed counts each segment
+        # once, so a segment run twice cannot stand in for one never run (that is what missing counts)
+        sent = executed = missing = 0
+        for r in rows:
+            if not r["job_json"]:
+                continue
+            job = json.loads(r["job_json"])
+            segments = [(job["job_id"], c["curve"], i) for c in job["curves"] for i in range(len(c["segments"]))]
+            sent += len(segments)
+            done = sum(k in ran_once for k in segments)
+            executed += done
+            if r["outcome"] == "completed":
+                missing += len(segments) - done
         # exactly once, and only what the cell sent: over everything the MCU ran, held or not
-        duplicated = len(ran) - len({(e["job_id"], e["curve"], e["segment"]) for e in ran})
+        duplicated = len(ran) - len(ran_once)
         journalled = j.cut_job_ids()
         unjournalled = sum(e["job_id"] not in journalled for e in ran)
         completed = sum(r["outcome"] == "completed" for r in rows)
@@ -449,6 +458,7 @@ def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
             "segments_sent": sent,
             "segments_executed": executed,
             "segments_duplicated": duplicated,
+            "segments_missing_in_completed_cycles": missing,
             "segments_of_unjournalled_jobs": unjournalled,
             **tick_ms(sim.daemon_log),
             "daemon_crashes": len(sim.obs.crashes),

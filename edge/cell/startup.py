@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import re
 import sqlite3
 import threading
 import time
@@ -100,13 +101,36 @@ def _lock_folders(cfg: CellConfig) -> list[Path]:
 
 
 def _in_use(folder: Path) -> InstallError:
-    return InstallError("state_dir_in_use", f"{folder} is in use by another edge daemon (edge-cell.lock is "
-                        "held): stop it first (cell.state_dir, journal.path)")
+    return InstallError("state_dir_in_use", f"{folder} is in use by another edge daemon (its lock is held): "
+                        "stop it first (cell.state_dir, journal.path)")
 
 
-def _try_lock(f) -> bool:
+def _cannot_lock(folder: Path, exc: OSError) -> InstallError:
+    return InstallError("state_dir_unwritable", f"{folder}: cannot be locked for this daemon "
+                        f"({exc.strerror or exc}; cell.state_dir, journal.path)")
+
+
+class FolderLock:
+    """An flock on a folder itself, held until ``close``. A lock file could be deleted under the running
+    daemon (by hand, a cleaner, a restore), and a second one would then lock a fresh file and take the
+    journal over; the folder holding the journal cannot be."""
+
+    def __init__(self, fd: int):
+        self.fd: int | None = fd
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)  # the kernel drops the lock with the last descriptor
+            self.fd = None
+
+
+def _open_folder(folder: Path) -> int:
+    return os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+
+
+def _try_lock(fd: int) -> bool:
     try:
-        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         return True
     except BlockingIOError:
         return False
@@ -115,37 +139,47 @@ def _try_lock(f) -> bool:
 def refuse_if_in_use(cfg: CellConfig) -> None:
     """state_dir_in_use at once when another daemon holds the lock; creates nothing, holds nothing."""
     for folder in _lock_folders(cfg):
-        try:  # non-blocking: a lock path that is a FIFO must not hang the start
-            fd = os.open(folder / "edge-cell.lock", os.O_RDONLY | os.O_NONBLOCK)
+        try:
+            fd = _open_folder(folder)
         except OSError:
-            continue  # no lock file (a first start) or none readable: lock_state decides
+            continue  # no folder yet (a first start) or none to open: lock_state decides
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:
             raise _in_use(folder) from None
         except OSError:
-            pass  # not a file flock takes: lock_state decides
+            pass  # a file system without flock: lock_state says so
         finally:
             os.close(fd)  # drops the shared lock at once
 
 
-def lock_state(cfg: CellConfig):
-    """One daemon per state directory and journal: an exclusive lock held until exit (its open file).
+def lock_state(cfg: CellConfig) -> list[FolderLock]:
+    """One daemon per state directory and journal: an exclusive lock on each folder, held until exit.
 
     A second daemon (``edge run`` by hand beside the service) would mark the first one's running cut
-    interrupted and clear its fault latch."""
-    held = []
-    for folder in _lock_folders(cfg):
-        folder.mkdir(parents=True, exist_ok=True)
-        f = open(folder / "edge-cell.lock", "a+")  # noqa: SIM115 - held open for the daemon's life
-        end = time.monotonic() + LOCK_RETRY_S
-        while not _try_lock(f):
-            if time.monotonic() >= end:
-                for g in (f, *held):
-                    g.close()
-                raise _in_use(folder)
-            time.sleep(0.01)
-        held.append(f)
+    interrupted and clear its fault latch. A folder that cannot be made, opened or locked is an install
+    error (exit 78), not a start-up one that systemd would retry for ever."""
+    held: list[FolderLock] = []
+    try:
+        for folder in _lock_folders(cfg):
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+                lock = FolderLock(_open_folder(folder))
+            except OSError as exc:
+                raise _cannot_lock(folder, exc) from None
+            held.append(lock)
+            end = time.monotonic() + LOCK_RETRY_S
+            try:
+                while not _try_lock(lock.fd):
+                    if time.monotonic() >= end:
+                        raise _in_use(folder)
+                    time.sleep(0.01)
+            except OSError as exc:
+                raise _cannot_lock(folder, exc) from None
+    except BaseException:
+        for lock in held:
+            lock.close()
+        raise
     return held
 
 
@@ -273,6 +307,25 @@ def startup_fault(interrupted, mcu_status, cut_jobs: set[int], low_disk: str | N
     return None
 
 
+_BUNDLE_CYCLE = re.compile(r"\.?cycle_(\d+)")
+
+
+def next_cycle_id(journal_next: int, bundle_root: Path) -> int:
+    """The journal's next id, or past every cycle the bundles folder already holds: a journal moved aside
+    (FAULTS.md, journal_unusable) or one that lost its tail must not reuse the ids of bundles on disk
+    (each capture would find its folder taken and fault)."""
+    highest = 0
+    try:
+        with os.scandir(bundle_root) as entries:
+            for entry in entries:
+                m = _BUNDLE_CYCLE.match(entry.name)
+                if m:
+                    highest = max(highest, int(m.group(1)))
+    except OSError:
+        pass  # no bundles folder yet, or unreadable: the journal alone (a capture into it then says why)
+    return max(journal_next, highest + 1)
+
+
 def open_cell(cfg: CellConfig, notifier: Notifier, stop: threading.Event, started: Started) -> Cell:
     started.notifier = notifier
     camera, masks = check_install(cfg)                              # 1: nothing written yet
@@ -297,7 +350,8 @@ def open_cell(cfg: CellConfig, notifier: Notifier, stop: threading.Event, starte
     low = (f"{free:.0f} MB free in {cfg.cell.state_dir}, below journal.min_free_mb {cfg.journal.min_free_mb:g}"
            if free < cfg.journal.min_free_mb else None)
     first = startup_fault(interrupted, mcu.status_at_open, cut_jobs, low, unreset)
-    cell = Cell(cfg, dev, initial="fault" if first else "idle", next_cycle_id=next_id, counts=counts)
+    cell = Cell(cfg, dev, initial="fault" if first else "idle", next_cycle_id=next_cycle_id(next_id, cfg.bundle_root),
+                counts=counts)
     if first:  # a cut cycle found here is startup_fault's first answer, and recover() journalled its fault
         cell.fault_at_start(*first, journalled=any(c.had_cut for c in interrupted))
     cell.prune_later()

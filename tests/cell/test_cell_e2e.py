@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from edge.cell.journal import Journal
 from edge.cell.simulation import FaultSpec, Simulation, summarize
 from edge.config import CellConfig, with_overrides
 
@@ -395,3 +396,24 @@ def test_a_daemon_stopped_before_any_cut_comes_back_idle_and_the_run_goes_on(tmp
     sim, obs, s = run(tmp_path, 2, "sigterm@capture")
     assert obs.stuck is None, obs.stuck  # before: waited cycle_timeout_s for an end that never came
     assert s["daemon_crashes"] == 0 and s["cycles_completed"] >= 1
+
+
+def test_a_journal_moved_aside_starts_past_the_bundles_on_disk(tmp_path):
+    """FAULTS.md's way out of journal_unusable is a new journal beside the old bundles: its cycles must not
+    reuse their ids (before: cycle 1's capture found cycle_000001 taken and faulted camera_failed)."""
+    sim, obs, summary = run(tmp_path, 1)
+    journal = sim.cfg.journal_path
+    for suffix in ("", "-wal", "-shm"):
+        p = Path(str(journal) + suffix)
+        if p.exists():
+            p.rename(str(p) + ".aside")
+    sim2 = Simulation(fast_config(), tmp_path / "sim", FaultSpec.parse(""), seed=1)
+    obs2 = sim2.run(1)
+    assert obs2.stuck is None, sim2.daemon_log.read_text()[-3000:]
+    j = Journal(sim2.cfg.journal_path)
+    try:
+        rows = j.cycles()
+    finally:
+        j.close()
+    assert [(r["outcome"], r["fault_code"]) for r in rows] == [("completed", None)]
+    assert rows[0]["id"] > 1

@@ -27,7 +27,7 @@ def _summary(**over):
     return {"cycles_requested": 1, "time_scale": 4.0, "cycles_completed": 1, "cycles_faulted": 0,
             "faults": [{"cycle": None, "code": "mcu_fault_reset"}, {"cycle": 1, "code": "estop"}],
             "state_ms": {"capture": 120.0, "cut_G1": 2500.0}, "segments_sent": 10, "segments_executed": 10,
-            "segments_duplicated": 0, "segments_of_unjournalled_jobs": 0, "tick_ms": {"p50": 1.2, "p99": 8.0, "max": 40.4, "ticks": 2500},
+            "segments_duplicated": 0, "segments_missing_in_completed_cycles": 0, "segments_of_unjournalled_jobs": 0, "tick_ms": {"p50": 1.2, "p99": 8.0, "max": 40.4, "ticks": 2500},
             "tick_cpu_ms": {"p50": 0.7, "p99": 1.2, "max": 2.5, "ticks": 2500}, "daemon_crashes": 0, **over}
 
 
@@ -119,3 +119,11 @@ def test_the_summary_counts_segments_over_the_jobs_the_journal_still_holds(tmp_p
         f.write(json.dumps({"job_id": 77, "curve": "G1", "segment": 0}) + "\n")
     s = summarize(sim, 2)
     assert (s["segments_executed"], s["segments_duplicated"], s["segments_of_unjournalled_jobs"]) == (3, 1, 1)
+    # one run twice standing in for one never run: executed counts segments, not runs, and missing says which
+    log.write_text("".join(json.dumps({"job_id": 2, "curve": "G1", "segment": k}) + "\n" for k in (0, 0, 1)))
+    s = summarize(sim, 2)
+    assert (s["segments_sent"], s["segments_executed"], s["segments_duplicated"],
+            s["segments_missing_in_completed_cycles"]) == (3, 2, 1, 1)
+    from edge.cell.simulate_cmd import exactly_once_broken
+    assert exactly_once_broken(s) == "1 segments run twice; 1 segments of completed cycles never run"
+    assert exactly_once_broken({**s, "segments_duplicated": 0, "segments_missing_in_completed_cycles": 0}) is None

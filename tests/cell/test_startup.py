@@ -305,3 +305,43 @@ def test_a_notify_socket_that_is_not_read_never_blocks_the_loop():
         assert done.wait(10), "a notify send blocked"  # before: the 11th sendto waited for ever
     finally:
         sink.close()
+
+
+def test_the_next_cycle_is_past_every_bundle_on_disk(tmp_path):
+    from edge.cell.startup import next_cycle_id
+
+    root = tmp_path / "bundles"
+    assert next_cycle_id(4, root) == 4  # no bundles folder yet: the journal's
+    root.mkdir()
+    (root / "cycle_000007").mkdir()
+    (root / ".cycle_000009.x1y2.tmp").mkdir()  # a capture a crash cut short
+    (root / "cycle_000011_overlay.png").write_bytes(b"")
+    (root / "notes.txt").write_text("x")
+    assert next_cycle_id(1, root) == 12
+    assert next_cycle_id(20, root) == 20
+
+
+def test_deleting_files_under_a_running_daemon_never_lets_a_second_one_in(tmp_path):
+    """The lock is the folder's own: before, it was a file, and a second daemon started after the file was
+    removed (by hand, a tmp cleaner, a restore) locked a fresh one and took the journal over."""
+    cfg = _cfg(tmp_path)
+    held = lock_state(cfg)
+    try:
+        for p in (tmp_path / "state").iterdir():
+            if p.is_file():
+                p.unlink()
+        with pytest.raises(InstallError) as e:
+            lock_state(cfg)
+        assert e.value.code == "state_dir_in_use"
+    finally:
+        for f in held:
+            f.close()
+
+
+def test_a_state_dir_that_cannot_be_locked_exits_78_naming_it(tmp_path):
+    """A path that is a file, or a folder the lock cannot be taken on: an install error (before: exit 1,
+    retried by systemd for ever)."""
+    (tmp_path / "state").write_text("not a folder")
+    with pytest.raises(InstallError) as e:
+        lock_state(_cfg(tmp_path))
+    assert e.value.code == "state_dir_unwritable" and "state" in e.value.message
