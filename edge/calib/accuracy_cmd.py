@@ -24,6 +24,7 @@ import sys
 
 import numpy as np
 
+from edge.argtypes import SEED, finite, int_in
 from edge.files import output_file_refusal, write_json_atomic
 from edge.geometry import invert_rigid, project, rigid_transform, rotation_xyz, transform
 
@@ -120,13 +121,13 @@ def format_table(res: dict) -> str:
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="FILE", help="write the results as JSON")
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--positions", type=int, default=12, help="calibration positions (default 12)")
-    parser.add_argument("--depth-offset-mm", type=float, default=DepthNoise.offset_mm,
+    parser.add_argument("--seed", type=SEED, default=1)
+    parser.add_argument("--positions", type=int_in(1, 1000), default=12, help="calibration positions (default 12)")
+    parser.add_argument("--depth-offset-mm", type=finite(), default=DepthNoise.offset_mm,
                         help=f"systematic depth offset (default {DepthNoise.offset_mm:g})")
-    parser.add_argument("--depth-scale", type=float, default=DepthNoise.scale,
+    parser.add_argument("--depth-scale", type=finite(), default=DepthNoise.scale,
                         help=f"systematic depth error per mm of distance (default {DepthNoise.scale:g})")
-    parser.add_argument("--random-sigma-max-mm", type=float, default=DepthNoise.sigma_at_max_mm,
+    parser.add_argument("--random-sigma-max-mm", type=finite(float, 0), default=DepthNoise.sigma_at_max_mm,
                         help="random depth sigma at the far end of the range (default: the published 17 mm)")
 
 

@@ -24,12 +24,15 @@ from pathlib import Path
 
 import numpy as np
 
+from edge.argtypes import SEED, finite, int_in
 from edge.bundle import BundleError, FrameBundle, bundle_folders, read_bundle
 from edge.files import output_file_refusal, write_json_atomic
 
 from .handeye import CalibrationError, HandEyeFit, Limits, fit_handeye, rotation_error_deg
 from .marker import Checkerboard, MarkerObservation, observe_marker
 from .positions import load_positions
+
+MAX_SYNTHETIC_POSITIONS = 1000  # a robot's calibration is a few dozen; a typo of 10^11 must not run for hours
 
 EXIT_OK, EXIT_USAGE, EXIT_REFUSED = 0, 2, 3
 _INPUT_CODES = {"positions_invalid", "capture_invalid", "marker_offset_missing"}
@@ -124,19 +127,6 @@ def _board(text: str) -> Checkerboard:
     return board
 
 
-def _limit(kind):
-    """An argparse type for a refusal limit: a finite number >= 0 (a NaN limit refuses nothing)."""
-    def parse(text: str):
-        try:
-            v = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not math.isfinite(v) or v < 0:
-            raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
-        return v
-    return parse
-
-
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("captures", nargs="?", help="folder of capture bundles, one sub-folder per robot position")
     parser.add_argument("--positions", help="positions file (.json or .csv); default CAPTURES/positions.json|.csv")
@@ -145,20 +135,22 @@ def register(parser: argparse.ArgumentParser) -> None:
                         "when it starts with a minus)")
     parser.add_argument("--board", type=_board, default=None, help="marker: COLSxROWSxSQUARE_MM inner corners (default 7x5x30)")
     parser.add_argument("--out", help="handeye.json to write (default CAPTURES/handeye.json)")
-    parser.add_argument("--max-rms-mm", type=_limit(float), default=Limits.max_rms_mm)
-    parser.add_argument("--inlier-mm", type=_limit(float), default=Limits.inlier_mm)
-    parser.add_argument("--min-positions", type=_limit(int), default=Limits.min_positions)
-    parser.add_argument("--min-spread-mm", type=_limit(float), default=Limits.min_spread_mm)
+    parser.add_argument("--max-rms-mm", type=finite(float, 0), default=Limits.max_rms_mm)
+    parser.add_argument("--inlier-mm", type=finite(float, 0), default=Limits.inlier_mm)
+    parser.add_argument("--min-positions", type=finite(int, 0), default=Limits.min_positions)
+    parser.add_argument("--min-spread-mm", type=finite(float, 0), default=Limits.min_spread_mm)
     parser.add_argument("--skip-missing", action="store_true", help="leave out captures without a usable marker "
                         "instead of refusing")
     g = parser.add_argument_group("simulation")
     g.add_argument("--synthetic", metavar="DIR", help="write simulated captures and positions to DIR (must not exist), then calibrate them")
-    g.add_argument("--count", type=int, default=12, help="simulated positions (default 12)")
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--count", type=int_in(1, MAX_SYNTHETIC_POSITIONS), default=12,
+                   help=f"simulated positions (default 12, at most {MAX_SYNTHETIC_POSITIONS})")
+    g.add_argument("--seed", type=SEED, default=0)
     g.add_argument("--layout", choices=("spread", "plane", "line"), default="spread",
                    help="simulated positions: spread in 3D (default), all at one height, or on a line")
-    g.add_argument("--depth-offset-mm", type=float, default=None, help="simulated systematic depth offset")
-    g.add_argument("--depth-scale", type=float, default=None, help="simulated systematic depth scale error (0.001 = 0.1 %%)")
+    g.add_argument("--depth-offset-mm", type=finite(), default=None, help="simulated systematic depth offset")
+    g.add_argument("--depth-scale", type=finite(), default=None,
+                   help="simulated systematic depth scale error (0.001 = 0.1 %%)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -108,11 +108,14 @@ def check_positions(robot_mm: np.ndarray, limits: Limits = Limits(), what: str =
     return spread
 
 
+RANSAC_TRIPLES = 600
+
+
 def _ransac_inliers(src: np.ndarray, dst: np.ndarray, inlier_mm: float, rng: np.random.Generator) -> np.ndarray:
     n = len(src)
     triples = list(itertools.combinations(range(n), 3))
-    if len(triples) > 600:
-        triples = [tuple(rng.choice(n, 3, replace=False)) for _ in range(600)]
+    if len(triples) > RANSAC_TRIPLES:  # 17 positions or more: that many distinct triples, drawn
+        triples = [triples[i] for i in rng.choice(len(triples), RANSAC_TRIPLES, replace=False)]
     best, best_key = np.ones(n, bool), (-1, 0.0)
     for tri in triples:
         idx = list(tri)

@@ -14,12 +14,14 @@ import sys
 import time
 from pathlib import Path
 
+from edge.argtypes import SEED, int_in
 from edge.bundle import COLOUR_MODES_TEXT, is_colour_mode, write_bundle
 from edge.files import output_file_refusal
 from edge.synth.scene import generate_scene
 
 EXIT_OK, EXIT_USAGE = 0, 2
 MAX_FRAMES = 100  # BUNDLE.md names the raw frames depth_NN.png: two digits
+MAX_SCENES = 99_999  # scene_NNNNN: five digits
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -32,20 +34,6 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _count(text: str) -> int:
-    n = int(text)
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"count must be >= 1, got {n}")
-    return n
-
-
-def _seed(text: str) -> int:
-    n = int(text)
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"seed must be >= 0, got {n}")
-    return n
-
-
 def _out_refusal(out: Path) -> str | None:
     """Why --out cannot take bundles, found before the first scene is drawn; None when it can."""
     if out.exists() and not out.is_dir():
@@ -55,8 +43,9 @@ def _out_refusal(out: Path) -> str | None:
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path, help="folder to write scene_NNNNN bundles into")
-    parser.add_argument("--count", type=_count, default=1, help="number of scenes (default 1)")
-    parser.add_argument("--seed", type=_seed, default=0, help="seed of the first scene (default 0)")
+    parser.add_argument("--count", type=int_in(1, MAX_SCENES), default=1,
+                        help=f"number of scenes (default 1, at most {MAX_SCENES})")
+    parser.add_argument("--seed", type=SEED, default=0, help="seed of the first scene (default 0)")
     parser.add_argument("--size", type=_size, default=(1280, 720), help="colour mode WxH (default 1280x720)")
     parser.add_argument("--raw-frames", action="store_true", help="also write the raw depth frames depth_NN.png")
     parser.add_argument("--frames", type=int, default=10, help="depth frames averaged per scene (default 10)")

@@ -91,6 +91,20 @@ def test_positions_in_a_plane_refused_even_a_tilted_one():
     assert e.value.code == "positions_coplanar" and "plane" in e.value.message
 
 
+def test_positions_in_a_plane_once_the_outliers_are_dropped_are_refused():
+    """Three positions at other heights are the outliers: the nine that agree lie in one plane, which fixes no
+    rotation about it (CALIBRATION.md: before or after RANSAC; the check after it was untested)."""
+    rng = np.random.default_rng(2)
+    plane = np.column_stack([rng.uniform(200, 1000, 9), rng.uniform(150, 600, 9), np.full(9, 300.0)])
+    off = np.column_stack([rng.uniform(200, 1000, 3), rng.uniform(150, 600, 3), [150.0, 420.0, 200.0]])
+    p = np.vstack([plane, off])
+    q = p.copy()
+    q[9:] += [40.0, -30.0, 25.0]
+    with pytest.raises(CalibrationError) as e:
+        fit_handeye(q, p, np.zeros(3))
+    assert e.value.code == "positions_coplanar"
+
+
 def test_poor_fit_refused_with_its_residual():
     robot = spread_positions(12)
     with pytest.raises(CalibrationError) as e:

@@ -82,7 +82,9 @@ def test_capture_writes_a_bundle_with_the_factory_calibration(k4a, tmp_path):
     s = 1280 / 3840
     p = dev.color_params_4k
     assert (back.camera.width, back.camera.height) == (1280, 720)
-    assert back.camera.fx == pytest.approx(p[2] * s) and back.camera.cy == pytest.approx(p[1] * s)
+    # K4A's colour parameters begin cx cy fx fy; all four, as the fake's fx and fy differ
+    assert (back.camera.fx, back.camera.fy, back.camera.cx, back.camera.cy) == pytest.approx(
+        (p[2] * s, p[3] * s, p[0] * s, p[1] * s))
     # OpenCV order k1 k2 p1 p2 k3 k4 k5 k6 from K4A's cx cy fx fy k1..k6 codx cody p2 p1
     assert back.camera.distortion == pytest.approx((p[4], p[5], p[13], p[12], p[6], p[7], p[8], p[9]))
     np.testing.assert_allclose(back.T_base_camera, T)

@@ -105,6 +105,21 @@ def test_replay_of_a_recorded_black_frame_faults_as_it_did(tmp_path):
     assert err.value.code == "color_black"
 
 
+def test_replay_of_a_bundle_whose_averaged_depth_is_empty_faults(tmp_path):
+    """No raw frames to judge, a depth.png without a valid pixel: the averaged depth's own check must say so
+    (before, only the raw frames' check was tested; without it such a bundle was served and planned)."""
+    folder = tmp_path / "rec"
+    with open_camera("synthetic", **SMALL, keep_raw_frames=False) as cam:
+        b = cam.capture(folder / "a")
+    assert not b.raw_depth_mm
+    import cv2
+    cv2.imwrite(str(folder / "a" / "depth.png"), np.zeros_like(b.depth_mm))
+    with open_camera("replay", folder=folder) as cam:
+        with pytest.raises(CameraError) as err:
+            cam.capture(tmp_path / "out")
+    assert err.value.code == "depth_all_invalid"
+
+
 # ---------------------------------------------------------------- synthetic
 
 
