@@ -40,6 +40,7 @@ REPO = train.REPO
 HOLD_OUT_SHARE = 0.25
 RESERVE_STEPS = 100_000  # --steps upper bound; the wall-clock budget ends the run
 MAX_MINUTES = 24 * 60  # a budget is for a shift's break, not an open-ended run
+FINETUNED_NETWORK = "sepunet"  # what training.train builds by default, and the cell's Segmenter runs
 
 
 def split(bundles: list[Path], share: float = HOLD_OUT_SHARE) -> tuple[list[Path], list[Path]]:
@@ -107,6 +108,9 @@ def _check_base(base: Path) -> None:
         what = "the spine pass's strip network" if isinstance(ckpt, dict) and "widths" in ckpt else "something else"
         raise ValueError(f"--base {base}: not a segment network's checkpoint ({what}); "
                          f"give e.g. {_shown(DEFAULT_BASE)}")
+    if ckpt["network"] != FINETUNED_NETWORK:  # the cell's Segmenter and the fine-tune both take this one
+        raise ValueError(f"--base {base}: a {ckpt['network']} network; edge finetune adapts the cell's "
+                         f"{FINETUNED_NETWORK} (e.g. {_shown(DEFAULT_BASE)})")
 
 
 def _check_work(work: Path | None, out: Path) -> None:
@@ -149,6 +153,8 @@ def _number_refusal(args: argparse.Namespace) -> str | None:
             return f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}"
     if args.warmup < 0:
         return f"--warmup must be >= 0, got {args.warmup}"
+    if not 0 <= args.seed < 2 ** 63:  # numpy takes no negative seed, torch none past 63 bits
+        return f"--seed must be in [0, 2**63), got {args.seed}"
     if args.work is not None and args.work.exists() and not args.work.is_dir():
         return f"--work {args.work} is a file; name a folder"
     return None

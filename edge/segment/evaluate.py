@@ -209,17 +209,28 @@ def check_labelled(folders) -> None:
     """ValueError (BundleError) unless every folder is a readable bundle with truth masks, each given once."""
     from pathlib import Path
 
-    from edge.bundle import read_bundle
-
     seen: dict[Path, str] = {}
     for folder in folders:
         key = Path(folder).resolve()
         if key in seen:
             raise ValueError(f"{folder}: given twice (as {seen[key]}): its figures would count twice")
         seen[key] = str(folder)
-        truth = read_bundle(folder, with_truth=True).truth or {}
+        truth = read_labelled(folder).truth or {}
         if not all(k in truth for k in ("body", "ribs", "spine")):
             raise ValueError(f"{folder}: no truth/ body, ribs and spine masks")
+
+
+def read_labelled(folder):
+    """``read_bundle`` with truth, its errors naming the bundle as well as the file: one of twenty given is
+    the one to find."""
+    from edge.bundle import BundleError, read_bundle
+
+    try:
+        return read_bundle(folder, with_truth=True)
+    except BundleError as exc:
+        if exc.file == str(folder):
+            raise
+        raise BundleError(f"{folder}/{exc.file}", exc.problem) from None
 
 
 def score_bundles(folders, segment_fn, *, progress=None) -> list[dict]:
@@ -232,13 +243,12 @@ def score_bundles(folders, segment_fn, *, progress=None) -> list[dict]:
     """
     from pathlib import Path
 
-    from edge.bundle import read_bundle
     from edge.planner import plan_bundle
 
     check_labelled(folders)  # every bundle before the first is segmented: a bad last one costs no work
     rows = []
     for folder in folders:
-        bundle = read_bundle(folder, with_truth=True)
+        bundle = read_labelled(folder)
         truth = bundle.truth or {}
         masks = segment_fn(bundle)
         row = score(Path(folder).name, masks, {k: truth[k] for k in ("body", "ribs", "spine")},

@@ -151,3 +151,32 @@ def test_eval_model_checks_every_bundle_before_segmenting_any(tmp_path, capsys, 
     assert "no truth" in capsys.readouterr().err and segmented == []  # before: the first scored, then refused
     assert main(["eval-model", "--bundles", str(sample_bundles[0]), str(sample_bundles[0]) + "/", "--quiet"]) == 2
     assert "given twice" in capsys.readouterr().err and segmented == []
+
+
+def test_a_scene_the_gate_refuses_is_no_success_in_the_summary(sample_bundles):
+    """The cell cuts nothing from masks its confidence gate refuses: a perfect plan from them is a miss, and
+    success_rate stays plans_within_tolerance (before, dropping the gate's verdict changed no test)."""
+    from edge.bundle import read_masks
+    from edge.segment.evaluate import score_bundles, summarise
+
+    rows = score_bundles([sample_bundles[0]], lambda b: read_masks(sample_bundles[0] / "truth"))
+    assert rows[0]["success"]  # the truth's own plan: within tolerance
+    row = eval_cmd.gate(dict(rows[0]), {"carcass": 0.99, "ribs": 0.5, "spine": 0.99})
+    assert row["unsure"] and row["success"] is False
+    s = summarise([row])
+    assert s["success_rate"] == s["plans_within_tolerance"] == 0.0
+    sure = eval_cmd.gate(dict(rows[0]), {"carcass": 0.99, "ribs": 0.99, "spine": 0.99})
+    assert not sure["unsure"] and sure["success"] and summarise([sure])["success_rate"] == 1.0
+
+
+def test_a_damaged_bundle_among_several_is_named_with_its_folder(tmp_path, capsys, sample_bundles):
+    """With twenty bundles given, 'color.png: truncated' alone does not say which (before: it did not)."""
+    import shutil
+
+    bad = tmp_path / "site_07"
+    shutil.copytree(sample_bundles[1], bad)
+    data = (bad / "color.png").read_bytes()
+    (bad / "color.png").write_bytes(data[: len(data) // 2])
+    assert main(["eval-model", "--bundles", str(sample_bundles[0]), str(bad), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}/color.png" in err, err

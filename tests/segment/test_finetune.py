@@ -260,9 +260,15 @@ def test_edge_finetune_refuses_a_base_that_is_not_a_segment_network_before_any_w
     shipped = train.REPO / "models" / "segment_sepunet.pt"
     truncated = tmp_path / "cut.pt"
     truncated.write_bytes(shipped.read_bytes()[:1000])
+    import torch
+
+    from training import nets
+    other = tmp_path / "deeplab.pt"  # a network make train-compare trains, which the cell does not run
+    torch.save({"network": "deeplabv3plus_r18", "model": nets.build("deeplabv3plus_r18").state_dict()}, other)
     for base, words in ((truncated, "not a checkpoint torch can read"),
                         (train.REPO / "models" / "segment_sepunet.onnx", "not a checkpoint torch can read"),
-                        (train.REPO / "models" / "spine_strip.pt", "the spine pass's strip network")):
+                        (train.REPO / "models" / "spine_strip.pt", "the spine pass's strip network"),
+                        (other, "a deeplabv3plus_r18 network")):  # before: a traceback after the export
         rc = main(["finetune", *map(str, tiny_plant[:2]), "--out", str(tmp_path / "x"), "--base", str(base)])
         err = capsys.readouterr().err
         assert rc == 2 and words in err and "Traceback" not in err, err
@@ -276,6 +282,14 @@ def test_edge_finetune_refuses_a_work_folder_overlapping_the_results(tmp_path, t
     out = tmp_path / "x"
     assert main(["finetune", *map(str, tiny_plant[:2]), "--out", str(out), "--work", str(tmp_path / work)]) == 2
     assert "overlap" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.parametrize("seed", ["-1", str(2 ** 64)])
+def test_edge_finetune_refuses_a_seed_numpy_or_torch_cannot_take(tmp_path, tiny_plant, capsys, seed):
+    from edge.cli import main
+
+    assert main(["finetune", *map(str, tiny_plant[:2]), "--out", str(tmp_path / "x"), "--seed", seed]) == 2
+    assert "--seed" in capsys.readouterr().err and not (tmp_path / "x").exists()  # before: a traceback, exit 1
 
 
 def test_edge_finetune_refuses_a_budget_beyond_a_day(tmp_path, tiny_plant, capsys):

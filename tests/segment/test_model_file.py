@@ -61,6 +61,15 @@ def test_not_an_onnx_model(tmp_path):
     assert err.value.code == "model_invalid"
 
 
+def test_another_networks_onnx_is_refused_at_load_not_mid_cycle():
+    """The strip network (two classes) given as the segment model: model_invalid when it loads (before, without
+    the load's probe of the output, it loaded and failed inside the first segment call)."""
+    strip = default_model_path().parent / "spine_strip.onnx"
+    with pytest.raises(SegmentError) as err:
+        Segmenter(strip, expected_sha256=hashlib.sha256(strip.read_bytes()).hexdigest(), spine_pass=False)
+    assert err.value.code == "model_invalid" and "output" in err.value.message
+
+
 def test_malformed_expected_hash_is_refused():
     with pytest.raises(SegmentError) as err:
         Segmenter(default_model_path(), expected_sha256="abc")
@@ -68,7 +77,8 @@ def test_malformed_expected_hash_is_refused():
 
 
 def test_bad_image_is_refused(segmenter):
-    for bad in (np.zeros((720, 1280), np.uint8), np.zeros((720, 1280, 3), np.float32), np.zeros((10, 10, 3), np.uint8), None):
+    for bad in (np.zeros((720, 1280), np.uint8), np.zeros((720, 1280, 3), np.float32), np.zeros((10, 10, 3), np.uint8),
+                np.zeros((720, 4097, 3), np.uint8), None):  # too small, too large (the largest side)
         with pytest.raises(SegmentError) as err:
             segmenter.segment(bad)
         assert err.value.code == "image_invalid"
