@@ -52,6 +52,7 @@ class Mcu:
         self._link = None
         self.info = None
         self.limits = None
+        self.axis_speeds_mm_s = None  # x, y, z top speeds (the link's axes), once handshaken
         self.status_at_open = None
 
     @property
@@ -97,6 +98,8 @@ class Mcu:
     def _took_handshake(self) -> None:
         self.info = self._link.info
         self.limits = _limits_of(self.info)
+        axes = getattr(self.info, "axes", None)
+        self.axis_speeds_mm_s = tuple(a.max_speed_mm_s for a in axes) if axes is not None else None
 
     def _call(self, name: str, *args):
         from firmware_protocol.errors import McuError

@@ -26,7 +26,8 @@ faults with its reason.
 Fault codes: ``motion_curve_missing``, ``motion_curve_too_short``,
 ``motion_not_finite``, ``motion_safe_height``, ``motion_soft_limit``,
 ``motion_feed_limit``, ``motion_below_table``, ``motion_unsafe_travel``,
-``motion_too_many_segments``.
+``motion_too_many_segments``, ``motion_carcass_below_table`` (the plan puts the carcass under the table:
+a wrong hand-eye).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from edge.errors import EdgeError
 from .jobtypes import CurveJob, MotionJob, Segment
 from .names import CURVES
 Z_EPS_MM = 1e-6
+BELOW_TABLE_TOLERANCE_MM = 10.0  # depth noise and a table plane a little off; a wrong frame is centimetres
 Limits = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
 
 
@@ -87,6 +89,13 @@ def _curve_job(name: str, pts: np.ndarray, m: MotionSection, limits: Limits) -> 
         raise MotionError("motion_curve_missing", f"{name}: expected (N, 3) points in mm, got shape {pts.shape}")
     if not np.all(np.isfinite(pts)):
         raise MotionError("motion_not_finite", f"{name}: the plan has NaN or infinite coordinates")
+    if len(pts) < 2:
+        raise MotionError("motion_curve_too_short", f"{name}: {len(pts)} point(s); a curve needs two")
+    low = float(pts[:, 2].min())
+    if low < m.table_z_mm - BELOW_TABLE_TOLERANCE_MM:  # a carcass cannot lie under its table: the frame is wrong
+        raise MotionError("motion_carcass_below_table", f"{name}: the carcass surface at z={low:.1f} mm, below the "
+                          f"table at {m.table_z_mm} mm: is handeye.json this camera's (a flipped z passes the "
+                          "safe-height check with a carcass far taller than it sees)?")
     # the plan's own points inside the axes before anything is built from them: a point a kilometre off
     # would make a curve of a billion steps (or an infinite length) before the job's checks could see it
     for axis, k, (lo, hi) in zip("xy", (0, 1), limits[:2]):
@@ -141,14 +150,24 @@ def plan_motion(curves_mm: Mapping[str, np.ndarray], m: MotionSection, job_id: i
     return job
 
 
-def planned_duration_s(job: MotionJob) -> float:
+def planned_duration_s(job: MotionJob, axis_speeds_mm_s: tuple[float, float, float] | None = None) -> float:
     """Each segment's length at its feed, from the first segment's end: the job's time without
-    accelerations or spin-up (the cut's deadline adds its own factor and margin for those)."""
+    accelerations or spin-up (the cut's deadline adds its own factor and margin for those). With
+    ``axis_speeds_mm_s`` (x, y, z: the link's), a segment is no faster than its slowest axis lets it be:
+    a rapid straight down at 250 mm/s on a 100 mm/s z takes 2.5 times its feed's time."""
     pts = np.array([(s.x_mm, s.y_mm, s.z_mm) for c in job.curves for s in c.segments], dtype=np.float64)
     feeds = np.array([s.feed_mm_s for c in job.curves for s in c.segments], dtype=np.float64)
     if len(pts) < 2:
         return 0.0
-    return float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1) / feeds[1:]))
+    d = np.diff(pts, axis=0)
+    length = np.linalg.norm(d, axis=1)
+    speed = feeds[1:]
+    if axis_speeds_mm_s is not None:
+        share = np.abs(d) / np.maximum(length, 1e-12)[:, None]  # each axis's part of the direction
+        with np.errstate(divide="ignore"):
+            caps = np.where(share > 0, np.asarray(axis_speeds_mm_s, dtype=np.float64) / share, np.inf)
+        speed = np.minimum(speed, caps.min(axis=1))
+    return float(np.sum(length / speed))
 
 
 def _limits(m: MotionSection, mcu: Limits | None) -> Limits:

@@ -95,7 +95,7 @@ def tick_plan(cell) -> None:
     cell.job_commit.result()  # a failed commit raises: the job is never sent
     vision = cell.vision_result
     cell.job = vision.job
-    cell.job_planned_s = planned_duration_s(vision.job)
+    cell.job_planned_s = planned_duration_s(vision.job, cell.mcu.axis_speeds_mm_s)
     cell.mcu.start_job(vision.prepared)  # checked and encoded by the worker; streamed from the next polls
     vision.timing_ms["vision_total"] = round((cell.clock() - cell.vision_t0) * 1000, 2)
     cell.timing = vision.timing_ms

@@ -61,6 +61,7 @@ class FakeMcu:
         self.is_open = True
         self.st = status()
         self.limits = None
+        self.axis_speeds_mm_s = None
         self.jobs = []
         self.reset_result: bool | EdgeError = True
         self.reset_phase = ""

@@ -77,9 +77,12 @@ def test_resampling_keeps_ends_and_spacing(points, spacing):
     out = resample(xy, spacing)
     assert np.allclose(out[0], xy[0]) and np.allclose(out[-1], xy[-1])
     length = np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1))
-    assert np.all(np.diff(np.linalg.norm(np.diff(out, axis=0), axis=1) if len(out) > 2 else [0]) < 1e-6 + length)
     arc = np.linalg.norm(np.diff(out, axis=0), axis=1)
     assert np.all(arc <= spacing + 1e-6)
+    # equal steps along the path (a chord cuts a corner, so only where the polyline runs straight: a single
+    # segment); before, the check of equal steps could not fail
+    if len(xy) == 2 and length > 0:
+        assert np.ptp(arc) < 1e-6 * max(1.0, length)
 
 
 def _shift(curves, dx=0.0, dz=0.0):
@@ -108,12 +111,64 @@ def test_a_tall_carcass_fails_the_safe_height(samples_dir):
 @pytest.mark.parametrize("mutate, code", [
     (lambda c: {k: v for k, v in c.items() if k != "G4"}, "motion_curve_missing"),
     (lambda c: {**c, "G2": c["G2"][:1]}, "motion_curve_too_short"),
+    (lambda c: {**c, "G2": c["G2"][:0]}, "motion_curve_too_short"),  # before: a ValueError from min() of nothing
     (lambda c: {**c, "G3": np.where(np.arange(len(c["G3"]))[:, None] == 5, np.nan, c["G3"])}, "motion_not_finite"),
 ])
 def test_broken_plans_are_refused(samples_dir, mutate, code):
     with pytest.raises(MotionError) as e:
         plan_motion(mutate(_sample_curves(samples_dir)), M, 1)
     assert e.value.code == code
+
+
+def test_a_hand_eye_that_flips_z_is_refused_not_cut_mirrored(sample_bundles):
+    """A rigid hand-eye turned 180 degrees about y puts the carcass under the table; its 'surface top' then
+    passes the safe-height check that the real carcass fails (before: accepted, travels 21 mm over meat)."""
+    from edge.bundle import read_bundle
+    from edge.planner import plan_bundle
+
+    b = read_bundle(sample_bundles[0])
+    flip = np.diag([-1.0, 1.0, -1.0, 1.0])
+    flipped = replace(b, T_base_camera=flip @ b.T_base_camera)
+    plan = plan_bundle(flipped, b.truth)
+    between = replace(M, safe_z_mm=130.0)
+    with pytest.raises(MotionError) as e:
+        plan_motion(plan.curves_mm, between, 1, surface_top_mm=plan.surface_top_mm)
+    assert e.value.code == "motion_carcass_below_table" and "handeye" in e.value.message
+
+
+def test_the_planned_duration_times_each_segment_at_its_own_feed_and_its_slowest_axis():
+    from edge.cell.motion import planned_duration_s
+
+    job = _job((0, 0, 100, 250, False),     # the start: no time of its own
+               (300, 0, 100, 250, False),   # 300 mm in x at 250: 1.2 s
+               (300, 0, 0, 250, False),     # 100 mm down at 250 asked, z tops out at 100: 1.0 s (0.4 s without)
+               (300, 40, 0, 20, True),      # 40 mm in y at 20: 2.0 s
+               (300, 40, 0, 20, True))      # no length: no time
+    assert planned_duration_s(job) == pytest.approx(1.2 + 0.4 + 2.0)
+    assert planned_duration_s(job, (250.0, 250.0, 100.0)) == pytest.approx(1.2 + 1.0 + 2.0)
+    diagonal = _job((0, 0, 0, 200, False), (300, 400, 0, 200, False))  # 500 mm; x at 0.6 of it, y at 0.8
+    assert planned_duration_s(diagonal, (100.0, 250.0, 100.0)) == pytest.approx(500 / (100 / 0.6))
+
+
+def test_a_healthy_job_of_short_curves_finishes_inside_its_deadline():
+    """The simulated MCU with the default axes, five short curves: the time the cut is given must hold the
+    time it takes (before: z's 100 mm/s was not in the plan, and the cut faulted cut_stalled at 21.3 s against
+    an 18.5 s deadline)."""
+    from edge.cell.motion import planned_duration_s
+    from edge.config import CellSection
+    from firmware_protocol.axes import DEFAULT_AXES
+    from firmware_protocol.sim.core import McuCore, SimConfig
+    from firmware_protocol.sim.replay import run_job
+
+    curves = {g: np.array([[400.0 + 150 * k, 500.0, 20.0], [405.0 + 150 * k, 500.0, 20.0]])
+              for k, g in enumerate(CURVES)}
+    core = McuCore(SimConfig(), 0.0)
+    job = plan_motion(curves, M, 1, start_mm=core.pos)
+    took = run_job(core, job)[-1]["t_s"]
+    planned = planned_duration_s(job, tuple(a.max_speed_mm_s for a in DEFAULT_AXES))
+    c = CellSection()
+    assert took < c.cut_deadline_factor * planned + c.cut_deadline_margin_s, (took, planned)
+    assert took > c.cut_deadline_factor * planned_duration_s(job) + c.cut_deadline_margin_s  # as it was
 
 
 def _job(*segs):
@@ -137,6 +192,13 @@ def test_check_job_catches_what_a_planner_bug_could_produce():
     with pytest.raises(MotionError) as e:
         check_job(_job(*ok), replace(M, max_feed_mm_s=50.0))
     assert e.value.code == "motion_feed_limit"
+    # the z soft limit, and the MCU's own lower limits (its handshake), are the job's too
+    with pytest.raises(MotionError, match="z=") as e:
+        check_job(_job(*ok), M, mcu_limits=((0, 3000), (0, 2000), (0, 150)))
+    assert e.value.code == "motion_soft_limit"
+    with pytest.raises(MotionError, match="x=") as e:
+        check_job(_job(*ok), M, mcu_limits=((110, 3000), (0, 2000), (0, 500)))
+    assert e.value.code == "motion_soft_limit"
 
 
 @pytest.mark.parametrize("far", [1e13, 1.5e308])

@@ -111,3 +111,14 @@ def test_job_messages_structure_and_units():
     assert first_cut.feed_um_s == 20000
     for m in msgs:
         c.encode(1, m)                                   # every one fits a frame
+
+
+def test_a_curve_of_more_segments_than_the_mcu_takes_is_rejected():
+    from firmware_protocol.job import MAX_SEGMENTS_PER_CURVE
+
+    seg = Segment(100.0, 100.0, 50.0, 100.0, False)
+    curves = [CurveJob(g, (seg,) * (MAX_SEGMENTS_PER_CURVE + 1 if g == "G2" else 2))
+              for g in ("G1", "G2", "G3", "G4", "G5")]
+    with pytest.raises(McuError) as e:
+        validate_job(MotionJob(1, tuple(curves)), A)
+    assert e.value.code == "job_rejected" and "G2" in e.value.message and "segments" in e.value.message

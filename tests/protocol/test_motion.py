@@ -211,3 +211,17 @@ def test_replay_runs_a_job_in_process_and_rest_to_rest_is_the_sum_of_single_move
     assert rest_to_rest_s(job, A, pts[0], 0.3) == pytest.approx(50 * 2 * math.sqrt(2.0 / ACC))
     with pytest.raises(ValueError):
         run_job(McuCore(SimConfig(time_scale=2.0), 0.0), job)
+
+
+def test_a_move_is_held_to_each_axis_speed_and_acceleration():
+    """The MCU's per-axis limits (what makes the cell's z moves slower than their feed): straight down at
+    250 mm/s asked runs at z's 100; a 3-4-5 diagonal in xy runs at x's limit over its share of the path."""
+    down = Line.between((100.0, 100.0, 200.0), (100.0, 100.0, 100.0), 250.0, A)
+    assert down.v_max == pytest.approx(A.z.max_speed_mm_s) and down.a == pytest.approx(A.z.max_accel_mm_s2)
+    diag = Line.between((0.0, 0.0, 50.0), (300.0, 400.0, 50.0), 1000.0, A)
+    assert diag.v_max == pytest.approx(min(A.x.max_speed_mm_s / 0.6, A.y.max_speed_mm_s / 0.8))
+    assert diag.a == pytest.approx(min(A.x.max_accel_mm_s2 / 0.6, A.y.max_accel_mm_s2 / 0.8))
+    # and the time: 100 mm at 100 mm/s with 1000 mm/s^2 ramps at both ends, from rest to rest
+    v, acc = A.z.max_speed_mm_s, A.z.max_accel_mm_s2
+    ramp = v / acc
+    assert chain_time_s([down]) == pytest.approx(2 * ramp + (100.0 - v * ramp) / v, rel=1e-3)
