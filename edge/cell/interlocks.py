@@ -175,6 +175,7 @@ class Interlocks:
         self._pc_beat = 0
         self._beat_at = 0.0
         self.last: IoState = IoState()
+        self._cut_short = False  # this poll's request had less than a whole timeout left
 
     @property
     def connected(self) -> bool:
@@ -225,6 +226,10 @@ class Interlocks:
         except Exception as exc:  # noqa: BLE001 - pymodbus, the socket, or an answer of the wrong shape
             self.close()
             self._next_connect_s = now + RECONNECT_EVERY_S
+            if self._cut_short:  # no answer in what the poll had left: the device is too slow, not gone
+                raise InterlockError("modbus_lost", f"the I/O at {self.cfg.host}:{self.cfg.port} took longer than "
+                                     f"modbus.timeout_s {self.cfg.timeout_s:g} s to answer one poll "
+                                     f"({type(exc).__name__})") from exc
             raise InterlockError("modbus_lost", f"I/O at {self.cfg.host}:{self.cfg.port}: "
                                  f"{type(exc).__name__}: {exc}") from exc
         self.last = state
@@ -237,22 +242,34 @@ class Interlocks:
             raise InterlockError("modbus_lost", f"the I/O at {self.cfg.host}:{self.cfg.port} took {took * 1000:.0f} ms "
                                  f"to answer one poll, more than modbus.timeout_s {self.cfg.timeout_s:g} s")
 
+    def _left(self, c: ModbusTcpClient, started: float) -> None:
+        """The next request gets what is left of the poll's modbus.timeout_s, not the whole of it again: so a
+        poll of several requests ends within twice the timeout (pymodbus may wait one more receive beyond
+        it on a reply that trickles in), not a timeout per request."""
+        self._in_time(started)
+        left = self.cfg.timeout_s - (self.clock() - started)
+        self._cut_short = left < self.cfg.timeout_s * 0.95
+        c.comm_params.timeout_connect = max(1e-3, left)
+
     def _exchange(self, now: float) -> IoState:
         c, dev = self._client, self.cfg.device_id
         assert c is not None
         t0 = self.clock()  # after any reconnect: the connect has its own timeout
+        self._left(c, t0)
         bits = self._check(c.read_discrete_inputs(self._in_base, count=self._in_count, device_id=dev),
                            "reading the inputs", "bits", self._in_count).bits
         raw = {n: bool(bits[getattr(self.cfg.inputs, n) - self._in_base]) for n in INPUTS}
+        self._left(c, t0)
         beat = self._check(c.read_input_registers(self.cfg.registers.io_heartbeat, count=1, device_id=dev),
                            "reading its heartbeat", "registers", 1).registers[0]
         self._in_time(t0)
         if self._outputs != self._written or now - self._written_at >= OUTPUT_REFRESH_S:
-            self._write_outputs(c, dev)
+            self._write_outputs(c, dev, t0)
             self._written, self._written_at = self._outputs, now
             self._in_time(t0)
         if now - self._beat_at >= self.cfg.heartbeat_period_s:
             self._pc_beat = (self._pc_beat + 1) & 0xFFFF
+            self._left(c, t0)
             self._check(c.write_register(self.cfg.registers.pc_heartbeat, self._pc_beat, device_id=dev),
                         "our heartbeat")
             self._beat_at = now
@@ -262,17 +279,21 @@ class Interlocks:
                                  f"the I/O side's heartbeat stopped changing for {self.cfg.heartbeat_timeout_s} s")
         return self.filter.update(raw, now)
 
-    def _write_outputs(self, c: ModbusTcpClient, dev: int) -> None:
+    def _write_outputs(self, c: ModbusTcpClient, dev: int, started: float | None = None) -> None:
         # One request per run of adjacent coils (with the default map: one request).
         pairs = sorted((getattr(self.cfg.outputs, f.name), getattr(self._outputs, f.name)) for f in fields(Outputs))
         run: list[bool] = []
         start = pairs[0][0]
         for i, (addr, value) in enumerate(pairs):
             if run and addr != start + len(run):
+                if started is not None:
+                    self._left(c, started)
                 self._check(c.write_coils(start, run, device_id=dev), "the outputs")
                 run, start = [], addr
             run.append(bool(value))
             if i == len(pairs) - 1:
+                if started is not None:
+                    self._left(c, started)
                 self._check(c.write_coils(start, run, device_id=dev), "the outputs")
 
     def safe_off(self) -> None:
@@ -281,6 +302,7 @@ class Interlocks:
         if self._client is None:
             return
         try:
+            self._client.comm_params.timeout_connect = self.cfg.timeout_s  # a whole timeout, whatever a poll left
             self._write_outputs(self._client, self.cfg.device_id)
             self._written, self._written_at = self._outputs, self.clock()
         except (ModbusException, OSError, InterlockError):

@@ -168,6 +168,25 @@ def test_a_device_slow_on_every_request_is_a_fault(plant):
         relay.close()
 
 
+def test_a_poll_of_slow_answers_ends_within_twice_the_timeout(plant):
+    """Each request is given what is left of the poll's timeout: replies held 180 ms each against a 200 ms
+    timeout end the poll at the second one (before: each request had the whole timeout again, and the poll
+    ran 360 ms and more with the outputs' writes, the interlocks unwatched all that while)."""
+    cfg, io = plant
+    relay = SlowRelay(cfg.port, delay_s=0.18)
+    try:
+        il = Interlocks(replace(cfg, port=relay.port, timeout_s=0.2))
+        il.connect()
+        t0 = time.monotonic()
+        with pytest.raises(InterlockError) as e:
+            il.poll()
+        took = time.monotonic() - t0
+        assert e.value.code == "modbus_lost"
+        assert took < 0.3, took  # two requests' worth before: 0.36 s
+    finally:
+        relay.close()
+
+
 def test_an_answer_with_too_few_values_is_a_modbus_fault_not_a_crash():
     """A device answering the inputs' read with no bits at all (a byte count of 0)."""
     srv = socket.create_server(("127.0.0.1", 0))
