@@ -6,7 +6,7 @@ import io
 import json
 import logging
 
-from edge.logs import get_logger, setup_logging
+from edge.logs import flush_logs, get_logger, setup_logging
 
 
 class Tty(io.StringIO):
@@ -20,7 +20,7 @@ def test_json_lines_when_not_a_tty():
     get_logger("t").info("fault", code="estop", cycle=3)
     get_logger("t").debug("hidden")
     logging.getLogger("firmware_protocol.link").warning("port %s gone", "/dev/pts/9")
-    lines = [json.loads(line) for line in out.getvalue().splitlines()]
+    lines = [json.loads(line) for line in (flush_logs() and out.getvalue()).splitlines()]
     assert lines[0]["event"] == "fault" and lines[0]["code"] == "estop" and lines[0]["level"] == "info"
     assert "timestamp" in lines[0] and len(lines) == 2
     assert lines[1]["event"] == "port /dev/pts/9 gone" and lines[1]["level"] == "warning"
@@ -32,7 +32,7 @@ def test_every_line_names_the_cell_when_given():
     setup_logging("info", "json", stream=out, cell="line-3")
     get_logger("t").info("state", state="idle")
     logging.getLogger("pymodbus").warning("connection lost")
-    lines = [json.loads(line) for line in out.getvalue().splitlines()]
+    lines = [json.loads(line) for line in (flush_logs() and out.getvalue()).splitlines()]
     assert [line["cell"] for line in lines] == ["line-3", "line-3"]
 
 
@@ -40,7 +40,7 @@ def test_key_value_on_a_terminal():
     out = Tty()
     setup_logging("debug", "auto", stream=out)
     get_logger("t").info("state", state="cut_G2")
-    line = out.getvalue().strip()
+    line = (flush_logs() and out.getvalue()).strip()
     assert "event='state'" in line and "state='cut_G2'" in line and not line.startswith("{")
 
 
@@ -52,7 +52,7 @@ def test_a_librarys_traceback_is_in_its_line():
         raise OSError(5, "Input/output error")
     except OSError:
         logging.getLogger("firmware_protocol.link").exception("STOP failed on %s", "/dev/ttyACM0")
-    line = json.loads(out.getvalue().splitlines()[-1])
+    line = json.loads((flush_logs() and out.getvalue()).splitlines()[-1])
     assert "Traceback" in line["exception"] and "Input/output error" in line["exception"]  # before: a tuple's repr
 
 
@@ -78,5 +78,43 @@ def test_long_lines_from_two_threads_stay_whole_json_lines(tmp_path):
             t.start()
         for t in threads:
             t.join()
+        assert flush_logs()
     lines = path.read_text().splitlines()
     assert len(lines) == 1200 and all(json.loads(line) for line in lines)
+
+
+def test_a_log_output_nobody_takes_never_blocks_the_caller(monkeypatch):
+    """A stderr nobody reads (a stalled journald, a pipe left undrained): the loop that watches the interlocks
+    logs on, at once, and what did not fit is counted (before: its next line blocked it, an e-stop unseen
+    for 11 s until someone drained the pipe)."""
+    import threading
+    import time
+
+    from edge import logs
+
+    class Stuck(io.StringIO):
+        def __init__(self):
+            super().__init__()
+            self.taking = threading.Event()
+
+        def write(self, s):
+            self.taking.wait()
+            return super().write(s)
+
+    monkeypatch.setattr(logs, "LOG_QUEUE_LINES", 50)
+    out = Stuck()
+    setup_logging("info", "json", stream=out)
+    t0 = time.monotonic()
+    for i in range(500):
+        get_logger("t").info("tick", i=i)
+    assert time.monotonic() - t0 < 1.0  # 500 lines against a writer that takes none
+    out.taking.set()
+    assert flush_logs()  # what was queued is written; the drops are told with the next line
+    get_logger("t").info("after")
+    assert flush_logs()
+    lines = [json.loads(line) for line in out.getvalue().splitlines()]
+    assert len(lines) < 500 and lines[-2]["event"].startswith("log_lines_dropped") and lines[-1]["event"] == "after"
+    notes = [line for line in lines if "log_lines_dropped" in line["event"]]
+    assert notes and all(n["level"] == "warning" for n in notes)
+    kept = sum(line["event"] == "tick" for line in lines)
+    assert kept + sum(int(n["event"].split()[1]) for n in notes) == 500  # every line written or counted
