@@ -91,21 +91,29 @@ def mcu_alone_s(jobs: list[MotionJob]) -> dict[str, list[float]]:
     return out
 
 
-def direct_ms(sources: list[str], runs: int) -> dict[str, float]:
-    """The vision steps called in-process: the floor the daemon's overhead is measured against."""
-    out: dict[str, list[float]] = {"write bundle": [], "plan": [], "motion": []}
+def direct_ms(sources: list[str], runs: int, segmenter: str = "truth") -> dict[str, float]:
+    """The vision steps called in-process, with the masks the daemon used (the truth's, or the shipped model's
+    at the cell's defaults): the floor the daemon's overhead is measured against."""
+    out: dict[str, list[float]] = {"write bundle": [], "masks": [], "plan": [], "motion": []}
     motion = CellConfig().motion
+    seg = None
+    if segmenter == "model":
+        from edge.segment import load_default
+        seg = load_default()
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(runs):
             b = read_bundle(sources[i % len(sources)])
             t0 = time.perf_counter()
             write_bundle(b, Path(tmp) / f"b{i}")
             t1 = time.perf_counter()
-            plan = plan_bundle(b, {k: b.truth[k] for k in ("body", "ribs", "spine")})
+            masks = (seg.segment_bundle(b) if seg is not None
+                     else {k: b.truth[k] for k in ("body", "ribs", "spine")})
             t2 = time.perf_counter()
-            plan_motion(plan.curves_mm, motion, i + 1)
+            plan = plan_bundle(b, masks)
             t3 = time.perf_counter()
-            for (k, v), dt in zip(out.items(), (t1 - t0, t2 - t1, t3 - t2)):
+            plan_motion(plan.curves_mm, motion, i + 1)
+            t4 = time.perf_counter()
+            for (k, v), dt in zip(out.items(), (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
                 v.append(dt * 1000)
     return {k: statistics.median(v) for k, v in out.items()}
 
@@ -160,7 +168,7 @@ def main() -> int:
     if obs.stuck or not timings:
         raise SystemExit(f"bench/cycle.py: the simulated cell did not complete a cycle: {obs.stuck}")
     med = {k: statistics.median(t[k] for t in timings) for k in timings[0]}
-    direct = direct_ms(sources, max(5, args.cycles))
+    direct = direct_ms(sources, max(5, args.cycles), args.segmenter)
 
     print(f"simulated cell, {summary['cycles_completed']}/{args.cycles} cycles, time scale {args.time_scale}, "
           f"segmenter {args.segmenter}, 1280x720")
@@ -189,13 +197,13 @@ def main() -> int:
     vision = med["vision_total"]
     print(f"\n{'vision step':<34}{'daemon':>10}{'direct':>10}")
     print(f"{'capture (write the bundle)':<34}{capture_ms:>10.1f}{direct['write bundle']:>10.1f}")
-    print(f"{'masks (' + args.segmenter + ')':<34}{med.get('segment', 0.0):>10.1f}{'':>10}")
+    print(f"{'masks (' + args.segmenter + ')':<34}{med.get('segment', 0.0):>10.1f}{direct['masks']:>10.1f}")
     print(f"{'plan (planner + lift)':<34}{med.get('plan', 0.0):>10.1f}{direct['plan']:>10.1f}")
     print(f"{'motion job (daemon: + link frames)':<34}{med.get('motion', 0.0):>10.1f}{direct['motion']:>10.1f}")
     rest = vision - capture_ms - sum(med.get(k, 0.0) for k in ("segment", "plan", "motion"))
     print(f"{'journal commit + ticks':<34}{rest:>10.1f}{'':>10}")
     print(f"{'vision, capture to job sent':<34}{vision:>10.1f}"
-          f"{direct['write bundle'] + direct['plan'] + direct['motion']:>10.1f}")
+          f"{sum(direct.values()):>10.1f}")
     print(f"\npaper: {PAPER_VISION_MS:.0f} ms; here {vision:.0f} ms = {PAPER_VISION_MS / vision:.1f}x faster; "
           f"target <= {TARGET_VISION_MS:.0f} ms: {'met' if vision <= TARGET_VISION_MS else 'NOT met'}"
           " (beyond the depth frames: +333 ms at 30 fps, +667 ms at 15 fps)")

@@ -50,7 +50,11 @@ def main() -> int:
     one, plain, four = make(flips=1, spine_pass=False), make(refine_edges=False, flips=1, spine_pass=False), make(flips=4)
     bundle = read_bundle(args.bundle, with_truth=False)
     base, cam0 = bundle.color_bgr, bundle.camera
-    print(f"model {seg.path.name} sha256 {seg.sha256[:12]}, {args.threads} intra-op threads, median of {runs} runs")
+    spine = (f"spine pass {seg.spine_path.name}" if seg.spine_path is not None
+             else "spine pass off (spine_pass = \"auto\" with a model other than the shipped one): the segment and "
+                  "no-spine columns are the same configuration")
+    print(f"model {seg.path.name} sha256 {seg.sha256[:12]}, {spine}, {args.threads} intra-op threads, "
+          f"median of {runs} runs")
     print(f"{'input':<11}{'segment ms':>12}{'no spine':>10}{'1 flip':>8}{'no depth':>10}{'unrefined':>11}{'4 flips':>9}{'locate ms':>11}{'crop ms':>9}"
           f"{'paper ms':>10}{'speed-up':>10}{'target':>10}")
     ok = True
@@ -82,7 +86,7 @@ def main() -> int:
               f"{PAPER_MS:>10.0f}{PAPER_MS / total:>9.0f}x{verdict:>10}")
     print("segment = both passes, the mirrored pass over the ribs' and spine's window, the spine pass and the "
           "pre/post-processing, edges refined and the body from the depth (the cell's default, [segmenter] flips = 2, "
-          "spine_pass = true); no spine = the default without the spine pass; 1 flip = that without the mirrored pass "
+          "spine_pass = \"auto\", on with the shipped model); no spine = the default without the spine pass; 1 flip = that without the mirrored pass "
           "too; no depth = 1 flip from the colour image alone; unrefined = 1 flip with neither "
           "depth nor refinement; 4 flips = the default with three mirrored passes; locate/crop = onnxruntime alone "
           "for each pass")

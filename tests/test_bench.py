@@ -11,13 +11,18 @@ import pytest
 from .conftest import REPO
 
 
-@pytest.mark.parametrize("script, args, table", [
-    ("conditioning.py", ["--count", "1", "--quiet"], "plans within 10 mm | edge.planner"),
-    ("plan.py", ["--runs", "3"], "plan+lift"),
+@pytest.mark.parametrize("script, args, table, baseline", [
+    ("conditioning.py", ["--count", "1", "--quiet"], "plans within 10 mm | edge.planner", "| v1 (frozen)"),
+    ("plan.py", ["--runs", "3"], "plan+lift", "| full frame |"),
 ])
-def test_a_quick_benchmark_runs_and_prints_its_table_beside_its_baseline(script, args, table):
+def test_a_quick_benchmark_runs_and_prints_its_table_beside_its_baseline(script, args, table, baseline):
     r = subprocess.run([sys.executable, str(REPO / "bench" / script), *args], capture_output=True, text=True,
                        timeout=300, cwd=REPO)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert table in r.stdout
+    header = next(line for line in r.stdout.splitlines() if table in line)
+    assert baseline in header  # the baseline measured beside it, in the same table (before: only the header's start)
+    if script == "plan.py":  # the full frame is another computation, not the product path timed again
+        row = next(line for line in r.stdout.splitlines() if line.strip().startswith("3840x2160"))
+        ratio = float(row.split("under the full frame")[0].rsplit(",", 1)[1].strip().rstrip("x"))
+        assert ratio > 1.2, row
 

@@ -37,7 +37,7 @@ from torch.nn import functional as F
 
 from edge.segment import preprocess as pp
 from edge.segment import spine_strip as ss
-from edge.segment.seeds import TRAIN_SEEDS, VAL_SEEDS
+from edge.segment.seeds import VAL_SEEDS, outside_training
 from training import augment, nets
 from training.export import REPO, check, export, load_checkpoint, normalise, record
 from training.train import EMA, recalibrate_bn, start_run
@@ -229,8 +229,9 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("end_share", "randconv_share"):
         if not 0.0 <= getattr(args, name) <= 1.0:
             p.error(f"--{name.replace('_', '-')}: a share from 0 to 1, got {getattr(args, name)}")
-    if args.scene_seed not in TRAIN_SEEDS or args.scene_seed + args.scenes - 1 not in TRAIN_SEEDS:
-        p.error(f"--scene-seed: the scenes must lie in the training seeds {TRAIN_SEEDS.start}..{TRAIN_SEEDS.stop - 1}")
+    outside = outside_training(args.scene_seed, args.scenes)
+    if outside:
+        p.error(f"--scene-seed: {outside}")
     log = start_run(args)  # seeds torch: the fresh network's weights come after it
     net = initial_net(args.init)  # before the strips render: a wrong --init fails at once
     strips = strip_cache(args.cache_root, args.scene_seed, args.scenes, args.workers, log)

@@ -1,4 +1,4 @@
-# Segmentation training (issue 4), included from the top Makefile.
+# Segmentation training, included from the top Makefile.
 #   make train          the recipe: render the cache, train SepUNet with a fixed seed, export,
 #                       record the SHA-256 (about 45 min on 2 cores; resumes an interrupted run)
 #   make train-compare  the short-budget comparison against DeepLab v3+ / ResNet-18 (models/README.md)
@@ -21,9 +21,16 @@ TRAIN_ARGS ?=  # e.g. TRAIN_ARGS="--steps 6000 --scenes 3000" for a longer run t
 
 .PHONY: train train-compare train-venv train-spine export-models
 
-train-venv:
+TRAIN_STAMP := $(VENV)/.installed-train
+
+# once per pyproject.toml, as the top Makefile's stamp: an editable install builds in an isolated
+# environment that fetches setuptools, so a reinstall on every run would need a package index
+$(TRAIN_STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet -e '.[train]'
+	touch $(TRAIN_STAMP)
+
+train-venv: $(TRAIN_STAMP)
 
 train: train-venv
 	$(BIN)/python -m training.train --out $(TRAIN_OUT) --seed $(TRAIN_SEED) --resume $(TRAIN_ARGS) --export $(SEGMENT_MODEL)

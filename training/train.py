@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from edge.segment.seeds import outside_training
 from training import augment, data, losses, nets
 from training.export import normalise
 
@@ -170,6 +171,9 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     args = p.parse_args(argv)
     if not 0.0 <= args.randconv_share <= 1.0:
         p.error(f"--randconv-share: a share from 0 to 1, got {args.randconv_share}")
+    outside = None if args.no_synth else outside_training(args.scene_seed, args.scenes)
+    if outside:  # as training.strip: a run on the card's evaluation scenes would score itself
+        p.error(f"--scene-seed: {outside}")
     return args
 
 

@@ -11,3 +11,12 @@ def overlaps_reserved(start: int, count: int) -> range | None:
         if start < r.stop and r.start < start + count:
             return r
     return None
+
+
+def outside_training(start: int, count: int) -> str | None:
+    """Why training scenes [start, start + count) would leave the training seeds (and reach the
+    validation or evaluation scenes), or None."""
+    if count >= 1 and start in TRAIN_SEEDS and start + count - 1 in TRAIN_SEEDS:
+        return None
+    return (f"the scenes must lie in the training seeds {TRAIN_SEEDS.start}..{TRAIN_SEEDS.stop - 1} "
+            f"(got {start}..{start + count - 1}): validation and evaluation scenes lie outside them")

@@ -180,3 +180,12 @@ def test_a_damaged_bundle_among_several_is_named_with_its_folder(tmp_path, capsy
     assert main(["eval-model", "--bundles", str(sample_bundles[0]), str(bad), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert f"{bad}/color.png" in err, err
+
+
+def test_training_scenes_must_lie_inside_the_training_seeds():
+    from edge.segment.seeds import TRAIN_SEEDS, outside_training
+
+    assert outside_training(TRAIN_SEEDS.start, 1000) is None
+    assert outside_training(TRAIN_SEEDS.stop - 5, 5) is None
+    for first, count in ((TRAIN_SEEDS.stop - 5, 6), (6_000_000, 1), (TRAIN_SEEDS.start - 1, 2), (TRAIN_SEEDS.start, 0)):
+        assert "training seeds" in outside_training(first, count)

@@ -64,3 +64,25 @@ def test_a_size_that_is_not_a_multiple_of_16_is_refused(tmp_path):
     with pytest.raises(ValueError, match="multiples of 16"):
         export.export(nets.SepUNet().eval(), tmp_path / "x.onnx", height=216, width=384)
     assert not (tmp_path / "x.onnx").exists()
+
+
+def test_record_writes_the_files_own_hash_and_keeps_the_other_models(tmp_path, monkeypatch):
+    """The runtime refuses any model whose bytes are not the recorded ones: a wrong record would refuse the
+    model it was made for, or take another (before, nothing checked what record wrote)."""
+    import hashlib
+    import importlib.util
+
+    from training import export
+
+    shipped = tmp_path / "shipped.py"
+    shipped.write_text('"""x"""\n\nMODEL_FILE = "segment_sepunet.onnx"\nMODEL_SHA256 = "' + "a" * 64 + '"\n')
+    monkeypatch.setattr(export, "SHIPPED_PY", shipped)
+    onnx = tmp_path / "strip.onnx"
+    onnx.write_bytes(b"any bytes stand for the exported file")
+    digest = export.record(onnx, "SPINE")
+    assert digest == hashlib.sha256(onnx.read_bytes()).hexdigest()
+    spec = importlib.util.spec_from_file_location("shipped_copy", shipped)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert (mod.SPINE_FILE, mod.SPINE_SHA256) == ("strip.onnx", digest)
+    assert (mod.MODEL_FILE, mod.MODEL_SHA256) == ("segment_sepunet.onnx", "a" * 64)  # the other model's kept

@@ -85,3 +85,14 @@ def test_a_run_can_start_from_the_shipped_strip_weights(tmp_path):
     torch.save({"widths": (8, 8, 8, 8), "model": {}}, bad)
     with pytest.raises(SystemExit):
         strip.initial_net(bad)
+
+
+@pytest.mark.parametrize("first, count", [(6_000_000, 2), (1_999_990, 20), (999_999, 2)])
+def test_the_segment_trainer_refuses_scenes_outside_the_training_seeds(tmp_path, first, count):
+    """As training.strip does: a run on the card's evaluation scenes (6 000 000 ...) or the validation ones
+    would score itself (before: training.train took them without a word)."""
+    from training import train
+
+    with pytest.raises(SystemExit):
+        train.parse(["--out", str(tmp_path / "run"), "--scene-seed", str(first), "--scenes", str(count)])
+    train.parse(["--out", str(tmp_path / "run"), "--scene-seed", "1000000", "--scenes", "2"])  # inside: taken
