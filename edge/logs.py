@@ -13,7 +13,8 @@ Logging never blocks its caller: a line is queued and one writer thread
 renders and writes it. A stderr nobody reads (a stalled journald, a pipe
 left undrained) would otherwise stop the loop that watches the interlocks at
 its next log line. When the queue is full the line is dropped and counted;
-the next line that fits is preceded by a ``log_lines_dropped`` warning.
+the next line that fits is preceded by a ``log_lines_dropped`` warning. A
+library's message (pymodbus logs a garbage request in hex) is cut to 2 000 characters.
 ``flush_logs`` waits, boundedly, for what is queued (at exit, and in tests).
 """
 
@@ -32,6 +33,7 @@ import structlog
 _LEVELS = {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}
 LOG_QUEUE_LINES = 10_000  # about a minute of the busiest logging; beyond it lines are dropped, not waited for
 FLUSH_AT_EXIT_S = 2.0
+MAX_LIBRARY_CHARS = 2000
 
 
 class _NonBlockingQueueHandler(logging.handlers.QueueHandler):
@@ -40,7 +42,13 @@ class _NonBlockingQueueHandler(logging.handlers.QueueHandler):
         self.dropped = 0
 
     def prepare(self, record: logging.LogRecord) -> logging.LogRecord:
-        return record  # rendered by the writer: the ProcessorFormatter needs the record as structlog made it
+        """As structlog made it (the writer's ProcessorFormatter needs that), but a library's message cut
+        to MAX_LIBRARY_CHARS: pymodbus logs a garbage request in hex, megabytes from one client."""
+        if isinstance(record.msg, str):
+            text = record.getMessage()
+            if len(text) > MAX_LIBRARY_CHARS:
+                record.msg, record.args = f"{text[:MAX_LIBRARY_CHARS]}... ({len(text)} characters)", None
+        return record
 
     def enqueue(self, record: logging.LogRecord) -> None:
         try:

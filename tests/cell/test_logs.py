@@ -118,3 +118,15 @@ def test_a_log_output_nobody_takes_never_blocks_the_caller(monkeypatch):
     assert notes and all(n["level"] == "warning" for n in notes)
     kept = sum(line["event"] == "tick" for line in lines)
     assert kept + sum(int(n["event"].split()[1]) for n in notes) == 500  # every line written or counted
+
+
+def test_a_librarys_huge_message_is_cut():
+    """pymodbus logs a garbage request from a status-map client in hex: 5 MB lines (before: written whole)."""
+    out = io.StringIO()
+    setup_logging("info", "json", stream=out)
+    logging.getLogger("pymodbus.logging").error("Invalid Modbus protocol id: %s", "0x0 " * 1_000_000)
+    get_logger("t").info("ours", data="y" * 5000)  # our own lines are ours to size: kept whole
+    assert flush_logs()
+    theirs, ours = [json.loads(line) for line in out.getvalue().splitlines()]
+    assert len(theirs["event"]) < 2100 and theirs["event"].endswith("(4000028 characters)")
+    assert len(ours["data"]) == 5000
