@@ -49,6 +49,19 @@ class SteppedMcu:
         os.close(self.slave)
 
 
+class StopLoss:
+    """A ``lose`` for SteppedMcu: drops the next ``left`` host lines that carry a STOP."""
+
+    def __init__(self, left: int):
+        self.left = left
+
+    def __call__(self, line: bytes) -> bool:
+        if b"STOP" in line and self.left > 0:
+            self.left -= 1
+            return True
+        return False
+
+
 def pump(link, mcu, seconds):
     end = time.monotonic() + seconds
     while time.monotonic() < end:
@@ -78,15 +91,8 @@ def stepped():
 
 
 def test_a_lost_stop_is_repeated_though_a_status_from_before_it_says_idle(stepped):
-    lost = [0]
-
-    def lose(line):
-        if b"STOP" in line and lost[0] > 0:
-            lost[0] -= 1
-            return True
-        return False
-
-    mcu = stepped(lose=lose)
+    lost = StopLoss(0)
+    mcu = stepped(lose=lost)
     link = McuLink(mcu.path)
     link.connect()
     pump(link, mcu, 0.3)
@@ -100,7 +106,7 @@ def test_a_lost_stop_is_repeated_though_a_status_from_before_it_says_idle(steppe
     mcu.step(read=False)                  # the job's frames wait in the pty, unread
     mcu.core._status(time.monotonic())    # a routine status, idle, already on the wire
     mcu.step(read=False)
-    lost[0] = 3                           # all three copies of the STOP are lost on the line
+    lost.left = 3                         # all three copies of the STOP are lost on the line
     link.stop()
     link.poll(0.02)                       # the host reads the idle status sent before the STOP
     pump(link, mcu, 2.0)
@@ -300,15 +306,8 @@ def test_a_link_timeout_mid_job_repeats_its_stop(stepped):
     """The MCU's transmitter dies mid-job and the first STOPs are lost: the link stops hearing it, and its STOP
     must be repeated like stop()'s (before: sent once; the heartbeats kept the MCU's watchdog fed and the
     queue ran out with the saw on)."""
-    lost = [3]
-
-    def lose(line):
-        if b"STOP" in line and lost[0] > 0:
-            lost[0] -= 1
-            return True
-        return False
-
-    mcu = stepped(lose=lose)
+    lost = StopLoss(3)
+    mcu = stepped(lose=lost)
     link = running_link(mcu, points=40)
     pump_until(link, mcu, lambda: mcu.executed, 3.0)
     mcu.core.mute_until = float("inf")               # its transmitter dead: nothing more reaches the host
@@ -328,7 +327,7 @@ def test_a_link_timeout_mid_job_repeats_its_stop(stepped):
             link.poll(0.003)
         except McuError:
             pass
-    assert lost[0] == 0 and mcu.core.state != "running" and not mcu.core.saw_on
+    assert lost.left == 0 and mcu.core.state != "running" and not mcu.core.saw_on
     link.close()
 
 
