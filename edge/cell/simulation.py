@@ -12,7 +12,8 @@ The daemon is restarted whenever it exits without being told to (as
 systemd would); each such exit counts in the summary's ``daemon_crashes``.
 The summary's ``tick_ms`` merges the ``loop_stats`` every daemon logged.
 
-Fault spec (``--faults``, comma separated; each fires once):
+Fault spec (``--faults``, comma separated; each fires once, and each kind is given once, but for the
+cycle numbers of ``camera-fail`` and ``implausible``):
 
 =====================  ========================================================
 ``estop@STATE``        e-stop pressed when the cell enters STATE
@@ -21,8 +22,9 @@ Fault spec (``--faults``, comma separated; each fires once):
 ``kill@STATE``         ``kill -9`` of the daemon at STATE, then restarted (at
                        fault: once the fault is in the journal)
 ``sigterm@STATE``      SIGTERM to the daemon at STATE (a stop), then restarted
-``journal-fail@STATE`` the journal locked by another writer at STATE for 2 s
-                       (its writes fail: SQLite "database is locked")
+``journal-fail@STATE`` the journal locked by another writer at STATE until the
+                       cell faults for it, at least 2 s (its writes fail:
+                       SQLite "database is locked")
 ``disk-full@STATE``    the state volume reads 0 MB free at STATE, until the
                        operator frees space (before pressing reset)
 ``rod-stuck@STATE``    the push rod jams at STATE (freed by the operator)
@@ -75,6 +77,7 @@ AT_CURVE = ("mcu-reset", "mcu-idle", "mcu-silent")
 PLAIN_STATES = ("idle", "fixture_check", "capture", "plan", "push_out", *CURVES)
 MODBUS_DOWN_S = 1.0
 JOURNAL_LOCKED_S = 2.0
+JOURNAL_LOCKED_MAX_S = 30.0
 MCU_SILENT_S = 3.0
 FREE_MB_PLENTY = 1e6
 
@@ -96,8 +99,13 @@ class FaultSpec:
     @classmethod
     def parse(cls, text: str | None) -> "FaultSpec":
         spec = cls()
+        seen: set[str] = set()
         for item in filter(None, (t.strip() for t in (text or "").split(","))):
             name, _, arg = item.partition("@")
+            kind = item.partition("=")[0] if "=" in item else name
+            if kind in seen and kind not in ("camera-fail", "implausible"):  # those take a cycle each
+                raise SpecError("fault_spec_invalid", f"{item!r}: {kind} is given twice; each fault fires once")
+            seen.add(kind)
             if "=" in item:
                 name, _, value = item.partition("=")
                 try:
@@ -111,6 +119,9 @@ class FaultSpec:
                 states = PLAIN_STATES + (("fault",) if name in ("kill", "sigterm") else ())
                 if arg not in states:
                     raise SpecError("fault_spec_invalid", f"{item!r}: state must be one of {', '.join(states)}")
+                if (name, arg) == ("guard", "idle"):  # STATES.md: idle watches the e-stop only; nothing would fault
+                    raise SpecError("fault_spec_invalid", f"{item!r}: the guard is no interlock of idle (the start is "
+                                    "refused, no fault follows); open it at fixture_check or later")
                 spec.at_state[name] = f"cut_{arg}" if arg in CURVES else arg
             elif name in AT_CURVE:
                 if arg not in CURVES:
@@ -202,27 +213,11 @@ class Simulation:
             args += ["--drop", str(self.faults.serial_drop)]
         for fault, flag in (("mcu-reset", "--reset-at-segment"), ("mcu-idle", "--idle-at-segment"),
                             ("mcu-silent", "--mute-at-segment")):
-            if fault in self.faults.at_curve:
-                args += [flag, str(self._segment_in(self.faults.at_curve[fault]))]
+            if fault in self.faults.at_curve:  # the middle of that curve in the first job that runs it
+                args += [flag, self.faults.at_curve[fault]]
         if "mcu-silent" in self.faults.at_curve:
             args += ["--mute-s", str(MCU_SILENT_S)]
         return args
-
-    def _segment_in(self, curve: str) -> int:
-        """The job segment (0-based) in the middle of ``curve``, from the first source's own plan."""
-        from edge.bundle import read_bundle
-        from edge.planner import plan_bundle
-
-        from .motion import plan_motion
-        b = read_bundle(self.sources[0])
-        plan = plan_bundle(b, {k: b.truth[k] for k in ("body", "ribs", "spine")})
-        job = plan_motion(plan.curves_mm, self.cfg.motion, 1, surface_top_mm=plan.surface_top_mm)
-        before = 0
-        for c in job.curves:
-            if c.curve == curve:
-                return before + len(c.segments) // 2
-            before += len(c.segments)
-        raise SpecError("fault_spec_invalid", f"no curve {curve}")
 
     def _start_daemon(self) -> None:
         log = open(self.daemon_log, "ab")
@@ -343,12 +338,19 @@ class Simulation:
             time.sleep(0.02)
 
     def _lock_journal(self) -> None:
-        """Another writer holds the journal's write lock: the daemon's writes fail until it lets go."""
+        """Another writer holds the journal's write lock: the daemon's writes fail until it lets go, which is
+        once the cell has faulted for it (at least JOURNAL_LOCKED_S, at most JOURNAL_LOCKED_MAX_S: a fixed
+        time could fall between the daemon's writes and fail none)."""
         import sqlite3
         db = sqlite3.connect(self.cfg.journal_path, isolation_level=None, timeout=5.0)
         try:
             db.execute("BEGIN EXCLUSIVE")
-            time.sleep(JOURNAL_LOCKED_S)
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < JOURNAL_LOCKED_MAX_S:
+                seen = self.obs.states[-1][1] if self.obs.states else None  # as the main thread last read it
+                if time.monotonic() - t0 >= JOURNAL_LOCKED_S and seen == "fault":
+                    break
+                time.sleep(0.05)
             db.execute("COMMIT")
         finally:
             db.close()
@@ -433,7 +435,9 @@ def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
         # once, so a segment run twice cannot stand in for one never run (that is what missing counts)
         sent = executed = missing = 0
         for r in rows:
-            if not r["job_json"]:
+            # a job reached the MCU only in a cycle that began cutting: the write-ahead commit of one that
+            # faulted in plan still lands in the journal, but it was never sent
+            if not r["job_json"] or not any(st.startswith("cut_") for _, st in j.events(r["id"])):
                 continue
             job = json.loads(r["job_json"])
             segments = [(job["job_id"], c["curve"], i) for c in job["curves"] for i in range(len(c["segments"]))]

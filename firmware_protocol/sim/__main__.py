@@ -29,6 +29,19 @@ from .motion import JUNCTION_DEVIATION_MM
 from .wire import Noise, Wire
 
 
+def _segment(text: str) -> int | str:
+    """A one-shot fault's place: a job segment K >= 0, or a curve G1..G5 (its middle segment)."""
+    if text in ("G1", "G2", "G3", "G4", "G5"):
+        return text
+    try:
+        k = int(text)
+    except ValueError:
+        k = -1
+    if k < 0:
+        raise argparse.ArgumentTypeError(f"expected a segment K >= 0 or a curve G1..G5, got {text!r}")
+    return k
+
+
 def _hex8(text: str) -> str:
     """A boot id as the wire carries it (PROTOCOL.md §2: 8 upper-case hex digits)."""
     if not is_boot_id(text):
@@ -45,10 +58,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--drop", type=float, default=0.0, help="per-frame drop probability, both directions")
     p.add_argument("--duplicate", type=float, default=0.0, help="per-frame duplication probability, both directions")
     p.add_argument("--delay-ms", type=float, default=0.0, help="extra line latency each way")
-    p.add_argument("--reset-at-segment", type=int, help="reboot the MCU when job segment K (0-based) starts; once")
-    p.add_argument("--stall-at-segment", type=int, help="an axis stalls halfway through job segment K; once")
-    p.add_argument("--idle-at-segment", type=int, help="drop the job and report idle when job segment K starts; once")
-    p.add_argument("--mute-at-segment", type=int, help="transmit nothing for --mute-s once job segment K starts; once")
+    # K: the job's segment K (0-based); Gk: the middle segment of curve Gk, in whichever job first runs it
+    p.add_argument("--reset-at-segment", type=_segment, help="reboot the MCU when segment K (or mid-Gk) starts; once")
+    p.add_argument("--stall-at-segment", type=_segment, help="an axis stalls halfway through segment K (or mid-Gk); once")
+    p.add_argument("--idle-at-segment", type=_segment, help="drop the job and report idle when segment K (or mid-Gk) "
+                   "starts; once")
+    p.add_argument("--mute-at-segment", type=_segment, help="transmit nothing for --mute-s once segment K (or mid-Gk) "
+                   "starts; once")
     p.add_argument("--mute-s", type=float, default=3.0, help="how long --mute-at-segment stays silent (wall s)")
     p.add_argument("--baud", type=int, default=115200, help="modelled line rate (0: unpaced)")
     p.add_argument("--buffer", type=int, default=32, help="queue slots advertised to the host")

@@ -41,10 +41,12 @@ class SimConfig:
     nak_holdoff_s: float = 0.0            # >0 rate-limits NAKs per expected value
     storm_lines: int = 16
     boot_id: Optional[str] = None
-    reset_at_segment: Optional[int] = None   # one-shot: reboot when job segment K starts
-    stall_at_segment: Optional[int] = None   # one-shot: axis stalls halfway through segment K
-    idle_at_segment: Optional[int] = None    # one-shot: drop the job and report idle when segment K starts
-    mute_at_segment: Optional[int] = None    # one-shot: transmit nothing for mute_s once segment K starts
+    # one-shot faults at a segment: K, the job's K-th (0-based), or a curve's name "Gk", the middle
+    # segment of that curve in whichever job first runs it (its CB frame gives the count)
+    reset_at_segment: Optional[int | str] = None   # reboot when the segment starts
+    stall_at_segment: Optional[int | str] = None   # an axis stalls halfway through the segment
+    idle_at_segment: Optional[int | str] = None    # drop the job and report idle when the segment starts
+    mute_at_segment: Optional[int | str] = None    # transmit nothing for mute_s once the segment starts
     mute_s: float = 3.0
     home_mm: tuple[float, float, float] = (0.0, 0.0, 400.0)
     seed: Optional[int] = None
@@ -63,6 +65,7 @@ class McuCore:
         self._stall_armed = config.stall_at_segment is not None
         self._idle_armed = config.idle_at_segment is not None
         self._mute_armed = config.mute_at_segment is not None
+        self._curve_segments: dict[str, int] = {}  # of the job running: its curves' segment counts
         self.mute_until = -1.0
         self._out: list[bytes] = []
         self._tx_seq = 0
@@ -406,6 +409,13 @@ class McuCore:
         exits = plan_chain(lines, v0, self.cfg.junction_deviation_mm)
         self.move, self.move_t, self.replan = Profile.plan(line, v0, exits[0]), 0.0, False
 
+    def _at(self, where: int | str | None, here) -> bool:
+        """Whether the segment ``here`` ((curve, index) of the running job) is where a one-shot fault was
+        asked for: the job's segment K, or the middle segment of curve ``where``."""
+        if isinstance(where, str):
+            return here is not None and here[0] == where and here[1] == self._curve_segments.get(where, 0) // 2
+        return self.executed == where
+
     def _log_executed(self, info: tuple[str, int, bool]) -> None:
         self.executed += 1
         self.exec_log({"job_id": self.job_id, "curve": info[0], "segment": info[1],
@@ -419,7 +429,7 @@ class McuCore:
             self._plan_move(mv.line.rest_from(self.pos, s), mv.speed(self.move_t))
         mv = self.move
         used = min(dt, mv.duration - self.move_t)
-        if self._stall_armed and self.executed == self.cfg.stall_at_segment:
+        if self._stall_armed and self._at(self.cfg.stall_at_segment, self.seg_info):
             left = mv.line.length - mv.distance(self.move_t + used)
             if left <= self.seg.length / 2:   # the axis stops following halfway through
                 self.pos = self.seg.point(self.seg.length / 2)
@@ -437,16 +447,17 @@ class McuCore:
         if not isinstance(msg, c.Seg):
             self.speed = 0.0                  # markers are junctions the plan stops at
         if isinstance(msg, c.Seg):
-            if self._reset_armed and self.executed == self.cfg.reset_at_segment:
+            here = (msg.curve, msg.index)
+            if self._reset_armed and self._at(self.cfg.reset_at_segment, here):
                 self._reset_armed = False
                 self.reboots += 1
                 return self._boot(now)
-            if self._idle_armed and self.executed == self.cfg.idle_at_segment:
+            if self._idle_armed and self._at(self.cfg.idle_at_segment, here):
                 self._idle_armed = False      # a firmware that loses its queue and says nothing of it
                 self._halt_motion(freeze=True)
                 self.rx_job, self.state, self.done = None, IDLE, False
                 return self._status(now)
-            if self._mute_armed and self.executed == self.cfg.mute_at_segment:
+            if self._mute_armed and self._at(self.cfg.mute_at_segment, here):
                 self._mute_armed = False
                 self.mute_until = now + self.cfg.mute_s
             if msg.saw_on and not self.saw_on:
@@ -459,4 +470,6 @@ class McuCore:
         elif isinstance(msg, c.JobEnd):
             self.saw_on, self.done, self.state, self.seg_info = False, True, IDLE, None
             self._status(now)
-        # JobBegin, CurveBegin, CurveEnd: checked on arrival, nothing to do here
+        elif isinstance(msg, c.CurveBegin):
+            self._curve_segments[msg.curve] = msg.n_segments
+        # JobBegin, CurveEnd: checked on arrival, nothing to do here

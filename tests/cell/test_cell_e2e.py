@@ -221,6 +221,31 @@ def test_kill_and_sigterm_may_wait_for_the_fault_state_and_nothing_else_may():
         FaultSpec.parse("estop@fault")
 
 
+@pytest.mark.parametrize("spec, words", [
+    ("estop@G1,estop@G4", "given twice"),  # before: only the G4 one injected, without a word
+    ("mcu-reset@G1,mcu-reset@G3", "given twice"),
+    ("serial-corrupt=0.1,serial-corrupt=0.2", "given twice"),
+    ("guard@idle", "no interlock of idle"),  # before: accepted, and the run stuck waiting for a cycle
+])
+def test_a_fault_that_would_not_be_injected_as_written_is_refused(spec, words):
+    from edge.cell.simulation import SpecError
+    with pytest.raises(SpecError, match=words):
+        FaultSpec.parse(spec)
+    assert FaultSpec.parse("camera-fail@1,camera-fail@3").camera_fail == [1, 3]  # those name cycles: each counts
+
+
+def test_an_mcu_fault_lands_in_its_curve_even_when_the_first_cycle_cut_nothing(tmp_path):
+    """The MCU is told the curve, not a segment number counted on the first sample's plan: with cycle 1's
+    capture failed, cycle 2 (the second sample, other curve lengths) is the first to cut (before: mcu-reset@G5
+    asked for segment 907 of a 756-segment job and never fired)."""
+    sim, obs, summary = run(tmp_path, 2, "camera-fail@1,mcu-idle@G3")
+    codes = [(f["cycle"], f["code"]) for f in summary["faults"]]
+    assert (1, "camera_failed") in codes and (2, "cut_stalled") in codes, codes
+    last_run = read_exec_log(sim.exec_log)
+    job2 = [e for e in last_run if e["job_id"] == 2]
+    assert job2 and job2[-1]["curve"] == "G3"  # stopped inside G3 (before: in G4)
+
+
 def test_push_rod_that_never_arrives_is_a_fault(tmp_path):
     cfg = with_overrides(fast_config(), cell={"push_out_timeout_s": 0.5})
     sim = Simulation(cfg, tmp_path / "sim", FaultSpec.parse("rod-stuck@push_out"), seed=1)

@@ -104,8 +104,12 @@ def test_the_summary_counts_segments_over_the_jobs_the_journal_still_holds(tmp_p
     for _ in range(2):
         c = j.begin_cycle("fixture_check")
         j.job(c, {"job_id": c, "curves": [{"curve": "G1", "segments": [[0, 0, 0]] * (c + 1)}]})
+        j.state(c, "cut_G1")
         j.complete(c)
     j.forget_old_json(1)
+    c = j.begin_cycle("fixture_check")  # its job committed, then a fault in plan: never sent to the MCU
+    j.job(c, {"job_id": c, "curves": [{"curve": "G1", "segments": [[0, 0, 0]] * 9}]})
+    j.fault(c, "plan", "journal_failed", "the journal cannot be written")
     j.close()
     log = tmp_path / "exec.jsonl"
     log.write_text("".join(json.dumps({"job_id": job, "curve": "G1", "segment": k}) + "\n"

@@ -274,3 +274,18 @@ def test_the_simulators_boot_id_option_takes_only_what_the_wire_carries():
     r = subprocess.run([sys.executable, "-m", "firmware_protocol.sim", "--boot-id", "c0ffee01"],
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and "8 upper-case hex digits" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_one_shot_fault_named_by_its_curve_fires_at_that_curves_middle():
+    """``Gk`` for K: the middle segment of curve Gk by its CB count, whatever the job's other curves hold."""
+    from firmware_protocol.job import job_from_curves
+    from firmware_protocol.sim.replay import run_job
+
+    curves = {g: [(100.0 + 10 * i + 300 * k, 200.0, 50.0) for i in range(4 + 3 * k)]
+              for k, g in enumerate(("G1", "G2", "G3", "G4", "G5"))}
+    job = job_from_curves(3, curves)
+    counts = {cj.curve: len(cj.segments) for cj in job.curves}
+    core = McuCore(SimConfig(boot_id="C0FFEE01", idle_at_segment="G3"), 0.0)
+    with pytest.raises(RuntimeError, match="did not finish"):
+        run_job(core, job)
+    assert core.state == "idle" and core.executed == counts["G1"] + counts["G2"] + counts["G3"] // 2
