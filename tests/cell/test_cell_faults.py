@@ -388,6 +388,30 @@ def test_the_status_map_shows_no_safe_interlock_from_a_lost_link():
     assert server.got[-1].interlock_bits & 0b11111 == 0, bin(server.got[-1].interlock_bits)
 
 
+def test_the_status_map_carries_the_cells_counts_cycle_and_links():
+    """Registers 3-5 and 9-10 and interlock bits 5-6 as the cell has them (before, the cycle id, the faulted
+    count and the MCU-connected bit could each have read anything and every test passed)."""
+    from edge.cell.status import status_text
+
+    cell, dev, server = _published_cell()
+    cell.cycles_completed, cell.cycles_faulted = 12, 3
+    cell.next_cycle_id = 70005
+    cell.tick()
+    dev.interlocks.press("start")
+    cell.tick()
+    snap = server.got[-1]
+    assert cell.state == "fixture_check" and cell.cycle_id == 70005
+    assert (snap.cycle_id, snap.cycles_completed, snap.cycles_faulted) == (70005, 12, 3)
+    assert snap.interlock_bits >> 5 & 0b11 == 0b11  # I/O connected, MCU connected
+    dev.mcu.is_open = False
+    dev.interlocks.io = replace(dev.interlocks.io, guard_closed=False)
+    cell.tick()
+    snap = server.got[-1]
+    assert cell.state == "fault" and snap.cycles_faulted == 4 and snap.interlock_bits >> 6 & 1 == 0
+    cell.state = "resetting"  # the STATUS= line names the fault while the reset runs, too
+    assert "fault=guard_open" in status_text(cell)
+
+
 def into_state(cell, dev, events, where):
     dev.interlocks.press("start")
     cell.tick()

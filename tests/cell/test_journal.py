@@ -47,7 +47,27 @@ def test_recovery_tells_a_cut_from_an_early_stop(tmp_path):
     got = j.recover()
     assert [(i.cycle_id, i.had_cut, i.last_state) for i in got] == [(early, False, "capture"), (cut, True, "cut_G2")]
     assert {r["outcome"] for r in j.cycles()} == {"interrupted"}
+    assert all(r["ended_at"] is not None for r in j.cycles())  # ended, at the recovery
     assert j.recover() == []  # handled once
+    assert j.counts() == (0, 2)  # a cycle a crash cut short counts as faulted (status register 5)
+
+
+def test_a_cycle_keeps_its_first_fault_and_a_completed_one_stays_completed(tmp_path):
+    """The first fault is the cause; what follows while the cell sits in fault (an e-stop pressed to make it
+    safe) must not replace it, nor turn a completed cycle into a faulted one and move the counters."""
+    j = Journal(tmp_path / "j.sqlite")
+    done = j.begin_cycle("fixture_check")
+    j.complete(done)
+    j.fault(done, "idle", "push_rod_timeout", "late")
+    c = j.begin_cycle("fixture_check")
+    j.fault(c, "cut_G2", "guard_open", "the guard opened")
+    j.fault(c, "fault", "estop", "pressed to make it safe")
+    rows = {r["id"]: r for r in j.cycles()}
+    assert (rows[done]["outcome"], rows[done]["fault_code"]) == ("completed", None)
+    assert (rows[c]["outcome"], rows[c]["fault_code"]) == ("faulted", "guard_open")
+    assert j.counts() == (1, 1)
+    assert [f["code"] for f in j.faults()] == ["push_rod_timeout", "guard_open", "estop"]  # every fault logged
+    j.close()
 
 
 def test_nothing_committed_is_lost_to_kill_9(tmp_path):

@@ -127,3 +127,48 @@ def test_masks_of_another_size_than_the_image_are_refused():
             lift_plan(plan_masks(masks["body"], masks["ribs"], masks["spine"]), depth, CAM, T_BASE_CAMERA,
                       body=masks["body"])
         assert e.value.code == "mask_shape_mismatch"
+
+
+def test_p5_reads_the_carcass_not_the_table_beside_it():
+    """The carcass's end gives no depth around P5, the table beside it does: P5 lifts from the body's own
+    depth further out, never from the table's (before, only a depth equal on both was tested)."""
+    m = scenes.masks()
+    pixel = plan_masks(m["body"], m["ribs"], m["spine"])
+    u5, v5 = (int(round(c)) for c in pixel.keypoints["P5"])
+    depth = np.full((720, 1280), 1100, np.uint16)
+    depth[m["body"]] = 1000  # the carcass stands 100 mm above the table
+    near = np.zeros_like(m["body"])
+    near[v5 - 40:v5 + 41, u5 - 40:u5 + 41] = True
+    depth[near & m["body"]] = 0
+    plan = lift_plan(pixel, depth, CAM, T_BASE_CAMERA, body=m["body"])
+    assert transform(invert_rigid(T_BASE_CAMERA), plan.keypoints_mm["P5"][None])[0][2] == pytest.approx(1000.0)
+
+
+def test_p5s_window_grows_to_its_full_size_and_takes_the_median():
+    from edge.planner.lift import WINDOW_MAX_PX, window_depth
+
+    body = np.ones((720, 1280), bool)
+    depth = np.full((720, 1280), 1000, np.uint16)
+    rng = np.random.default_rng(0)
+    depth[rng.random(depth.shape) < 0.08] = 1400  # flying pixels: the median ignores them, a mean would not
+    assert window_depth(depth, body, (640.0, 360.0)) == 1000.0
+    hole = depth.copy()
+    r = WINDOW_MAX_PX // 2 + 8  # past the last window but one
+    hole[360 - r:360 + r + 1, 640 - r:640 + r + 1] = 0
+    assert window_depth(hole, body, (640.0, 360.0)) == 1000.0  # found in the largest window
+
+
+def test_the_share_without_depth_is_by_length_not_by_points():
+    """Points 0.71 px apart along a diagonal chain, then 1 px apart along a ray: the share is of the length
+    (a count of points would give 0.172 where the length gives 0.205, and accept a curve the rule refuses)."""
+    diag = np.array([[i * 0.5, i * 0.5] for i in range(100)])  # 0.707 px steps
+    ray = diag[-1] + np.array([[k, 0.0] for k in range(1, 101)])  # 1 px steps
+    px = np.vstack([diag, ray])
+    z = np.full(len(px), 1000.0)
+    z[-36:] = 0
+    seg = np.linalg.norm(np.diff(px, axis=0), axis=1)
+    own = np.zeros(len(px))
+    own[:-1] += seg / 2
+    own[1:] += seg / 2
+    _, share = fill_along(z, px)
+    assert share == pytest.approx(own[-36:].sum() / seg.sum(), abs=1e-9)

@@ -508,3 +508,30 @@ def test_masks_that_hold_no_numbers_are_refused(dtype_mask):
     with pytest.raises(PlanError) as e:
         plan_masks(dtype_mask(m["body"]), m["ribs"], m["spine"])
     assert e.value.code == "mask_shape_mismatch"
+
+
+def test_a_piece_of_exactly_a_tenth_of_the_largest_is_joined_and_one_pixel_less_is_not():
+    """The spec's "at least 10 %", at its edge: a piece of exactly a tenth of the largest is kept, one pixel
+    fewer dropped (a strict inequality would drop the first)."""
+    spine = np.zeros((200, 400), np.uint8)
+    spine[90:110, 20:220] = 1          # 4 000 px
+    spine[95:115, 230:250] = 1         # 400 px: exactly a tenth, 10 px to the right
+    kept = join_spine(spine, 400)
+    assert kept[100, 240] and kept[100, 225]  # joined across the gap
+    fewer = spine.copy()
+    fewer[95, 230] = 0                 # 399 px
+    assert not join_spine(fewer, 400)[100, 240]
+
+
+def test_a_hole_in_the_body_never_stops_a_ray():
+    """A few missed pixels inside the meat (a network miss, a glint): the regions are filled before the rays
+    march, so the plan is the filled masks' plan (before it was tested only that fill_holes fills)."""
+    m = scenes.masks()
+    whole = _plan(m)
+    g4, p3 = whole.curves["G4"], np.array(whole.keypoints["P3"])
+    u, v = (p3 + 0.5 * (g4[-1] - p3)).round().astype(int)  # on G4's ray, halfway to the outline
+    holed = dict(m, body=m["body"].copy())
+    holed["body"][v - 3:v + 3, u - 3:u + 3] = False
+    p = _plan(holed)
+    for name in ("G1", "G3", "G4", "G5"):
+        assert np.allclose(p.curves[name], whole.curves[name]), name

@@ -71,3 +71,23 @@ def test_the_cell_and_the_evaluation_default_to_the_segmenters_flips():
     assert CellConfig().segmenter.flips == DEFAULT_FLIPS
     assert inspect.signature(Segmenter).parameters["flips"].default == DEFAULT_FLIPS
     assert inspect.signature(eval_cmd.evaluate_bundles).parameters["flips"].default == DEFAULT_FLIPS
+
+
+@pytest.mark.parametrize("box", [(100.0, 200.0, 900.0, 200.0), (300.0, 50.0, 200.0, 600.0), (40.0, 40.0, 300.0, 300.0)])
+def test_the_crop_is_16_by_9_and_holds_the_carcass_with_its_margin(box):
+    """Wide, tall and square carcass boxes: the crop grows to 16:9, never shrinks (a shrink cut off the shank
+    and the neck on 5 of 40 scenes, where the samples, all near 16:9, could not show it)."""
+    x, y, w, h = box
+    c = pp.crop_box(x, y, w, h)
+    assert abs(c.w / c.h - pp.SEGMENT_SIZE[0] / pp.SEGMENT_SIZE[1]) < 0.01
+    mx = max(pp.CROP_MIN_MARGIN_PX, pp.CROP_MARGIN_FRAC * w)
+    my = max(pp.CROP_MIN_MARGIN_PX, pp.CROP_MARGIN_FRAC * h)
+    assert c.x0 <= x - mx + 1 and c.y0 <= y - my + 1 and c.x0 + c.w >= x + w + mx - 1 and c.y0 + c.h >= y + h + my - 1
+
+
+def test_a_window_on_the_grids_far_borders_keeps_its_weight_there():
+    """An edge of the window on the grid's own border has no context beyond it to lack: weight 1 there, at
+    the far borders as at the near ones (before, only the top-left was tested)."""
+    w = pp.window_weights((112, 144, 48, 256), (144, 256))
+    assert w[-1, -1] == 1.0 and w[-1, 100] == 1.0 and w[20, -1] == 1.0
+    assert w[0, 100] < 1.0 and w[20, 0] < 1.0  # the edges inside the grid still ramp
