@@ -9,8 +9,8 @@ several cells gathered in one place say which line each came from.
 ``fmt = "auto"`` picks JSON when stderr is not a terminal, which is the case
 under systemd (journald stores one JSON object per line).
 
-Logging never blocks its caller: a line is queued and one writer thread
-renders and writes it. A stderr nobody reads (a stalled journald, a pipe
+Logging never blocks its caller: a line is rendered where it is logged
+(its values as they are then) and queued, and one writer thread writes it. A stderr nobody reads (a stalled journald, a pipe
 left undrained) would otherwise stop the loop that watches the interlocks at
 its next log line. When the queue is full the line is dropped and counted;
 the next line that fits is preceded by a ``log_lines_dropped`` warning. A
@@ -37,27 +37,47 @@ MAX_LIBRARY_CHARS = 2000
 
 
 class _NonBlockingQueueHandler(logging.handlers.QueueHandler):
+    """Renders the line in the caller's thread (its values as they are now, its traceback while it is being
+    handled) and queues the text; never waits."""
+
     def __init__(self, q: queue.Queue):
         super().__init__(q)
         self.dropped = 0
 
     def prepare(self, record: logging.LogRecord) -> logging.LogRecord:
-        """As structlog made it (the writer's ProcessorFormatter needs that), but a library's message cut
-        to MAX_LIBRARY_CHARS: pymodbus logs a garbage request in hex, megabytes from one client."""
-        if isinstance(record.msg, str):
+        if isinstance(record.msg, str):  # a library's: cut to MAX_LIBRARY_CHARS (pymodbus logs garbage in hex)
             text = record.getMessage()
             if len(text) > MAX_LIBRARY_CHARS:
                 record.msg, record.args = f"{text[:MAX_LIBRARY_CHARS]}... ({len(text)} characters)", None
-        return record
+        return logging.makeLogRecord({"msg": self.format(record), "levelno": record.levelno})
 
     def enqueue(self, record: logging.LogRecord) -> None:
         try:
             if self.dropped:
-                self.queue.put_nowait(_dropped_note(self.dropped))
+                self.queue.put_nowait(self.prepare(_dropped_note(self.dropped)))
                 self.dropped = 0
             self.queue.put_nowait(record)
         except queue.Full:
             self.dropped += 1
+
+    def handleError(self, record: logging.LogRecord) -> None:
+        self.dropped += 1  # the default prints to stderr: the very stream that may not be taking lines
+
+
+class _LineWriter:
+    """What the writer thread hands each rendered line to. Not a logging.Handler: logging.shutdown at exit
+    takes every handler's lock, and one stuck in a write to a stream nobody reads would hang the exit."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.level = logging.NOTSET
+
+    def handle(self, record: logging.LogRecord) -> None:
+        try:
+            self.stream.write(record.msg + "\n")
+            self.stream.flush()
+        except Exception:  # noqa: BLE001 - a closed or broken stream: the line is lost, the writer goes on
+            pass
 
 
 def _dropped_note(n: int) -> logging.LogRecord:
@@ -121,24 +141,26 @@ def setup_logging(level: str = "info", fmt: str = "auto", stream=None, cell: str
     shared = [structlog.stdlib.add_log_level]
     if cell is not None:
         shared.append(_add_cell(cell))
-    handler = logging.StreamHandler(stream)
-    handler.setFormatter(structlog.stdlib.ProcessorFormatter(
+    formatter = structlog.stdlib.ProcessorFormatter(
         processors=[structlog.stdlib.ProcessorFormatter.remove_processors_meta,
                     structlog.processors.format_exc_info, renderer],
-        foreign_pre_chain=[structlog.stdlib.add_logger_name, *shared, _stamp_of_record]))
+        foreign_pre_chain=[structlog.stdlib.add_logger_name, *shared, _stamp_of_record])
     _stop_writer()
     q: queue.Queue = queue.Queue(LOG_QUEUE_LINES)
-    listener = logging.handlers.QueueListener(q, handler, respect_handler_level=False)
+    listener = logging.handlers.QueueListener(q, _LineWriter(stream), respect_handler_level=False)
     listener.start()
     _writer = (q, listener)
+    handler = _NonBlockingQueueHandler(q)
+    handler.setFormatter(formatter)
     root = logging.getLogger()
-    root.handlers = [_NonBlockingQueueHandler(q)]
+    root.handlers = [handler]
     root.setLevel(_LEVELS[level])
     for chatty in ("pymodbus", "transitions"):  # their info is per request / per callback
         logging.getLogger(chatty).setLevel(max(_LEVELS[level], logging.WARNING))
     structlog.configure(
         processors=[structlog.contextvars.merge_contextvars, *shared,
                     structlog.processors.TimeStamper(fmt="iso", utc=True),
+                    structlog.processors.format_exc_info,  # here, while the exception is being handled
                     structlog.stdlib.ProcessorFormatter.wrap_for_formatter],
         wrapper_class=structlog.make_filtering_bound_logger(_LEVELS[level]),
         logger_factory=structlog.stdlib.LoggerFactory(),

@@ -35,7 +35,7 @@ import time
 from dataclasses import dataclass, fields
 
 from pymodbus.client import ModbusTcpClient
-from pymodbus.exceptions import ModbusException
+from pymodbus.exceptions import ModbusException, ModbusIOException
 
 from edge.config import ModbusSection
 from edge.errors import EdgeError
@@ -175,7 +175,6 @@ class Interlocks:
         self._pc_beat = 0
         self._beat_at = 0.0
         self.last: IoState = IoState()
-        self._cut_short = False  # this poll's request had less than a whole timeout left
 
     @property
     def connected(self) -> bool:
@@ -226,7 +225,8 @@ class Interlocks:
         except Exception as exc:  # noqa: BLE001 - pymodbus, the socket, or an answer of the wrong shape
             self.close()
             self._next_connect_s = now + RECONNECT_EVERY_S
-            if self._cut_short:  # no answer in what the poll had left: the device is too slow, not gone
+            if isinstance(exc, (ModbusIOException, TimeoutError)) and self.clock() - now >= 0.9 * self.cfg.timeout_s:
+                # no answer in what the poll had left: the device is too slow, not gone
                 raise InterlockError("modbus_lost", f"the I/O at {self.cfg.host}:{self.cfg.port} took longer than "
                                      f"modbus.timeout_s {self.cfg.timeout_s:g} s to answer one poll "
                                      f"({type(exc).__name__})") from exc
@@ -247,9 +247,7 @@ class Interlocks:
         poll of several requests ends within twice the timeout (pymodbus may wait one more receive beyond
         it on a reply that trickles in), not a timeout per request."""
         self._in_time(started)
-        left = self.cfg.timeout_s - (self.clock() - started)
-        self._cut_short = left < self.cfg.timeout_s * 0.95
-        c.comm_params.timeout_connect = max(1e-3, left)
+        c.comm_params.timeout_connect = max(1e-3, self.cfg.timeout_s - (self.clock() - started))
 
     def _exchange(self, now: float) -> IoState:
         c, dev = self._client, self.cfg.device_id

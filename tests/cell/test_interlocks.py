@@ -187,6 +187,32 @@ def test_a_poll_of_slow_answers_ends_within_twice_the_timeout(plant):
         relay.close()
 
 
+def test_a_connection_dropped_mid_poll_is_not_reported_as_slowness():
+    """A device that answers the first read and then drops the connection: modbus_lost naming what happened,
+    not "took longer than modbus.timeout_s" (that is for a poll that ran out of its time)."""
+    srv = socket.create_server(("127.0.0.1", 0))
+    port = srv.getsockname()[1]
+
+    def serve():
+        conn, _ = srv.accept()
+        with conn:
+            head = conn.recv(260)
+            tid, _, _, unit, fc = struct.unpack(">HHHBB", head[:8])
+            body = bytes([fc, 1, 0b1100])  # the inputs: e-stop ok, guard closed
+            conn.sendall(struct.pack(">HHHB", tid, 0, len(body) + 1, unit) + body)
+            conn.recv(260)  # the heartbeat's read: dropped unanswered
+
+    threading.Thread(target=serve, daemon=True).start()
+    il = Interlocks(replace(ModbusSection(), host="127.0.0.1", port=port, timeout_s=0.5))
+    il.connect()
+    t0 = time.monotonic()
+    with pytest.raises(InterlockError) as e:
+        il.poll()
+    assert e.value.code == "modbus_lost" and time.monotonic() - t0 < 0.4
+    assert "took longer" not in e.value.message, e.value.message
+    srv.close()
+
+
 def test_an_answer_with_too_few_values_is_a_modbus_fault_not_a_crash():
     """A device answering the inputs' read with no bits at all (a byte count of 0)."""
     srv = socket.create_server(("127.0.0.1", 0))

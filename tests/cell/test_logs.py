@@ -130,3 +130,40 @@ def test_a_librarys_huge_message_is_cut():
     theirs, ours = [json.loads(line) for line in out.getvalue().splitlines()]
     assert len(theirs["event"]) < 2100 and theirs["event"].endswith("(4000028 characters)")
     assert len(ours["data"]) == 5000
+
+
+def test_a_cell_error_line_keeps_its_traceback_and_its_values_as_they_were():
+    """Rendered where it is logged: structlog's exception() has the exception then (in a writer thread there
+    is none being handled), and an object changed after the call is logged as it was."""
+    out = io.StringIO()
+    setup_logging("info", "json", stream=out)
+    try:
+        1 / 0
+    except ZeroDivisionError:
+        get_logger("edge.cell").exception("internal_error")
+    state = {"a": 1}
+    get_logger("t").info("snapshot", state=state)
+    logging.getLogger("pymodbus").warning("regs %s", state)
+    state["a"] = 2
+    assert flush_logs()
+    crash, ours, theirs = [json.loads(line) for line in out.getvalue().splitlines()]
+    assert "ZeroDivisionError" in crash["exception"] and "Traceback" in crash["exception"]
+    assert ours["state"] == {"a": 1} and theirs["event"] == "regs {'a': 1}"
+
+
+def test_an_exit_with_a_stderr_nobody_reads_is_bounded():
+    """The daemon's exit flushes what it can, then goes: logging's own shutdown must not wait on a writer
+    stuck in a write (before, it took the stuck handler's lock and the process never exited)."""
+    import subprocess
+    import sys
+
+    code = ("from edge.logs import setup_logging, get_logger\n"
+            "setup_logging('info', 'json')\n"
+            "for i in range(3000):\n"
+            "    get_logger('t').info('line', i=i, pad='x' * 80)\n")
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        assert child.wait(timeout=15) == 0  # its stderr never read: 300 KB against a 64 KiB pipe
+    finally:
+        child.kill()
+        child.stderr.close()
