@@ -535,3 +535,13 @@ def test_a_hole_in_the_body_never_stops_a_ray():
     p = _plan(holed)
     for name in ("G1", "G3", "G4", "G5"):
         assert np.allclose(p.curves[name], whole.curves[name]), name
+
+
+def test_a_tie_of_largest_pieces_goes_to_the_first_in_raster_order_not_opencvs_first_label():
+    """Two equal blobs; the one whose first pixel comes first in raster order (row 0, further right) is not
+    the one OpenCV labels first (it labels block by block). The spec's tie rule keeps the raster-first."""
+    m = np.zeros((40, 60), np.uint8)
+    m[1:11, 2:12] = 1   # 100 px, first pixel at row 1
+    m[0:10, 40:50] = 1  # 100 px, first pixel at row 0: first in raster order
+    kept = largest_component(m)
+    assert kept[0, 40] and not kept[1, 2]
