@@ -211,3 +211,12 @@ def test_a_table_the_depth_does_not_see_is_no_table(segmenter, sample):
     assert height.fit_table(carcass_only, sample.camera) is None  # before: a plane through the carcass's top
     got = segmenter.labels(sample.color_bgr, carcass_only, sample.camera)
     assert segmenter.last_table is None and np.array_equal(got, segmenter.labels(sample.color_bgr))
+
+
+def test_a_noise_free_table_is_still_a_table():
+    """A depth with no noise at all (a simulated camera, a table square to it, whole millimetres): the
+    measured spread is 0, and the refit's band keeps its 1 mm floor instead of taking no point at all."""
+    depth = np.full((CAM.height, CAM.width), 1100, np.uint16)
+    plane = height.fit_table(depth, CAM)
+    assert plane is not None
+    assert abs(abs(plane.normal[2]) - 1.0) < 1e-3 and abs(abs(plane.d_mm) - 1100.0) < 1.0
