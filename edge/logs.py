@@ -26,7 +26,6 @@ import logging.handlers
 import queue
 import sys
 import time
-from datetime import datetime, timezone
 
 import structlog
 
@@ -70,7 +69,6 @@ class _LineWriter:
 
     def __init__(self, stream):
         self.stream = stream
-        self.level = logging.NOTSET
 
     def handle(self, record: logging.LogRecord) -> None:
         try:
@@ -84,14 +82,6 @@ def _dropped_note(n: int) -> logging.LogRecord:
     return logging.LogRecord("edge.logs", logging.WARNING, __file__, 0,
                              "log_lines_dropped: %d lines dropped while the log output was not taking them",
                              (n,), None)
-
-
-def _stamp_of_record(_logger, _name, event: dict) -> dict:
-    """A library's line keeps the time it was logged, not the time the writer got to it."""
-    record = event.get("_record")
-    if record is not None and "timestamp" not in event:
-        event["timestamp"] = datetime.fromtimestamp(record.created, timezone.utc).isoformat().replace("+00:00", "Z")
-    return event
 
 
 _writer: tuple[queue.Queue, logging.handlers.QueueListener] | None = None
@@ -138,13 +128,13 @@ def setup_logging(level: str = "info", fmt: str = "auto", stream=None, cell: str
     # One writer thread writes every line, structlog's and the standard library's (pymodbus, firmware_protocol's
     # link), each in one write: two writers on one stream could splice a long line with another thread's into
     # one that is no JSON. A library's traceback is rendered as structlog's are.
-    shared = [structlog.stdlib.add_log_level]
+    shared = [structlog.stdlib.add_log_level, structlog.processors.TimeStamper(fmt="iso", utc=True)]
     if cell is not None:
         shared.append(_add_cell(cell))
     formatter = structlog.stdlib.ProcessorFormatter(
         processors=[structlog.stdlib.ProcessorFormatter.remove_processors_meta,
                     structlog.processors.format_exc_info, renderer],
-        foreign_pre_chain=[structlog.stdlib.add_logger_name, *shared, _stamp_of_record])
+        foreign_pre_chain=[structlog.stdlib.add_logger_name, *shared])
     _stop_writer()
     q: queue.Queue = queue.Queue(LOG_QUEUE_LINES)
     listener = logging.handlers.QueueListener(q, _LineWriter(stream), respect_handler_level=False)
@@ -159,7 +149,6 @@ def setup_logging(level: str = "info", fmt: str = "auto", stream=None, cell: str
         logging.getLogger(chatty).setLevel(max(_LEVELS[level], logging.WARNING))
     structlog.configure(
         processors=[structlog.contextvars.merge_contextvars, *shared,
-                    structlog.processors.TimeStamper(fmt="iso", utc=True),
                     structlog.processors.format_exc_info,  # here, while the exception is being handled
                     structlog.stdlib.ProcessorFormatter.wrap_for_formatter],
         wrapper_class=structlog.make_filtering_bound_logger(_LEVELS[level]),

@@ -279,20 +279,21 @@ class Interlocks:
 
     def _write_outputs(self, c: ModbusTcpClient, dev: int, started: float | None = None) -> None:
         # One request per run of adjacent coils (with the default map: one request).
+        def write(first: int, values: list[bool]) -> None:
+            if started is not None:  # within the poll: what is left of its timeout
+                self._left(c, started)
+            self._check(c.write_coils(first, values, device_id=dev), "the outputs")
+
         pairs = sorted((getattr(self.cfg.outputs, f.name), getattr(self._outputs, f.name)) for f in fields(Outputs))
         run: list[bool] = []
         start = pairs[0][0]
         for i, (addr, value) in enumerate(pairs):
             if run and addr != start + len(run):
-                if started is not None:
-                    self._left(c, started)
-                self._check(c.write_coils(start, run, device_id=dev), "the outputs")
+                write(start, run)
                 run, start = [], addr
             run.append(bool(value))
             if i == len(pairs) - 1:
-                if started is not None:
-                    self._left(c, started)
-                self._check(c.write_coils(start, run, device_id=dev), "the outputs")
+                write(start, run)
 
     def safe_off(self) -> None:
         """Best effort, at once: every output to its safe state (used when faulting and at exit)."""

@@ -52,7 +52,6 @@ class Mcu:
         self._link = None
         self.info = None
         self.limits = None
-        self.axis_speeds_mm_s = None  # x, y, z top speeds (the link's axes), once handshaken
         self.status_at_open = None
 
     @property
@@ -95,11 +94,15 @@ class Mcu:
         self.status_at_open = link.status
         self._took_handshake()
 
+    @property
+    def axis_speeds_mm_s(self) -> tuple[float, ...] | None:
+        """x, y, z top speeds (the link's axes), once handshaken."""
+        axes = getattr(self.info, "axes", None)
+        return tuple(a.max_speed_mm_s for a in axes) if axes is not None else None
+
     def _took_handshake(self) -> None:
         self.info = self._link.info
         self.limits = _limits_of(self.info)
-        axes = getattr(self.info, "axes", None)
-        self.axis_speeds_mm_s = tuple(a.max_speed_mm_s for a in axes) if axes is not None else None
 
     def _call(self, name: str, *args):
         from firmware_protocol.errors import McuError

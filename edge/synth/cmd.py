@@ -15,12 +15,11 @@ import time
 from pathlib import Path
 
 from edge.argtypes import SEED, int_in
-from edge.bundle import COLOUR_MODES_TEXT, is_colour_mode, write_bundle
+from edge.bundle import COLOUR_MODES_TEXT, MAX_RAW_FRAMES, is_colour_mode, write_bundle
 from edge.files import output_file_refusal
 from edge.synth.scene import generate_scene
 
 EXIT_OK, EXIT_USAGE = 0, 2
-MAX_FRAMES = 100  # BUNDLE.md names the raw frames depth_NN.png: two digits
 MAX_SCENES = 99_999  # scene_NNNNN: five digits
 
 
@@ -53,8 +52,8 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     out: Path = args.out
-    if not 1 <= args.frames <= MAX_FRAMES:
-        print(f"edge synth: --frames must be 1..{MAX_FRAMES}, got {args.frames}", file=sys.stderr)
+    if not 1 <= args.frames <= MAX_RAW_FRAMES:
+        print(f"edge synth: --frames must be 1..{MAX_RAW_FRAMES}, got {args.frames}", file=sys.stderr)
         return EXIT_USAGE
     targets = [out / f"scene_{i:05d}" for i in range(args.count)]
     try:

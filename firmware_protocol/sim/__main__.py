@@ -24,6 +24,7 @@ import time
 import tty
 
 from ..codec import LineSplitter, is_boot_id
+from ..job import CURVE_NAMES
 from .core import McuCore, SimConfig
 from .motion import JUNCTION_DEVIATION_MM
 from .wire import Noise, Wire
@@ -31,7 +32,7 @@ from .wire import Noise, Wire
 
 def _segment(text: str) -> int | str:
     """A one-shot fault's place: a job segment K >= 0, or a curve G1..G5 (its middle segment)."""
-    if text in ("G1", "G2", "G3", "G4", "G5"):
+    if text in CURVE_NAMES:
         return text
     try:
         k = int(text)
