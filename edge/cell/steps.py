@@ -122,7 +122,8 @@ def tick_cut(cell) -> None:
     if st is None:
         return
     if st.state == "fault":
-        raise CellFault(st.fault_code or "mcu_failed", f"the MCU reported fault {st.fault_code}")
+        raise CellFault(f"mcu_fault_{st.fault_code}" if st.fault_code else "mcu_failed",
+                        f"the MCU reported fault {st.fault_code}")
     ours = st.job_id == cell.job.job_id
     if not ours and st.segments_acked_in_status > 0:  # it took our segments, so it had our job: now none, or another
         raise CellFault("cut_stalled", f"the MCU reports job {st.job_id or 'none'} ({st.state}) in {cell.state}, "

@@ -10,7 +10,10 @@ from __future__ import annotations
 from concurrent.futures import Future
 from dataclasses import dataclass, replace
 
+from edge.cell.cell import Cell, Devices
 from edge.cell.interlocks import IoState, Outputs
+from edge.cell.jobtypes import CurveJob, MotionJob, Segment
+from edge.config import CellConfig, with_overrides
 from edge.errors import EdgeError
 from firmware_protocol.link import McuStatus
 
@@ -200,3 +203,50 @@ class NullStatus:
     def publish(self, cell, force=False, tick=False):
         if force:
             self.events.append(("published", cell.state))
+
+
+# ------------------------------------------------------------ a cell wired to the fakes
+
+def make_cell(initial="idle", **cfg):
+    events: list = []
+    clock = Clock()
+    dev = Devices(FakeInterlocks(events), FakeMcu(events), FakeVision(events), FakeJournal(events),
+                  FakeVolume(), NullStatus(events))
+    c = with_overrides(CellConfig(), **cfg) if cfg else CellConfig()
+    cell = Cell(c, dev, initial=initial, clock=clock)
+    return cell, dev, events, clock
+
+
+def reset_through(cell, dev) -> None:
+    """The operator's reset, and the two ticks that take the cell through resetting to idle."""
+    dev.interlocks.press("reset")
+    cell.tick()
+    cell.tick()
+
+
+JOB = MotionJob(7, tuple(CurveJob(g, (Segment(0, 0, 100, 100, False), Segment(100, 0, 100, 100, True),
+                                      Segment(200, 0, 100, 100, False))) for g in ("G1", "G2", "G3", "G4", "G5")))
+
+
+def into_cut(cell, dev, events):
+    """Through start, fixture check, capture and plan with the fakes, into cut_G1."""
+    dev.interlocks.press("start")
+    cell.tick()
+    assert cell.state == "fixture_check"
+    cell.tick()
+    assert cell.state == "capture"
+    dev.vision.finished, dev.vision.result_value = True, type("B", (), {"path": "/b"})()
+    cell.tick()
+    assert cell.state == "plan"
+    vision = type("V", (), {"job": JOB, "job_text": "{}", "plan_text": "{}", "timing_ms": {}, "prepared": JOB, "overlay": None})()
+    dev.vision.result_value = vision
+    cell.tick()  # the job's write-ahead commit
+    cell.tick()  # committed: sent
+    assert cell.state == "cut_G1" and dev.mcu.jobs == [JOB]
+    assert events.index(("journal", "job", cell.cycle_id)) < events.index("job_sent")  # write-ahead
+
+
+def plan_result(dev):
+    dev.vision.finished = True
+    dev.vision.result_value = type("V", (), {"job": JOB, "job_text": "{}", "plan_text": "{}", "timing_ms": {},
+                                             "prepared": JOB, "overlay": None})()

@@ -69,6 +69,9 @@ def test_any_accepted_string_renders_as_toml_that_reads_back(tmp_path):
     ({"segmenter": {"model_path": "a\0b"}}, "segmenter.model_path"),
     ({"journal": {"path": "  "}}, "journal.path"),  # before: a journal file named by the blanks, in the cwd
     ({"cell": {"name": " "}}, "cell.name"),
+    ({"motion": {"safe_z_mm": 2.0, "cut_height_mm": 3.0}}, "motion.safe_z_mm"),  # travel at the cutting height
+    ({"mcu": {"clear_timeout_s": 5.0}, "cell": {"reset_timeout_s": 5.0}}, "mcu.clear_timeout_s"),
+    ({"modbus": {"heartbeat_timeout_s": 0.2, "heartbeat_period_s": 0.1}}, "modbus.heartbeat_timeout_s"),
 ])
 def test_bad_values_are_refused_naming_the_key(data, key):
     with pytest.raises(ConfigError) as e:

@@ -20,18 +20,21 @@ RAW = dict(start=False, reset=False, estop_ok=True, guard_closed=True, fixture_c
            push_rod_retracted=True, push_rod_extended=False)
 
 
-def test_debounce_and_edges():
+@pytest.mark.parametrize("button", ["start", "reset"])
+def test_debounce_and_edges(button):
+    pressed = f"{button}_pressed"
     f = InputFilter(debounce_s=0.03)
-    s = f.update({**RAW, "start": True}, 0.0)  # held at the first sample: baseline, no edge
-    assert s.start and not s.start_pressed
+    s = f.update({**RAW, button: True}, 0.0)  # held at the first sample: baseline, no edge
+    assert getattr(s, button) and not getattr(s, pressed)
     f = InputFilter(debounce_s=0.03)
     f.update(RAW, 0.0)
-    assert not f.update({**RAW, "start": True}, 0.01).start  # not stable yet
-    assert not f.update({**RAW, "start": False}, 0.02).start  # a bounce
-    assert not f.update({**RAW, "start": True}, 0.03).start_pressed
-    s = f.update({**RAW, "start": True}, 0.07)
-    assert s.start and s.start_pressed
-    assert not f.update({**RAW, "start": True}, 0.08).start_pressed  # an edge fires once
+    assert not getattr(f.update({**RAW, button: True}, 0.01), button)  # not stable yet
+    assert not getattr(f.update({**RAW, button: False}, 0.02), button)  # a bounce
+    assert not getattr(f.update({**RAW, button: True}, 0.03), pressed)
+    s = f.update({**RAW, button: True}, 0.07)
+    assert getattr(s, button) and getattr(s, pressed)
+    # an edge fires once: a button held (or stuck) is one press, never one per poll
+    assert not any(getattr(f.update({**RAW, button: True}, 0.08 + 0.01 * k), pressed) for k in range(20))
 
 
 def test_safety_trips_at_once_but_recovers_only_when_stable():
@@ -77,6 +80,67 @@ def test_inputs_outputs_and_heartbeats_over_modbus(plant):
     wait_for(lambda: (il.poll(), io.pc_heartbeat)[1] > 2, what="our heartbeat on the I/O side")
     io.set(guard_closed=False)
     assert wait_for(lambda: not il.poll().guard_closed, what="guard open")
+    il.close()
+
+
+def test_safe_off_writes_the_safe_outputs_at_once_whatever_was_set(plant):
+    """The fault path's write and the only one at exit: not the outputs last asked for."""
+    cfg, io = plant
+    il = Interlocks(cfg)
+    il.connect()
+    il.set_outputs(Outputs(push_rod_extend=True, light_amber=True, cell_busy=True))
+    il.poll()
+    wait_for(lambda: io.outputs["push_rod_extend"], what="the rod's output on")
+    il.safe_off()  # no poll after it
+    wait_for(lambda: not io.outputs["push_rod_extend"] and io.outputs["light_red"] and io.outputs["cell_fault"],
+             what="the safe outputs")
+    assert not io.outputs["light_amber"] and not io.outputs["cell_busy"]
+    il.close()
+
+
+def test_outputs_a_device_dropped_are_written_again_while_unchanged(plant):
+    """A coupler's fieldbus watchdog, or another master, can clear the coils without a reconnect."""
+    from pymodbus.client import ModbusTcpClient
+
+    cfg, io = plant
+    il = Interlocks(cfg)
+    il.connect()
+    il.set_outputs(Outputs(light_green=True, cell_ready=True))
+    il.poll()
+    wait_for(lambda: io.outputs["light_green"], what="green on")
+    other = ModbusTcpClient(cfg.host, port=cfg.port, timeout=1)
+    assert other.connect()
+    other.write_coils(cfg.outputs.light_green, [False], device_id=cfg.device_id)
+    other.close()
+    wait_for(lambda: not io.outputs["light_green"], what="green cleared by the other master")
+    time.sleep(0.6)  # past OUTPUT_REFRESH_S
+    il.poll()
+    wait_for(lambda: io.outputs["light_green"], what="green written again")
+    il.close()
+
+
+def test_a_button_held_while_the_link_was_down_is_not_a_press_when_it_comes_back(plant):
+    """After a reconnect the first reading is the baseline again, as at start: a button stuck or held
+    through the outage must not start a cycle (or reset a fault) once the link is back."""
+    cfg, io = plant
+    il = Interlocks(cfg)
+    il.connect()
+    wait_for(lambda: il.poll().estop_ok, what="first inputs")
+    io.kill_server()
+    with pytest.raises(InterlockError):
+        for _ in range(50):
+            il.poll()
+    io.set(start_until=time.monotonic() + 60.0, reset_until=time.monotonic() + 60.0)
+    io.restart_server()
+    wait_for(lambda: _polls(il), 5, 0.1, what="reconnect")
+    seen = []
+    end = time.monotonic() + 0.3  # several debounce times
+    while time.monotonic() < end:
+        s = il.poll()
+        seen.append((s.start, s.start_pressed, s.reset_pressed))
+        time.sleep(0.01)
+    assert any(start for start, _, _ in seen)  # held, and read as held
+    assert not any(p or r for _, p, r in seen)
     il.close()
 
 

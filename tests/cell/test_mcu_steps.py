@@ -94,3 +94,69 @@ def test_reset_in_steps_clears_a_freshly_booted_mcu_and_a_job_runs(tmp_path):
             time.sleep(0.005)
         assert mcu.status().segments_executed == sum(len(c.segments) for c in prepared.job.curves)
         mcu.close()
+
+
+def test_stop_reaches_the_mcu_and_halts_a_running_job(tmp_path):
+    """The fault path's first step: the adapter's stop() is what tells the MCU, not only the link's state."""
+    from firmware_protocol.job import job_from_curves
+    from firmware_protocol.sim import read_exec_log
+
+    log = tmp_path / "exec.jsonl"
+    with SimProcess(["--time-scale", "1"], exec_log=log) as sim:
+        mcu = Mcu(with_overrides(CellConfig(), mcu={"port": sim.path}).mcu)
+        mcu.open()
+        mcu.begin_reset()
+        end = time.monotonic() + 5
+        while not mcu.reset_step():
+            mcu.poll(0.0)
+            assert time.monotonic() < end
+            time.sleep(0.005)
+        curves = {f"G{k}": [(400 + 150 * k + 5 * i, 300 + 3 * i, 30) for i in range(60)] for k in range(1, 6)}
+        mcu.start_job(mcu.prepare(job_from_curves(5, curves)))
+        end = time.monotonic() + 10
+        while mcu.poll(0.0).state != "running" or not read_exec_log(log):
+            assert time.monotonic() < end, mcu.status()
+            time.sleep(0.005)
+        mcu.stop()
+        stopped_t = time.time()
+        end = time.monotonic() + 2
+        while mcu.poll(0.0).state == "running":
+            assert time.monotonic() < end, "the MCU ran on after stop()"
+            time.sleep(0.005)
+        assert mcu.status().state == "stopped" and not mcu.status().job_done
+        mcu.close()
+    late = [r for r in read_exec_log(log) if r["wall_s"] > stopped_t + 0.5]  # braking takes what it takes
+    assert late == []
+
+
+def test_an_mcu_latched_by_an_earlier_host_opens_and_reports_its_fault(tmp_path):
+    """A fault latched before this session (another host's watchdog) is the MCU's status at open, for the
+    start-up to fault on and the operator to reset; raised from open() instead, the daemon could never start."""
+    from edge.cell.startup import startup_fault
+
+    with SimProcess(["--time-scale", "1", "--watchdog-ms", "600"], exec_log=tmp_path / "exec.jsonl") as sim:
+        from firmware_protocol.job import job_from_curves
+
+        other = McuLink(sim.path)
+        other.open()
+        other.clear_fault()
+        curves = {f"G{k}": [(400 + 150 * k + 5 * i, 300 + 3 * i, 30) for i in range(60)] for k in range(1, 6)}
+        other.start_job(job_from_curves(9, curves))
+        end = time.monotonic() + 5
+        while other.poll(0.02).state != "running":
+            assert time.monotonic() < end
+        other.close()  # mid-job, no STOP: the MCU's watchdog stops it and latches
+        time.sleep(1.0)
+        mcu = Mcu(with_overrides(CellConfig(), mcu={"port": sim.path}).mcu)
+        mcu.open()
+        try:
+            st = mcu.status_at_open
+            assert (st.state, st.fault_code) == ("fault", "watchdog")
+            assert startup_fault([], st, set(), None)[1] == "mcu_running"  # a job this journal never sent
+            assert startup_fault([], st, {9}, None)[1] == "mcu_fault_watchdog"  # had it been ours
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:
+                assert mcu.poll(0.0).state == "fault"  # read, not raised
+                time.sleep(0.01)
+        finally:
+            mcu.close()
