@@ -74,10 +74,13 @@ class SegmenterSection:
     flips: int = _opt(2, "average the segment pass over its mirror images where the ribs and spine are: 1 = none, "
                       "2 = mirrored in u, 4 = in u, v and both (each flip one more pass of the network on that window)",
                       choices=(1, 2, 4))
-    spine_pass: str = _opt("auto", "look again at the spine band with the shipped strip network (models/spine_strip.onnx, "
-                           "edge.segment.spine_pass) and weigh its verdict with the segment pass's there: auto = with the "
-                           "shipped segment model only (a model_path from edge finetune has learnt its plant's spine), "
-                           "on = with any model, off = never", choices=("auto", "on", "off"))
+    spine_pass: str = _opt("auto", "look again at the spine band with a strip network (spine_model_path, else the shipped "
+                           "models/spine_strip.onnx; edge.segment.spine_pass) and weigh its verdict with the segment pass's "
+                           "there: auto = with the shipped segment model, or with a spine_model_path; on = with any model; "
+                           "off = never", choices=("auto", "on", "off"))
+    spine_model_path: str = _opt("", "the spine pass's strip network: the spine_strip.onnx that edge finetune writes beside "
+                                 "its model.onnx, refused unless its SHA-256 is the one in <spine_model_path>.sha256; "
+                                 "empty = the shipped one")
     use_depth: bool = _opt(True, "take the carcass's outline from its height above the table (depth.png and the camera's "
                            "intrinsics, edge.segment.height); false = the network's outline alone")
 
@@ -347,11 +350,20 @@ def _check_model(seg: SegmenterSection, bad) -> None:
     """A configured model file must exist and be the file its hash names (the key or the sidecar)."""
     if seg.expected_sha256 and not seg.model_path:
         bad("segmenter.expected_sha256", "is only for segmenter.model_path (the shipped model's hash is built in)")
-    if seg.source != "model" or not seg.model_path:
+    if seg.spine_model_path and seg.spine_pass == "off":
+        bad("segmenter.spine_model_path", "names a strip network for the spine pass, which segmenter.spine_pass turns off")
+    if seg.source != "model":
         return
     from edge.segment.errors import SegmentError
-    from edge.segment.model_file import read_verified
+    from edge.segment.model_file import read_sidecar, read_verified
 
+    if seg.spine_model_path:
+        try:
+            read_verified(seg.spine_model_path, read_sidecar(seg.spine_model_path))
+        except SegmentError as exc:
+            bad("segmenter.spine_model_path", exc.message)
+    if not seg.model_path:
+        return
     try:
         read_verified(seg.model_path, expected_model_sha256(seg))
     except SegmentError as exc:

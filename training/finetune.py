@@ -34,13 +34,24 @@ from edge.planner.types import CURVES, KEYPOINTS
 from edge.segment.evaluate import CLASSES, TOLERANCE_MM, check_labelled
 from edge.segment.infer import DEFAULT_FLIPS, default_model_path
 from edge.segment.model_file import sha256_of_file, write_sidecar
-from training import export, nets, train
+from edge.segment import spine_strip as ss
+from training import export, nets, strip, train
 
 REPO = train.REPO
 HOLD_OUT_SHARE = 0.25
 RESERVE_STEPS = 100_000  # --steps upper bound; the wall-clock budget ends the run
 MAX_MINUTES = 24 * 60  # a budget is for a shift's break, not an open-ended run
 FINETUNED_NETWORK = "sepunet"  # what training.train builds by default, and the cell's Segmenter runs
+# The spine pass's strip network is adapted too, from the shipped one, on strips cut around the captures'
+# truth spines, half its windows on the band's ends (where P4 and P5 are): the plant's own convention at
+# the ends, which the segment pass sees at half the frame's resolution (models/README.md, site section).
+STRIP_BASE = REPO / "models" / "spine_strip.pt"
+STRIP_SHARE = 0.2  # of --minutes, for the strip network; the segment network has the rest
+STRIP_STEPS = 2000
+STRIP_PER_BUNDLE = 32
+STRIP_LR = 1e-3
+STRIP_END_SHARE = 0.5
+STRIP_FILE = "spine_strip.onnx"
 
 
 def split(bundles: list[Path], share: float = HOLD_OUT_SHARE) -> tuple[list[Path], list[Path]]:
@@ -144,6 +155,8 @@ def _number_refusal(args: argparse.Namespace) -> str | None:
     """Why a number on the command line cannot run (a NaN budget never ends), or None."""
     if not (math.isfinite(args.minutes) and 0 < args.minutes <= MAX_MINUTES):
         return f"--minutes must be a positive number up to {MAX_MINUTES}, got {args.minutes}"
+    if not (math.isfinite(args.strip_share) and 0 <= args.strip_share < 1):
+        return f"--strip-share must be in [0, 1), got {args.strip_share}"
     if not (math.isfinite(args.lr) and args.lr > 0):
         return f"--lr must be a positive number, got {args.lr}"
     if not (math.isfinite(args.ema) and 0 <= args.ema < 1):
@@ -194,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
             tmp.cleanup()
 
 
-OUT_FILES = ("model.onnx", "model.onnx.sha256", "card.md", "finetune.json")
+OUT_FILES = ("model.onnx", "model.onnx.sha256", STRIP_FILE, STRIP_FILE + ".sha256", "card.md", "finetune.json")
 
 
 def _check_out(out: Path) -> None:
@@ -211,7 +224,7 @@ def _check_out(out: Path) -> None:
 
 
 def _evaluate(model: str | None, groups: dict[str, list[Path]], threads: int,
-              spine_pass: bool | None = None) -> dict[str, tuple[list, dict]]:
+              spine_pass: bool | tuple[str, str] | None = None) -> dict[str, tuple[list, dict]]:
     out = {}
     for name, folders in groups.items():
         if folders:
@@ -220,13 +233,37 @@ def _evaluate(model: str | None, groups: dict[str, list[Path]], threads: int,
     return out
 
 
+def _adapt_strip(args: argparse.Namespace, train_set: list[Path], work: Path) -> dict | None:
+    """The strip network adapted to the training bundles, exported to ``work``; what the card records
+    (None: the bundles have no spine to adapt it to)."""
+    t0 = time.monotonic()
+    log = train.start_run(argparse.Namespace(out=work / "strip", seed=args.seed, threads=args.threads,
+                                             stage="the spine pass's strip network", base=str(STRIP_BASE)))
+    net = strip.initial_net(STRIP_BASE)
+    strips = strip.bundle_strips(train_set, STRIP_PER_BUNDLE, args.seed)
+    if not strips:  # no training bundle's truth has a spine band to cut strips around
+        print("no strips: the training bundles' truth has no spine band; the strip network is not adapted", flush=True)
+        return None
+    budget_s = args.minutes * 60 * args.strip_share
+    opts = strip.FitOptions(STRIP_STEPS, lr=STRIP_LR, seed=args.seed, end_share=STRIP_END_SHARE, time_budget_s=budget_s)
+    before = strip.spine_iou(net, strips[::4])
+    model = strip.fit(net, strips, opts, log, best_to=work / "strip" / "final.pt")
+    after = strip.spine_iou(model, strips[::4])
+    export.export(model, work / STRIP_FILE, height=ss.STRIP_HEIGHT_PX, width=512)
+    step = int(torch.load(work / "strip" / "final.pt", map_location="cpu", weights_only=False)["step"])
+    return {"file": STRIP_FILE, "base": _shown(STRIP_BASE), "base_sha256": sha256_of_file(STRIP_BASE),
+            "strips": len(strips), "steps": step, "budget_s": round(budget_s, 1), "train_s": round(time.monotonic() - t0, 1),
+            "lr": STRIP_LR, "end_share": STRIP_END_SHARE, "iou_training_strips": [round(before, 4), round(after, 4)]}
+
+
 def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path], tests: list[Path], work: Path, t_start: float) -> int:
     groups = {"held_out": held, "test": tests}
     base_model, base_label, base_spine_pass = _base_onnx(args.base, work)
     before = _evaluate(base_model, groups, args.threads, base_spine_pass)
     targv = ["--out", str(work / "run"), "--cache-root", str(work / "cache"), "--no-synth",
              "--bundles", *map(str, train_set), "--init", str(args.base),
-             "--steps", str(RESERVE_STEPS), "--time-budget-s", str(args.minutes * 60), "--batch", str(args.batch),
+             "--steps", str(RESERVE_STEPS), "--time-budget-s", str(args.minutes * 60 * (1 - args.strip_share)),
+             "--batch", str(args.batch),
              "--lr", str(args.lr), "--warmup", str(args.warmup), "--ema", str(args.ema), "--low-res-frac", "0",
              "--seed", str(args.seed), "--threads", str(args.threads), "--val-every", str(RESERVE_STEPS),
              "--bn-batches", str(args.bn_batches), "--loss", args.loss, "--freeze", args.freeze,
@@ -239,22 +276,30 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
         print(f"edge finetune: training failed (exit {rc}); its log: {work / 'run' / 'train.log'}{keep}", file=sys.stderr)
         return 1
     final = torch.load(work / "run" / "final.pt", map_location="cpu", weights_only=False)
+    strip_facts = _adapt_strip(args, train_set, work) if args.strip_share > 0 else None
     model = args.out / "model.onnx"
     args.out.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(model, (work / "model.onnx").read_bytes())  # no hash file yet: the cell would refuse it
     digest = sha256_of_file(model)
-    after = _evaluate(str(model), groups, args.threads)
+    spine = None
+    if strip_facts:
+        spine_file = args.out / STRIP_FILE
+        write_bytes_atomic(spine_file, (work / STRIP_FILE).read_bytes())
+        strip_facts["sha256"] = write_sidecar(spine_file)
+        spine = (str(spine_file), strip_facts["sha256"])
+    after = _evaluate(str(model), groups, args.threads, spine)
 
     facts = {
         "command": "edge finetune " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else "",
         "trained_on": [str(b) for b in train_set], "held_out": [str(b) for b in held], "test": [str(b) for b in tests],
         "base": {"file": _shown(args.base), "sha256": sha256_of_file(args.base), "before_model": base_label},
         "model": {"file": model.name, "sha256": digest},
-        "minutes_budget": args.minutes, "train_s": round(train_s, 1), "total_s": round(time.monotonic() - t_start, 1),
+        "minutes_budget": args.minutes, "strip_share": args.strip_share,
+        "train_s": round(train_s, 1), "total_s": round(time.monotonic() - t_start, 1),
         "steps": int(final["step"]), "samples": int(final["step"]) * args.batch, "final_pick": final.get("chosen"),
         "lr": args.lr, "batch": args.batch, "warmup": args.warmup, "ema": args.ema, "seed": args.seed, "loss": args.loss,
         "freeze": args.freeze,
-        "note": args.note, "load_average": round(os.getloadavg()[0], 1),
+        "note": args.note, "load_average": round(os.getloadavg()[0], 1), "spine_model": strip_facts,
     }
     _write_results(args.out, facts, before, after)
     # last: the cell refuses a model without its hash file, so an interrupted run leaves none it would take
@@ -329,19 +374,27 @@ def rescore(out: Path, threads: int = 2, base_file: Path | None = None) -> int:
         base_model, facts["base"]["before_model"], spine_pass = _base_onnx(base, Path(tmp), was_shipped)
         facts["base"]["scored_as_shipped"] = was_shipped  # kept: the label changes, a second rescore must not
         before = _evaluate(base_model, groups, threads, spine_pass)
-    _write_results(out, facts, before, _evaluate(str(model), groups, threads))
+    spine = facts.get("spine_model")
+    if spine:
+        spine_file = out / spine["file"]
+        if not spine_file.is_file() or sha256_of_file(spine_file) != spine["sha256"]:
+            print(f"{spine_file} is not the strip network finetune.json records", file=sys.stderr)
+            return 2
+        spine = (str(spine_file), spine["sha256"])
+    _write_results(out, facts, before, _evaluate(str(model), groups, threads, spine))
     return 0
 
 
 def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
+    seg_min = f["minutes_budget"] * (1 - f.get("strip_share", 0.0))  # the segment network's part of the budget
     lines = [
         "# Model card: a site-adapted segmenter (`edge finetune`)", "",
         "| | |", "|---|---|",
         f"| file | `{f['model']['file']}` |",
         f"| SHA-256 | `{f['model']['sha256']}` (also in `{f['model']['file']}.sha256`) |",
         f"| base weights | `{f['base']['file']}`, SHA-256 `{f['base']['sha256']}`; 'before' figures: {f['base']['before_model']} |",
-        f"| training | {f['steps']} steps of {f['batch']} ({f['samples']} augmented samples) in the {f['minutes_budget']:g} min "
-        f"budget (the schedule on the clock; {f['samples'] / (60 * f['minutes_budget']):.1f} samples/s), "
+        f"| training | {f['steps']} steps of {f['batch']} ({f['samples']} augmented samples) in {seg_min:.1f} min of the "
+        f"{f['minutes_budget']:g} min budget (the schedule on the clock; {f['samples'] / (60 * seg_min):.1f} samples/s), "
         f"{f['train_s'] / 60:.1f} min with the final pick and export, {f['total_s'] / 60:.1f} min for the whole command"
         + (f"; load average {f['load_average']} on this 2-core machine" if "load_average" in f else "") + " |",
         f"| recipe | `training.train` on the bundles only: AdamW peak lr {f['lr']:g}, warm-up {f['warmup']}, cosine on the "
@@ -350,6 +403,15 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
         f"frozen from the base: `{f.get('freeze', 'none')}`, full resolution "
         f"(512×288), the project's augmentation (`training/augment.py`) |",
     ]
+    sp = f.get("spine_model")
+    if sp:
+        lines.append(f"| spine pass | `{sp['file']}`, SHA-256 `{sp['sha256']}` (also in `{sp['file']}.sha256`): the strip "
+                     f"network `{sp['base']}` adapted on {sp['strips']} strips cut around the training bundles' truth spines, "
+                     f"{sp['steps']} steps of 8 in {sp['train_s'] / 60:.1f} min ({sp['budget_s'] / 60:.1f} min budget), "
+                     f"peak lr {sp['lr']:g}, {sp['end_share']:.0%} of the windows on the band's ends; spine IoU on "
+                     f"those strips {sp['iou_training_strips'][0]:.3f} before, {sp['iou_training_strips'][1]:.3f} after |")
+    else:
+        lines.append("| spine pass | none adapted (`--strip-share 0`, or no spine in the training bundles): off for this model |")
     if f["command"]:
         lines.append(f"| command | `{f['command']}` |")
     lines += ["", "## Data", ""]
@@ -365,8 +427,9 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
               f"(`edge.segment.evaluate`): a plan is within {TOLERANCE_MM:.0f} mm when all key points and curves are; "
               "curves and key points are also counted one by one; a bundle whose truth masks the planner itself refuses "
               "is not counted. Segmented as the cell does by default (edges refined, the body from the depth, "
-              f"flips {DEFAULT_FLIPS}, the spine pass on for the shipped model, also one since replaced (a base from git), and off for any other (the adapted one, a base given as other weights), as "
-              "`[segmenter] spine_pass = \"auto\"` has it); a bundle that the cell's confidence gate "
+              f"flips {DEFAULT_FLIPS}, the spine pass on for the shipped model, also one since replaced (a base from git), "
+              "with the adapted strip network for the adapted model (where the run made one), and off for any other "
+              "(a base given as other weights), as `[segmenter] spine_pass = \"auto\"` has it); a bundle that the cell's confidence gate "
               "would refuse counts as a miss (nothing would be cut). Curves are compared in x-y of the robot base "
               "frame, key points in 3-D (CUTTING.md's Conditioning). The controls plan the truth masks eroded, and "
               "dilated, by one pixel and compare them the same way: about the best that the criterion lets any "
@@ -375,10 +438,11 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
     for g, text in tables.items():
         lines += [f"**{sections[g]}**", "", text, ""]
     lines += ["## Using it", "",
-              "In `cell.toml`: `[segmenter] model_path = \".../model.onnx\"`; the cell refuses to start unless the file's "
-              "SHA-256 is the one in `model.onnx.sha256` (or `expected_sha256`). The confidence gate's defaults "
+              "In `cell.toml`: `[segmenter] model_path = \".../model.onnx\"` and, where the run adapted the strip network, "
+              "`spine_model_path = \".../spine_strip.onnx\"`; the cell refuses to start unless each file's "
+              "SHA-256 is the one in its `.sha256` file (or `expected_sha256` for the model). The confidence gate's defaults "
               "(`min_rib_confidence`, `min_spine_confidence`) were set for the shipped model; check them on the "
-              "plant's captures. Re-score with `edge eval-model --model model.onnx --bundles DIR...`.", ""]
+              "plant's captures. Re-score with `edge eval-model --model model.onnx [--spine-model spine_strip.onnx] --bundles DIR...`.", ""]
     return "\n".join(lines)
 
 

@@ -27,6 +27,7 @@ import math
 import shutil
 import sys
 import time
+from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -205,6 +206,74 @@ def _ema_model(ema: EMA, rng, strips, args) -> torch.nn.Module:
     return m
 
 
+@dataclass(frozen=True)
+class FitOptions:
+    steps: int
+    batch: int = 8
+    window: int = 256
+    lr: float = 2e-3
+    seed: int = 5
+    end_share: float = 0.0
+    randconv_share: float = 0.0
+    time_budget_s: float = 0.0  # > 0: the cosine follows the clock and the run ends when it is spent
+
+
+def fit(net: torch.nn.Module, strips, opt: FitOptions, log, val=None, best_to: Path | None = None) -> torch.nn.Module:
+    """Train ``net`` on ``strips``: AdamW, 50 warm-up steps, cosine; the EMA weights (BatchNorm re-estimated).
+    With ``val``: every 1 000 steps and at the end the EMA is scored there and the best saved to ``best_to``;
+    without: the last EMA is the result (and saved to ``best_to`` if given)."""
+    rng = np.random.default_rng(opt.seed)
+    adam = torch.optim.AdamW(net.parameters(), lr=opt.lr, weight_decay=1e-4)
+    ema = EMA(net, 0.995)
+    best, t0, model, step = -1.0, time.monotonic(), None, 0
+    for step in range(1, opt.steps + 1):
+        frac = step / opt.steps
+        if opt.time_budget_s:
+            frac = max(frac, (time.monotonic() - t0) / opt.time_budget_s)
+        lr = opt.lr * min(1.0, step / 50) * 0.5 * (1 + math.cos(math.pi * min(1.0, frac)))
+        for g in adam.param_groups:
+            g["lr"] = lr
+        net.train()
+        x, y = _batch(rng, strips, opt.batch, opt.window, opt.end_share, opt.randconv_share)
+        loss = loss_of(net(x), y)
+        adam.zero_grad()
+        loss.backward()
+        adam.step()
+        ema.update(net)
+        last = step == opt.steps or frac >= 1.0
+        if step % 100 == 0:
+            log(f"step {step}/{opt.steps} loss {loss.item():.4f} lr {lr:.2e} {time.monotonic() - t0:.0f} s")
+        if val is not None and (step % 1000 == 0 or last):
+            model = _ema_model(ema, rng, strips, opt)
+            iou = spine_iou(model, val)
+            log(f"step {step}: validation spine IoU in the strip {iou:.4f} (EMA)")
+            if iou > best:
+                best = iou
+                if best_to is not None:
+                    torch.save({"widths": WIDTHS, "model": model.state_dict(), "step": step, "val_iou": iou}, best_to)
+        if last:
+            break
+    if val is None:
+        model = _ema_model(ema, rng, strips, opt)
+        if best_to is not None:
+            torch.save({"widths": WIDTHS, "model": model.state_dict(), "step": step, "val_iou": None}, best_to)
+    log(f"{step} steps in {time.monotonic() - t0:.0f} s")
+    return model
+
+
+def bundle_strips(bundles, per_bundle: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The strips of labelled bundles (truth/ masks; a plant's captures for edge finetune), as ``cut_strips``
+    cuts a scene's: ``per_bundle`` each, with the segment pass's errors simulated."""
+    from edge.bundle import read_bundle
+
+    out = []
+    for i, folder in enumerate(bundles):
+        b = read_bundle(folder)
+        out += cut_strips(b.color_bgr, b.truth["spine"], b.truth["body"], np.random.default_rng([seed, i, 0x5714]),
+                          count=per_bundle)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True)
@@ -236,32 +305,9 @@ def main(argv: list[str] | None = None) -> int:
     net = initial_net(args.init)  # before the strips render: a wrong --init fails at once
     strips = strip_cache(args.cache_root, args.scene_seed, args.scenes, args.workers, log)
     val = strip_cache(args.cache_root, VAL_SEEDS.start + 500, args.val_scenes, args.workers, log)
-    rng = np.random.default_rng(args.seed)
     log(f"{len(strips)} training strips, {len(val)} validation; {nets.count_parameters(net)} parameters")
-    opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
-    ema = EMA(net, 0.995)
-    best, t0 = -1.0, time.time()
-    for step in range(1, args.steps + 1):
-        lr = args.lr * min(1.0, step / 50) * 0.5 * (1 + math.cos(math.pi * step / args.steps))
-        for g in opt.param_groups:
-            g["lr"] = lr
-        net.train()
-        x, y = _batch(rng, strips, args.batch, args.window, args.end_share, args.randconv_share)
-        loss = loss_of(net(x), y)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        ema.update(net)
-        if step % 100 == 0:
-            log(f"step {step}/{args.steps} loss {loss.item():.4f} lr {lr:.2e} {time.time() - t0:.0f} s")
-        if step % 1000 == 0 or step == args.steps:
-            model = _ema_model(ema, rng, strips, args)
-            iou = spine_iou(model, val)
-            log(f"step {step}: validation spine IoU in the strip {iou:.4f} (EMA)")
-            if iou > best:
-                best = iou
-                torch.save({"widths": WIDTHS, "model": model.state_dict(), "step": step, "val_iou": iou},
-                           args.out / "final.pt")
+    fit(net, strips, FitOptions(args.steps, args.batch, args.window, args.lr, args.seed, args.end_share,
+                                args.randconv_share), log, val=val, best_to=args.out / "final.pt")
     if args.export:
         model, ckpt = load_checkpoint(args.out / "final.pt")
         export(model, args.export, height=ss.STRIP_HEIGHT_PX, width=512)

@@ -67,6 +67,16 @@ def capture(camera: Camera, bundle_dir: Path) -> FrameBundle:
     return bundle
 
 
+def _spine_pass(cfg: SegmenterSection, seg) -> bool | tuple[str, str] | None:
+    """The Segmenter's spine_pass: the configured strip network, checked against its sidecar's SHA-256 on the
+    bytes loaded (as the model is), else what spine_pass says."""
+    if cfg.spine_model_path:
+        from edge.segment.model_file import read_sidecar
+
+        return cfg.spine_model_path, read_sidecar(cfg.spine_model_path)
+    return seg.SPINE_PASS_SETTINGS[cfg.spine_pass]
+
+
 class MaskSource:
     def __init__(self, cfg: SegmenterSection):
         self.cfg = cfg
@@ -76,7 +86,7 @@ class MaskSource:
             try:
                 seg = importlib.import_module("edge.segment")
                 opts = {"intra_op_threads": cfg.intra_op_threads, "refine_edges": cfg.refine_edges, "flips": cfg.flips,
-                        "spine_pass": seg.SPINE_PASS_SETTINGS[cfg.spine_pass], "min_confidence": {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}}
+                        "spine_pass": _spine_pass(cfg, seg), "min_confidence": {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}}
                 if cfg.model_path:
                     # checked again on the bytes loaded: the file may have changed since the config was read
                     self._segmenter = seg.Segmenter(cfg.model_path, expected_sha256=expected_model_sha256(cfg), **opts)
@@ -87,6 +97,9 @@ class MaskSource:
             except Exception as exc:  # noqa: BLE001
                 raise EdgeError("segment_failed", f"cannot load the segmentation model: {exc}") from exc
             self.model = {"file": str(self._segmenter.path), "sha256": str(self._segmenter.sha256)}
+            if self._segmenter.spine_sha256 is not None:  # which strip network drew the spine's ends
+                self.model["spine_model"] = {"file": str(self._segmenter.spine_path),
+                                             "sha256": str(self._segmenter.spine_sha256)}
 
     def masks_for(self, bundle: FrameBundle) -> dict[str, np.ndarray]:
         if self._segmenter is None:

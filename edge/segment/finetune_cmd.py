@@ -39,7 +39,7 @@ def _finetune_module():
 
 def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("bundles", nargs="+", type=Path, metavar="BUNDLE_DIR", help="labelled bundles (truth/) from the plant")
-    p.add_argument("--out", type=Path, required=True, help="folder for model.onnx, model.onnx.sha256, card.md")
+    p.add_argument("--out", type=Path, required=True, help="folder for model.onnx, spine_strip.onnx, their .sha256 files, card.md")
     p.add_argument("--base", type=Path, default=DEFAULT_BASE, help="starting weights (.pt; default: the shipped model's)")
     p.add_argument("--minutes", type=float, default=18.5,
                    help="wall-clock budget of the training loop (the schedule follows it); the default leaves the scoring "
@@ -62,6 +62,9 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--freeze", default="bn", choices=FREEZE_NAMES,
                    help="keep from the base: none; bn (default) = the BatchNorm statistics; low = those and the first "
                         "two stages' weights (cheaper still, and worse at the spine's ends on the site captures)")
+    p.add_argument("--strip-share", type=float, default=0.2,
+                   help="share of --minutes for adapting the spine pass's strip network too (written beside the model "
+                        "as spine_strip.onnx, for [segmenter] spine_model_path); 0 = the segment network alone")
     p.add_argument("--seed", type=int, default=20261218)
     p.add_argument("--threads", type=int, default=2)
 

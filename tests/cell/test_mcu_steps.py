@@ -43,6 +43,16 @@ def drive(step, until_s: float):
     return longest
 
 
+def reset_through(mcu, timeout_s: float = 5.0) -> None:
+    """The operator's reset, stepped as the cell's loop steps it, until the MCU is cleared."""
+    mcu.begin_reset()
+    end = time.monotonic() + timeout_s
+    while not mcu.reset_step():
+        mcu.poll(0.0)
+        assert time.monotonic() < end
+        time.sleep(0.005)
+
+
 def test_handshake_with_a_silent_mcu_fails_through_poll_without_waiting(silent_pty):
     link = McuLink(silent_pty, open_timeout_s=0.5)
     t0 = time.monotonic()
@@ -77,12 +87,7 @@ def test_reset_in_steps_clears_a_freshly_booted_mcu_and_a_job_runs(tmp_path):
         mcu = Mcu(with_overrides(CellConfig(), mcu={"port": sim.path}).mcu)
         mcu.open()
         assert mcu.status_at_open.state == "fault" and mcu.status_at_open.fault_code == "reset"
-        mcu.begin_reset()
-        end = time.monotonic() + 5
-        while not mcu.reset_step():
-            mcu.poll(0.0)
-            assert time.monotonic() < end
-            time.sleep(0.005)
+        reset_through(mcu)
         assert mcu.status().state == "idle" and mcu.limits is not None
         from firmware_protocol.job import job_from_curves
         curves = {f"G{k}": [(400 + 150 * k + 5 * i, 300 + 3 * i, 30) for i in range(10)] for k in range(1, 6)}
@@ -105,12 +110,7 @@ def test_stop_reaches_the_mcu_and_halts_a_running_job(tmp_path):
     with SimProcess(["--time-scale", "1"], exec_log=log) as sim:
         mcu = Mcu(with_overrides(CellConfig(), mcu={"port": sim.path}).mcu)
         mcu.open()
-        mcu.begin_reset()
-        end = time.monotonic() + 5
-        while not mcu.reset_step():
-            mcu.poll(0.0)
-            assert time.monotonic() < end
-            time.sleep(0.005)
+        reset_through(mcu)
         curves = {f"G{k}": [(400 + 150 * k + 5 * i, 300 + 3 * i, 30) for i in range(60)] for k in range(1, 6)}
         mcu.start_job(mcu.prepare(job_from_curves(5, curves)))
         end = time.monotonic() + 10

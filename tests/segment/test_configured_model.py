@@ -10,7 +10,7 @@ from edge.cell.devices import MaskSource
 from edge.config import ConfigError, config_from_dict
 from edge.segment import SegmentError, default_model_path
 from edge.segment.model_file import read_sidecar, sidecar_path, write_sidecar
-from edge.segment.shipped import MODEL_SHA256
+from edge.segment.shipped import MODEL_SHA256, SPINE_SHA256
 
 
 @pytest.fixture
@@ -38,7 +38,38 @@ def test_sidecar_round_trip_in_sha256sum_format(site_model):
 def test_a_model_with_its_sidecar_is_accepted_and_loaded_checked(site_model):
     cfg = config_from_dict({"segmenter": {"model_path": str(site_model)}})
     src = MaskSource(cfg.segmenter)
-    assert src.model == {"file": str(site_model), "sha256": MODEL_SHA256}
+    assert {k: src.model[k] for k in ("file", "sha256")} == {"file": str(site_model), "sha256": MODEL_SHA256}
+    # the shipped weights under another name: the shipped strip network, recorded with the plan
+    assert src.model["spine_model"]["sha256"] == SPINE_SHA256
+
+
+@pytest.fixture
+def site_strip(site_model):
+    """The spine pass's strip network beside the site model, with its sidecar, as `edge finetune` writes it."""
+    strip = site_model.parent / "spine_strip.onnx"
+    shutil.copyfile(default_model_path().parent / "spine_strip.onnx", strip)
+    assert write_sidecar(strip) == SPINE_SHA256
+    return strip
+
+
+def test_a_configured_strip_network_is_hash_checked_and_runs_the_spine_pass(site_strip):
+    cfg = config_from_dict({"segmenter": {"spine_model_path": str(site_strip)}})
+    src = MaskSource(cfg.segmenter)
+    assert src.model["spine_model"] == {"file": str(site_strip), "sha256": SPINE_SHA256}
+    data = bytearray(site_strip.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    site_strip.write_bytes(bytes(data))
+    assert refused({"spine_model_path": str(site_strip)}).message.startswith("segmenter.spine_model_path")
+
+
+def test_a_strip_network_without_its_hash_or_with_the_pass_off_is_refused(site_strip):
+    e = refused({"spine_model_path": str(site_strip), "spine_pass": "off"})
+    assert e.message.startswith("segmenter.spine_model_path") and "off" in e.message
+    sidecar_path(site_strip).unlink()
+    e = refused({"spine_model_path": str(site_strip)})
+    assert e.message.startswith("segmenter.spine_model_path") and "spine_strip.onnx.sha256" in e.message
+    assert refused({"spine_model_path": str(site_strip.parent / "absent.onnx")}).message.startswith(
+        "segmenter.spine_model_path")
 
 
 def test_an_explicit_hash_is_accepted_without_a_sidecar(site_model):

@@ -123,6 +123,7 @@ def test_edge_finetune_end_to_end_on_a_tiny_budget(tmp_path, tiny_plant, capsys)
     from edge.config import config_from_dict
     from edge.segment import Segmenter
     from edge.segment.model_file import read_sidecar, sha256_of_file
+    from edge.segment.shipped import SPINE_SHA256
 
     out = tmp_path / "site"
     rc = main(["finetune", *map(str, tiny_plant), "--out", str(out), "--minutes", "0.02", "--batch", "2",
@@ -141,9 +142,21 @@ def test_edge_finetune_end_to_end_on_a_tiny_budget(tmp_path, tiny_plant, capsys)
     card = (out / "card.md").read_text()
     assert digest in card and facts["base"]["sha256"] in card and "three synthetic captures" in card
     assert "`" + str(tiny_plant[1]) + "`" in card.split("held out by")[1].splitlines()[0]
-    # the cell takes it through [segmenter] model_path, checked against the sidecar
-    cfg = config_from_dict({"segmenter": {"model_path": str(out / "model.onnx")}})
-    seg = Segmenter(cfg.segmenter.model_path, expected_sha256=digest, min_confidence={})
+    # the strip network adapted beside it, scored with the model, recorded and hash-checked like it
+    strip = facts["spine_model"]
+    assert strip["file"] == "spine_strip.onnx" and strip["steps"] >= 1 and strip["strips"] > 0
+    assert read_sidecar(out / "spine_strip.onnx") == strip["sha256"] == sha256_of_file(out / "spine_strip.onnx")
+    assert strip["sha256"] != SPINE_SHA256 and strip["sha256"] in card
+    assert facts["after"]["held_out"]["summary"]["spine_pass"]
+    assert facts["before"]["held_out"]["summary"]["spine_pass"]  # the shipped base: the shipped strip network
+    # the cell takes both through [segmenter] model_path and spine_model_path, checked against the sidecars
+    cfg = config_from_dict({"segmenter": {"model_path": str(out / "model.onnx"),
+                                          "spine_model_path": str(out / "spine_strip.onnx")}})
+    from edge.cell.devices import MaskSource
+
+    assert MaskSource(cfg.segmenter).model["spine_model"]["sha256"] == strip["sha256"]
+    seg = Segmenter(cfg.segmenter.model_path, expected_sha256=digest, min_confidence={},
+                    spine_pass=(cfg.segmenter.spine_model_path, strip["sha256"]))
     from edge.bundle import read_bundle
 
     assert seg.segment(read_bundle(tiny_plant[1]).color_bgr)["body"].any()
@@ -193,6 +206,18 @@ def test_edge_finetune_refuses_bad_input_before_training(tmp_path, tiny_plant, c
     assert (earlier / "model.onnx").read_bytes() == b"an earlier run"
 
 
+def test_edge_finetune_without_the_strip_stage_writes_no_strip_network(tmp_path, tiny_plant):
+    from edge.cli import main
+
+    out = tmp_path / "site"
+    assert main(["finetune", *map(str, tiny_plant), "--out", str(out), "--minutes", "0.01", "--batch", "2",
+                 "--bn-batches", "1", "--strip-share", "0"]) == 0
+    facts = json.loads((out / "finetune.json").read_text())
+    assert facts["spine_model"] is None and not (out / "spine_strip.onnx").exists()
+    assert not facts["after"]["held_out"]["summary"]["spine_pass"]  # auto: no strip network for this model
+    assert "none adapted" in (out / "card.md").read_text()
+
+
 @pytest.mark.parametrize("args, words", [
     (["--minutes", "nan"], "--minutes"),          # before: a training with no end
     (["--minutes", "inf"], "--minutes"),
@@ -202,6 +227,8 @@ def test_edge_finetune_refuses_bad_input_before_training(tmp_path, tiny_plant, c
     (["--ema", "1.0"], "--ema"),
     (["--warmup", "-1"], "--warmup"),
     (["--lr", "nan"], "--lr"),
+    (["--strip-share", "1"], "--strip-share"),  # nothing left for the segment network
+    (["--strip-share", "-0.1"], "--strip-share"),
 ])
 def test_edge_finetune_refuses_numbers_it_cannot_run_before_training(tmp_path, tiny_plant, capsys, args, words):
     from edge.cli import main
