@@ -46,7 +46,6 @@ FINETUNED_NETWORK = "sepunet"  # what training.train builds by default, and the 
 # truth spines, half its windows on the band's ends (where P4 and P5 are): the plant's own convention at
 # the ends, which the segment pass sees at half the frame's resolution (models/README.md, site section).
 STRIP_BASE = REPO / "models" / "spine_strip.pt"
-STRIP_SHARE = 0.2  # of --minutes, for the strip network; the segment network has the rest
 STRIP_STEPS = 2000
 STRIP_PER_BUNDLE = 32
 STRIP_LR = 1e-3

@@ -179,6 +179,9 @@ def test_edge_finetune_end_to_end_on_a_tiny_budget(tmp_path, tiny_plant, capsys)
     assert rescore(out, base_file=older) == 0  # and again: still scored as the shipped model was
     again = json.loads((out / "finetune.json").read_text())
     assert "spine pass on" in again["base"]["before_model"]
+    # a strip network that is not the recorded one is not scored as the run's
+    (out / "spine_strip.onnx").write_bytes((out / "spine_strip.onnx").read_bytes() + b"\0")
+    assert rescore(out, base_file=older) == 2
 
 
 def test_edge_finetune_refuses_bad_input_before_training(tmp_path, tiny_plant, capsys):
