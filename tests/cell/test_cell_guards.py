@@ -77,7 +77,7 @@ def test_a_fixture_check_past_its_deadline_names_what_was_missing(clamped, retra
     dev.interlocks.press("start")
     cell.tick()
     assert cell.state == "fixture_check"
-    # the state needs what it waits for only after it: neither is a fault in fixture_check
+    # fixture_check needs only the e-stop and the guard: the clamp and the rod are what it waits for
     set_io(dev, fixture_clamped=clamped, push_rod_retracted=retracted)
     clock.t += cell.cfg.cell.fixture_check_timeout_s + 0.1
     cell.tick()
