@@ -355,11 +355,11 @@ def _check_model(seg: SegmenterSection, bad) -> None:
     if seg.source != "model":
         return
     from edge.segment.errors import SegmentError
-    from edge.segment.model_file import read_sidecar, read_verified
+    from edge.segment.model_file import read_verified
 
     if seg.spine_model_path:
         try:
-            read_verified(seg.spine_model_path, read_sidecar(seg.spine_model_path))
+            read_verified(*configured_spine_model(seg))
         except SegmentError as exc:
             bad("segmenter.spine_model_path", exc.message)
     if not seg.model_path:
@@ -378,6 +378,15 @@ def expected_model_sha256(seg: SegmenterSection) -> str | None:
     from edge.segment.model_file import read_sidecar
 
     return seg.expected_sha256 or read_sidecar(seg.model_path)
+
+
+def configured_spine_model(seg: SegmenterSection) -> tuple[str, str] | None:
+    """(spine_model_path, the SHA-256 its sidecar records), or None for the shipped strip network."""
+    if not seg.spine_model_path:
+        return None
+    from edge.segment.model_file import read_sidecar
+
+    return seg.spine_model_path, read_sidecar(seg.spine_model_path)
 
 
 def config_from_dict(data: dict[str, Any]) -> CellConfig:

@@ -246,13 +246,13 @@ def _adapt_strip(args: argparse.Namespace, train_set: list[Path], work: Path) ->
     budget_s = args.minutes * 60 * args.strip_share
     opts = strip.FitOptions(STRIP_STEPS, lr=STRIP_LR, seed=args.seed, end_share=STRIP_END_SHARE, time_budget_s=budget_s)
     before = strip.spine_iou(net, strips[::4])
-    model = strip.fit(net, strips, opts, log, best_to=work / "strip" / "final.pt")
+    model, steps = strip.fit(net, strips, opts, log)
     after = strip.spine_iou(model, strips[::4])
     export.export(model, work / STRIP_FILE, height=ss.STRIP_HEIGHT_PX, width=512)
-    step = int(torch.load(work / "strip" / "final.pt", map_location="cpu", weights_only=False)["step"])
     return {"file": STRIP_FILE, "base": _shown(STRIP_BASE), "base_sha256": sha256_of_file(STRIP_BASE),
-            "strips": len(strips), "steps": step, "budget_s": round(budget_s, 1), "train_s": round(time.monotonic() - t0, 1),
-            "lr": STRIP_LR, "end_share": STRIP_END_SHARE, "iou_training_strips": [round(before, 4), round(after, 4)]}
+            "strips": len(strips), "steps": steps, "batch": opts.batch, "budget_s": round(budget_s, 1),
+            "train_s": round(time.monotonic() - t0, 1), "lr": STRIP_LR, "end_share": STRIP_END_SHARE,
+            "iou_training_strips": [round(before, 4), round(after, 4)]}
 
 
 def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path], tests: list[Path], work: Path, t_start: float) -> int:
@@ -340,6 +340,11 @@ def _standard() -> str:
     return f"the planner of this checkout ({title})"
 
 
+def _is_recorded(path: Path, sha256: str) -> bool:
+    """The file is there and is the one the run's record names."""
+    return path.is_file() and sha256_of_file(path) == sha256
+
+
 def rescore(out: Path, threads: int = 2, base_file: Path | None = None) -> int:
     """Score a finished fine-tune again (the same bundles, the base and the model; e.g. after a planner change)
     and rewrite its tables, finetune.json and card.md. Run from where the fine-tune ran (its paths are as given).
@@ -350,16 +355,21 @@ def rescore(out: Path, threads: int = 2, base_file: Path | None = None) -> int:
         model, recorded = out / facts["model"]["file"], Path(facts["base"]["file"])
         model_sha, base_sha = str(facts["model"]["sha256"]), str(facts["base"]["sha256"])
         groups = {g: [Path(b) for b in facts[g]] for g in ("held_out", "test")}
+        strip_rec = facts.get("spine_model")  # the run's strip network, if it adapted one
+        spine = (out / strip_rec["file"], str(strip_rec["sha256"])) if strip_rec else None
     except (OSError, ValueError, KeyError, TypeError) as exc:  # ValueError: JSONDecodeError too
         print(f"{out / 'finetune.json'}: not a fine-tune's record ({type(exc).__name__}: {exc})", file=sys.stderr)
         return 2
     for key in ("before", "after"):
         facts.pop(key, None)
-    if not model.is_file() or sha256_of_file(model) != model_sha:
+    if not _is_recorded(model, model_sha):
         print(f"{model} is not the model finetune.json records", file=sys.stderr)
         return 2
+    if spine and not _is_recorded(*spine):  # before any scoring
+        print(f"{spine[0]} is not the strip network finetune.json records", file=sys.stderr)
+        return 2
     base = base_file or (recorded if recorded.is_absolute() else REPO / recorded)  # as _shown wrote it
-    if not base.is_file() or sha256_of_file(base) != base_sha:
+    if not _is_recorded(base, base_sha):
         print(f"{base} is not the base finetune.json records (SHA-256 {base_sha[:12]}...): the "
               "'before' column would be another model's; give those weights with --base FILE", file=sys.stderr)
         return 2
@@ -373,13 +383,6 @@ def rescore(out: Path, threads: int = 2, base_file: Path | None = None) -> int:
         base_model, facts["base"]["before_model"], spine_pass = _base_onnx(base, Path(tmp), was_shipped)
         facts["base"]["scored_as_shipped"] = was_shipped  # kept: the label changes, a second rescore must not
         before = _evaluate(base_model, groups, threads, spine_pass)
-    spine = facts.get("spine_model")
-    if spine:
-        spine_file = out / spine["file"]
-        if not spine_file.is_file() or sha256_of_file(spine_file) != spine["sha256"]:
-            print(f"{spine_file} is not the strip network finetune.json records", file=sys.stderr)
-            return 2
-        spine = (str(spine_file), spine["sha256"])
     _write_results(out, facts, before, _evaluate(str(model), groups, threads, spine))
     return 0
 
@@ -406,7 +409,7 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
     if sp:
         lines.append(f"| spine pass | `{sp['file']}`, SHA-256 `{sp['sha256']}` (also in `{sp['file']}.sha256`): the strip "
                      f"network `{sp['base']}` adapted on {sp['strips']} strips cut around the training bundles' truth spines, "
-                     f"{sp['steps']} steps of 8 in {sp['train_s'] / 60:.1f} min ({sp['budget_s'] / 60:.1f} min budget), "
+                     f"{sp['steps']} steps of {sp['batch']} in {sp['train_s'] / 60:.1f} min ({sp['budget_s'] / 60:.1f} min budget), "
                      f"peak lr {sp['lr']:g}, {sp['end_share']:.0%} of the windows on the band's ends; spine IoU on "
                      f"those strips {sp['iou_training_strips'][0]:.3f} before, {sp['iou_training_strips'][1]:.3f} after |")
     else:

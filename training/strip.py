@@ -218,10 +218,15 @@ class FitOptions:
     time_budget_s: float = 0.0  # > 0: the cosine follows the clock and the run ends when it is spent
 
 
-def fit(net: torch.nn.Module, strips, opt: FitOptions, log, val=None, best_to: Path | None = None) -> torch.nn.Module:
-    """Train ``net`` on ``strips``: AdamW, 50 warm-up steps, cosine; the EMA weights (BatchNorm re-estimated).
-    With ``val``: every 1 000 steps and at the end the EMA is scored there and the best saved to ``best_to``;
-    without: the last EMA is the result (and saved to ``best_to`` if given)."""
+def fit(net: torch.nn.Module, strips, opt: FitOptions, log, val=None,
+        best_to: Path | None = None) -> tuple[torch.nn.Module, int]:
+    """Train ``net`` on ``strips``: AdamW, 50 warm-up steps, cosine; the EMA weights (BatchNorm re-estimated)
+    and the steps run. With ``val``: every 1 000 steps and at the end the EMA is scored there and the best
+    saved to ``best_to``; without: the last EMA is the result."""
+
+    def save(model: torch.nn.Module, step: int, iou: float) -> None:
+        torch.save({"widths": WIDTHS, "model": model.state_dict(), "step": step, "val_iou": iou}, best_to)
+
     rng = np.random.default_rng(opt.seed)
     adam = torch.optim.AdamW(net.parameters(), lr=opt.lr, weight_decay=1e-4)
     ema = EMA(net, 0.995)
@@ -250,15 +255,13 @@ def fit(net: torch.nn.Module, strips, opt: FitOptions, log, val=None, best_to: P
             if iou > best:
                 best = iou
                 if best_to is not None:
-                    torch.save({"widths": WIDTHS, "model": model.state_dict(), "step": step, "val_iou": iou}, best_to)
+                    save(model, step, iou)
         if last:
             break
     if val is None:
         model = _ema_model(ema, rng, strips, opt)
-        if best_to is not None:
-            torch.save({"widths": WIDTHS, "model": model.state_dict(), "step": step, "val_iou": None}, best_to)
     log(f"{step} steps in {time.monotonic() - t0:.0f} s")
-    return model
+    return model, step
 
 
 def bundle_strips(bundles, per_bundle: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:

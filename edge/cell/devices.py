@@ -24,7 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from edge.bundle import FrameBundle, write_bundle
-from edge.config import CameraSection, SegmenterSection, expected_model_sha256
+from edge.config import CameraSection, SegmenterSection, configured_spine_model, expected_model_sha256
 from edge.errors import EdgeError
 from edge.files import is_disk_full
 
@@ -67,16 +67,6 @@ def capture(camera: Camera, bundle_dir: Path) -> FrameBundle:
     return bundle
 
 
-def _spine_pass(cfg: SegmenterSection, seg) -> bool | tuple[str, str] | None:
-    """The Segmenter's spine_pass: the configured strip network, checked against its sidecar's SHA-256 on the
-    bytes loaded (as the model is), else what spine_pass says."""
-    if cfg.spine_model_path:
-        from edge.segment.model_file import read_sidecar
-
-        return cfg.spine_model_path, read_sidecar(cfg.spine_model_path)
-    return seg.SPINE_PASS_SETTINGS[cfg.spine_pass]
-
-
 class MaskSource:
     def __init__(self, cfg: SegmenterSection):
         self.cfg = cfg
@@ -86,7 +76,8 @@ class MaskSource:
             try:
                 seg = importlib.import_module("edge.segment")
                 opts = {"intra_op_threads": cfg.intra_op_threads, "refine_edges": cfg.refine_edges, "flips": cfg.flips,
-                        "spine_pass": _spine_pass(cfg, seg), "min_confidence": {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}}
+                        "spine_pass": configured_spine_model(cfg) or seg.SPINE_PASS_SETTINGS[cfg.spine_pass],
+                        "min_confidence": {"ribs": cfg.min_rib_confidence, "spine": cfg.min_spine_confidence}}
                 if cfg.model_path:
                     # checked again on the bytes loaded: the file may have changed since the config was read
                     self._segmenter = seg.Segmenter(cfg.model_path, expected_sha256=expected_model_sha256(cfg), **opts)

@@ -46,6 +46,10 @@ class FakeInterlocks:
     def press(self, button: str) -> None:
         self.io = replace(self.io, **{f"{button}_pressed": True})
 
+    def set(self, **values: bool) -> None:
+        """What the next poll reads, e.g. ``set(guard_closed=False)``."""
+        self.io = replace(self.io, **values)
+
     def set_outputs(self, out: Outputs) -> None:
         self.outputs = out
 

@@ -19,11 +19,7 @@ from .fakes import JOB, into_cut, make_cell, reset_through, status
 SEGMENTS = sum(len(c.segments) for c in JOB.curves)
 
 
-def set_io(dev, **values) -> None:
-    dev.interlocks.io = replace(dev.interlocks.io, **values)
-
-
-def journal_rows(events, kind: str) -> list[tuple]:
+def journal_writes(events, kind: str) -> list[tuple]:
     return [e[2:] for e in events if isinstance(e, tuple) and e[0] == "journal" and e[1] == kind]
 
 
@@ -33,15 +29,15 @@ def journal_rows(events, kind: str) -> list[tuple]:
 def test_a_start_the_cell_is_not_ready_for_is_refused_and_nothing_begins(why):
     cell, dev, events, _ = make_cell()
     if why == "guard_open":
-        set_io(dev, guard_closed=False)
+        dev.interlocks.set(guard_closed=False)
     elif why == "push_rod_out":
-        set_io(dev, push_rod_retracted=False)
+        dev.interlocks.set(push_rod_retracted=False)
     else:
         dev.mcu.is_open = False
     dev.interlocks.press("start")
     cell.tick()
     assert cell.state == "idle" and cell.cycle_id is None
-    assert journal_rows(events, "begin") == [] and not [e for e in events if e[0] == "capture"]
+    assert journal_writes(events, "begin") == [] and not [e for e in events if e[0] == "capture"]
 
 
 def test_cycle_ids_go_up_by_one_per_cycle():
@@ -54,7 +50,7 @@ def test_cycle_ids_go_up_by_one_per_cycle():
         ids.append(cell.cycle_id)
         cell.fault("guard_open", "guard opened")
         reset_through(cell, dev)
-    assert ids[1] == ids[0] + 1 and [r[0] for r in journal_rows(events, "begin")] == ids
+    assert ids[1] == ids[0] + 1 and [r[0] for r in journal_writes(events, "begin")] == ids
 
 
 # ------------------------------------------------------------ fixture check
@@ -64,7 +60,7 @@ def test_the_fixture_check_waits_for_the_push_rod_as_well_as_the_clamp():
     dev.interlocks.press("start")
     cell.tick()
     assert cell.state == "fixture_check"
-    set_io(dev, push_rod_retracted=False)
+    dev.interlocks.set(push_rod_retracted=False)
     cell.tick()
     assert cell.state == "fixture_check" and not [e for e in events if e[0] == "capture"]
 
@@ -78,7 +74,7 @@ def test_a_fixture_check_past_its_deadline_names_what_was_missing(clamped, retra
     cell.tick()
     assert cell.state == "fixture_check"
     # fixture_check needs only the e-stop and the guard: the clamp and the rod are what it waits for
-    set_io(dev, fixture_clamped=clamped, push_rod_retracted=retracted)
+    dev.interlocks.set(fixture_clamped=clamped, push_rod_retracted=retracted)
     clock.t += cell.cfg.cell.fixture_check_timeout_s + 0.1
     cell.tick()
     assert cell.state == "fault" and cell.last_fault == code
@@ -127,15 +123,15 @@ def test_a_job_done_with_segments_unexecuted_is_mcu_incomplete_not_a_good_cycle(
 def test_each_curve_is_acknowledged_in_the_journal_as_the_mcu_passes_it():
     cell, dev, events, _ = make_cell()
     into_cut(cell, dev, events)
-    assert journal_rows(events, "bundle") == [(cell.cycle_id,)]
+    assert journal_writes(events, "bundle") == [(cell.cycle_id,)]
     dev.mcu.st = status("running", job_id=7, curve="G3", executed=6)
     cell.tick()
-    assert cell.state == "cut_G3" and journal_rows(events, "ack") == [(cell.cycle_id, "G1"), (cell.cycle_id, "G2")]
+    assert cell.state == "cut_G3" and journal_writes(events, "ack") == [(cell.cycle_id, "G1"), (cell.cycle_id, "G2")]
     dev.mcu.st = status("idle", job_id=7, done=True, executed=SEGMENTS)
     cell.tick()
     assert cell.state == "push_out"
-    assert [r[1] for r in journal_rows(events, "ack")] == ["G1", "G2", "G3", "G4", "G5"]
-    assert [r[1] for r in journal_rows(events, "state")][-4:] == ["cut_G3", "cut_G4", "cut_G5", "push_out"]
+    assert [r[1] for r in journal_writes(events, "ack")] == ["G1", "G2", "G3", "G4", "G5"]
+    assert [r[1] for r in journal_writes(events, "state")][-4:] == ["cut_G3", "cut_G4", "cut_G5", "push_out"]
 
 
 # ------------------------------------------------------------ push-out
@@ -146,13 +142,13 @@ def test_the_push_out_completes_only_once_the_rod_has_left_its_extended_switch()
     dev.mcu.st = status("idle", job_id=7, done=True, executed=SEGMENTS)
     cell.tick()
     assert cell.state == "push_out" and dev.interlocks.outputs.push_rod_extend
-    set_io(dev, push_rod_retracted=False, push_rod_extended=True)
+    dev.interlocks.set(push_rod_retracted=False, push_rod_extended=True)
     cell.tick()
     assert cell.phase == "retract" and not dev.interlocks.outputs.push_rod_extend
-    set_io(dev, push_rod_retracted=True, push_rod_extended=True)  # both switches on: a wiring fault, not home
+    dev.interlocks.set(push_rod_retracted=True, push_rod_extended=True)  # both switches on: a wiring fault, not home
     cell.tick()
     assert cell.state == "push_out" and cell.cycles_completed == 0
-    set_io(dev, push_rod_extended=False)
+    dev.interlocks.set(push_rod_extended=False)
     cell.tick()
     assert cell.state == "idle" and cell.cycles_completed == 1
 
@@ -164,11 +160,11 @@ def test_a_reset_the_interlocks_refuse_leaves_the_cell_in_fault_and_the_mcu_alon
     cell, dev, events, _ = make_cell()
     into_cut(cell, dev, events)
     cell.fault("guard_open", "guard opened")
-    set_io(dev, **unsafe)
+    dev.interlocks.set(**unsafe)
     dev.interlocks.press("reset")
     cell.tick()
     assert cell.state == "fault" and dev.mcu.reset_phase == ""  # the MCU's reset never begun
-    set_io(dev, estop_ok=True, guard_closed=True, push_rod_retracted=True)
+    dev.interlocks.set(estop_ok=True, guard_closed=True, push_rod_retracted=True)
     reset_through(cell, dev)
     assert cell.state == "idle"
 
@@ -180,7 +176,7 @@ def test_a_reset_ends_the_faulted_cycle_so_later_states_are_not_journalled_into_
     cell.fault("guard_open", "guard opened")
     reset_through(cell, dev)
     assert cell.state == "idle" and cell.cycle_id is None
-    assert [r[1] for r in journal_rows(events, "state") if r[0] == faulted][-1] == "fault"
+    assert [r[1] for r in journal_writes(events, "state") if r[0] == faulted][-1] == "fault"
 
 
 def test_the_boot_latchs_reset_leaves_no_fault_standing():
@@ -205,7 +201,7 @@ def test_a_fault_the_daemon_starts_in_is_journalled_unless_recovery_did():
     for journalled, rows in ((False, 1), (True, 0)):
         cell, dev, events, _ = make_cell(initial="fault")
         cell.fault_at_start(None, "mcu_running", "found running", journalled=journalled)
-        assert len(journal_rows(events, "fault")) == rows and cell.last_fault == "mcu_running"
+        assert len(journal_writes(events, "fault")) == rows and cell.last_fault == "mcu_running"
 
 
 def test_the_mcus_boot_latch_inside_a_cycle_is_an_unreset_fault_at_restart():

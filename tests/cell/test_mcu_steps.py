@@ -12,6 +12,7 @@ import pytest
 from edge.cell.mcu import Mcu, McuFault
 from edge.config import CellConfig, with_overrides
 from firmware_protocol.errors import McuError
+from firmware_protocol.job import job_from_curves
 from firmware_protocol.link import McuLink
 from firmware_protocol.sim import SimProcess
 
@@ -41,6 +42,12 @@ def drive(step, until_s: float):
             longest = max(longest, time.monotonic() - t0)
         time.sleep(0.005)
     return longest
+
+
+def five_curves(job_id: int, points: int = 60):
+    """A job of five straight curves inside the default soft limits; 60 points each run for seconds at time scale 1."""
+    curves = {f"G{k}": [(400 + 150 * k + 5 * i, 300 + 3 * i, 30) for i in range(points)] for k in range(1, 6)}
+    return job_from_curves(job_id, curves)
 
 
 def reset_through(mcu, timeout_s: float = 5.0) -> None:
@@ -89,9 +96,7 @@ def test_reset_in_steps_clears_a_freshly_booted_mcu_and_a_job_runs(tmp_path):
         assert mcu.status_at_open.state == "fault" and mcu.status_at_open.fault_code == "reset"
         reset_through(mcu)
         assert mcu.status().state == "idle" and mcu.limits is not None
-        from firmware_protocol.job import job_from_curves
-        curves = {f"G{k}": [(400 + 150 * k + 5 * i, 300 + 3 * i, 30) for i in range(10)] for k in range(1, 6)}
-        prepared = mcu.prepare(job_from_curves(3, curves))
+        prepared = mcu.prepare(five_curves(3, points=10))
         mcu.start_job(prepared)
         end = time.monotonic() + 20
         while not mcu.poll(0.0).job_done:
@@ -103,7 +108,6 @@ def test_reset_in_steps_clears_a_freshly_booted_mcu_and_a_job_runs(tmp_path):
 
 def test_stop_reaches_the_mcu_and_halts_a_running_job(tmp_path):
     """The fault path's first step: the adapter's stop() is what tells the MCU, not only the link's state."""
-    from firmware_protocol.job import job_from_curves
     from firmware_protocol.sim import read_exec_log
 
     log = tmp_path / "exec.jsonl"
@@ -111,8 +115,7 @@ def test_stop_reaches_the_mcu_and_halts_a_running_job(tmp_path):
         mcu = Mcu(with_overrides(CellConfig(), mcu={"port": sim.path}).mcu)
         mcu.open()
         reset_through(mcu)
-        curves = {f"G{k}": [(400 + 150 * k + 5 * i, 300 + 3 * i, 30) for i in range(60)] for k in range(1, 6)}
-        mcu.start_job(mcu.prepare(job_from_curves(5, curves)))
+        mcu.start_job(mcu.prepare(five_curves(5)))
         end = time.monotonic() + 10
         while mcu.poll(0.0).state != "running" or not read_exec_log(log):
             assert time.monotonic() < end, mcu.status()
@@ -135,13 +138,10 @@ def test_an_mcu_latched_by_an_earlier_host_opens_and_reports_its_fault(tmp_path)
     from edge.cell.startup import startup_fault
 
     with SimProcess(["--time-scale", "1", "--watchdog-ms", "600"], exec_log=tmp_path / "exec.jsonl") as sim:
-        from firmware_protocol.job import job_from_curves
-
         other = McuLink(sim.path)
         other.open()
         other.clear_fault()
-        curves = {f"G{k}": [(400 + 150 * k + 5 * i, 300 + 3 * i, 30) for i in range(60)] for k in range(1, 6)}
-        other.start_job(job_from_curves(9, curves))
+        other.start_job(five_curves(9))
         end = time.monotonic() + 5
         while other.poll(0.02).state != "running":
             assert time.monotonic() < end
