@@ -388,7 +388,11 @@ def rescore(out: Path, threads: int = 2, base_file: Path | None = None) -> int:
 
 
 def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
-    seg_min = f["minutes_budget"] * (1 - f.get("strip_share", 0.0))  # the segment network's part of the budget
+    sp = f.get("spine_model")
+    # the segment network's part of the budget; a record from before the share was recorded has the strip
+    # stage's own budget, and one from before the strip stage had neither
+    strip_min = f["minutes_budget"] * f["strip_share"] if "strip_share" in f else (sp["budget_s"] / 60 if sp else 0.0)
+    seg_min = f["minutes_budget"] - strip_min
     lines = [
         "# Model card: a site-adapted segmenter (`edge finetune`)", "",
         "| | |", "|---|---|",
@@ -405,11 +409,10 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
         f"frozen from the base: `{f.get('freeze', 'none')}`, full resolution "
         f"(512×288), the project's augmentation (`training/augment.py`) |",
     ]
-    sp = f.get("spine_model")
-    if sp:
+    if sp:  # a record from before the strip batch was recorded: it was 8 then
         lines.append(f"| spine pass | `{sp['file']}`, SHA-256 `{sp['sha256']}` (also in `{sp['file']}.sha256`): the strip "
                      f"network `{sp['base']}` adapted on {sp['strips']} strips cut around the training bundles' truth spines, "
-                     f"{sp['steps']} steps of {sp['batch']} in {sp['train_s'] / 60:.1f} min ({sp['budget_s'] / 60:.1f} min budget), "
+                     f"{sp['steps']} steps of {sp.get('batch', 8)} in {sp['train_s'] / 60:.1f} min ({sp['budget_s'] / 60:.1f} min budget), "
                      f"peak lr {sp['lr']:g}, {sp['end_share']:.0%} of the windows on the band's ends; spine IoU on "
                      f"those strips {sp['iou_training_strips'][0]:.3f} before, {sp['iou_training_strips'][1]:.3f} after |")
     else:
