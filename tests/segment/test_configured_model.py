@@ -118,3 +118,27 @@ def test_a_model_swapped_after_the_config_was_read_is_refused_at_load(site_model
     with pytest.raises(SegmentError) as e:
         MaskSource(cfg.segmenter)
     assert e.value.code == "model_hash_mismatch"
+
+
+def test_the_shipped_site_example_runs_in_the_cell_as_its_card_says(sample_bundles):
+    """models/site_example: both networks match their sidecars and the run's record, and the cell segments
+    with them through model_path and spine_model_path (its own strip network, not the shipped one)."""
+    import json
+
+    from tests.conftest import REPO
+
+    folder = REPO / "models" / "site_example"
+    record = json.loads((folder / "finetune.json").read_text())
+    model, strip = folder / record["model"]["file"], folder / record["spine_model"]["file"]
+    assert read_sidecar(model) == record["model"]["sha256"] and read_sidecar(strip) == record["spine_model"]["sha256"]
+    assert record["spine_model"]["sha256"] != SPINE_SHA256
+    card = (folder / "card.md").read_text()
+    assert record["model"]["sha256"] in card and record["spine_model"]["sha256"] in card
+    cfg = config_from_dict({"segmenter": {"model_path": str(model), "spine_model_path": str(strip)}})
+    src = MaskSource(cfg.segmenter)
+    assert src.model["sha256"] == record["model"]["sha256"]
+    assert src.model["spine_model"]["sha256"] == record["spine_model"]["sha256"]
+    from edge.bundle import read_bundle
+
+    masks = src.masks_for(read_bundle(sample_bundles[0]))  # a sample of its plant, which it never saw
+    assert masks["body"].any() and masks["ribs"].any() and masks["spine"].any()
