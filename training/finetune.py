@@ -33,7 +33,9 @@ from edge.segment.finetune_cmd import DEFAULT_BASE
 from edge.planner.types import CURVES, KEYPOINTS
 from edge.segment.evaluate import CLASSES, TOLERANCE_MM, check_labelled
 from edge.segment.infer import DEFAULT_FLIPS, default_model_path
-from edge.segment.model_file import sha256_of_file, write_sidecar
+from edge.segment.model_file import read_sidecar, sha256_of_file, sidecar_path, write_sidecar
+from edge.segment.errors import SegmentError
+from edge.segment.shipped import SPINE_SHA256
 from edge.segment import spine_strip as ss
 from training import export, nets, strip, train
 
@@ -51,6 +53,8 @@ STRIP_PER_BUNDLE = 32
 STRIP_LR = 1e-3
 STRIP_END_SHARE = 0.5
 STRIP_FILE = "spine_strip.onnx"
+MIN_STAGE_S = 0.1  # the least budget a training stage may get: below it the clock's schedule means nothing
+EXPORTS = "export"  # the scratch folder's subfolder for the networks' exports: nothing written into --work itself
 
 
 def split(bundles: list[Path], share: float = HOLD_OUT_SHARE) -> tuple[list[Path], list[Path]]:
@@ -121,15 +125,30 @@ def _check_base(base: Path) -> None:
     if ckpt["network"] != FINETUNED_NETWORK:  # the cell's Segmenter and the fine-tune both take this one
         raise ValueError(f"--base {base}: a {ckpt['network']} network; edge finetune adapts the cell's "
                          f"{FINETUNED_NETWORK} (e.g. {_shown(DEFAULT_BASE)})")
+    try:  # a checkpoint of an older or changed network names it and still does not fit it
+        nets.build(ckpt["network"]).load_state_dict(ckpt["model"])
+    except (RuntimeError, TypeError, AttributeError) as exc:
+        first = str(exc).strip().splitlines()[0][:160]
+        raise ValueError(f"--base {base}: its weights do not fit the {FINETUNED_NETWORK} network ({first})") from None
 
 
 def _check_work(work: Path | None, out: Path) -> None:
-    """The scratch folder apart from the results': one inside the other would overwrite or delete them."""
+    """The scratch folder apart from the results', from an earlier run's and from the shipped models: its
+    checkpoints and cache are written and may be deleted."""
     if work is None:
         return
     w, o = work.resolve(), out.resolve()
     if w == o or o in w.parents or w in o.parents:
         raise ValueError(f"--work {work} and --out {out} overlap; give them folders apart")
+    shipped = default_model_path().parent.resolve()
+    if w == shipped or shipped in w.parents:
+        raise ValueError(f"--work {work} is in the shipped models' folder {shipped}; give a scratch folder elsewhere")
+    held = [n for n in OUT_FILES if (work / n).exists()]
+    if held:
+        raise ValueError(f"--work {work} holds {', '.join(held)} of an earlier run; give a scratch folder of its own")
+    nearest = nearest_existing(work)
+    if not nearest.is_dir() or not os.access(nearest, os.W_OK):
+        raise ValueError(f"--work {work} cannot be written ({nearest} is {'not a folder' if not nearest.is_dir() else 'read-only'})")
 
 
 SHIPPED_LABEL = "the shipped model"
@@ -156,6 +175,11 @@ def _number_refusal(args: argparse.Namespace) -> str | None:
         return f"--minutes must be a positive number up to {MAX_MINUTES}, got {args.minutes}"
     if not (math.isfinite(args.strip_share) and 0 <= args.strip_share < 1):
         return f"--strip-share must be in [0, 1), got {args.strip_share}"
+    stages = {"the segment network": 1 - args.strip_share, "the strip network": args.strip_share}
+    for stage, share in stages.items():  # a budget of 0 s reads as "no budget" to the training loop
+        if share > 0 and args.minutes * 60 * share < MIN_STAGE_S:
+            return (f"--minutes {args.minutes:g} with --strip-share {args.strip_share:g} gives {stage} under "
+                    f"{MIN_STAGE_S:g} s; give more minutes")
     if not (math.isfinite(args.lr) and args.lr > 0):
         return f"--lr must be a positive number, got {args.lr}"
     if not (math.isfinite(args.ema) and 0 <= args.ema < 1):
@@ -232,8 +256,8 @@ def _evaluate(model: str | None, groups: dict[str, list[Path]], threads: int,
     return out
 
 
-def _adapt_strip(args: argparse.Namespace, train_set: list[Path], work: Path) -> dict | None:
-    """The strip network adapted to the training bundles, exported to ``work``; what the card records
+def _adapt_strip(args: argparse.Namespace, train_set: list[Path], work: Path, exports: Path) -> dict | None:
+    """The strip network adapted to the training bundles, its log in ``work``, exported to ``exports``; what the card records
     (None: the bundles have no spine to adapt it to)."""
     t0 = time.monotonic()
     log = train.start_run(argparse.Namespace(out=work / "strip", seed=args.seed, threads=args.threads,
@@ -248,7 +272,7 @@ def _adapt_strip(args: argparse.Namespace, train_set: list[Path], work: Path) ->
     before = strip.spine_iou(net, strips[::4])
     model, steps = strip.fit(net, strips, opts, log)
     after = strip.spine_iou(model, strips[::4])
-    export.export(model, work / STRIP_FILE, height=ss.STRIP_HEIGHT_PX, width=512)
+    export.export(model, exports / STRIP_FILE, height=ss.STRIP_HEIGHT_PX, width=512)
     return {"file": STRIP_FILE, "base": _shown(STRIP_BASE), "base_sha256": sha256_of_file(STRIP_BASE),
             "strips": len(strips), "steps": steps, "batch": opts.batch, "budget_s": round(budget_s, 1),
             "train_s": round(time.monotonic() - t0, 1), "lr": STRIP_LR, "end_share": STRIP_END_SHARE,
@@ -257,7 +281,9 @@ def _adapt_strip(args: argparse.Namespace, train_set: list[Path], work: Path) ->
 
 def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path], tests: list[Path], work: Path, t_start: float) -> int:
     groups = {"held_out": held, "test": tests}
-    base_model, base_label, base_spine_pass = _base_onnx(args.base, work)
+    exports = work / EXPORTS
+    exports.mkdir(parents=True, exist_ok=True)
+    base_model, base_label, base_spine_pass = _base_onnx(args.base, exports)
     before = _evaluate(base_model, groups, args.threads, base_spine_pass)
     targv = ["--out", str(work / "run"), "--cache-root", str(work / "cache"), "--no-synth",
              "--bundles", *map(str, train_set), "--init", str(args.base),
@@ -266,7 +292,7 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
              "--lr", str(args.lr), "--warmup", str(args.warmup), "--ema", str(args.ema), "--low-res-frac", "0",
              "--seed", str(args.seed), "--threads", str(args.threads), "--val-every", str(RESERVE_STEPS),
              "--bn-batches", str(args.bn_batches), "--loss", args.loss, "--freeze", args.freeze,
-             "--export", str(work / "model.onnx")]
+             "--export", str(exports / "model.onnx")]
     t_train = time.monotonic()
     rc = train.run(train.parse(targv))
     train_s = time.monotonic() - t_train
@@ -275,15 +301,15 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
         print(f"edge finetune: training failed (exit {rc}); its log: {work / 'run' / 'train.log'}{keep}", file=sys.stderr)
         return 1
     final = torch.load(work / "run" / "final.pt", map_location="cpu", weights_only=False)
-    strip_facts = _adapt_strip(args, train_set, work) if args.strip_share > 0 else None
+    strip_facts = _adapt_strip(args, train_set, work, exports) if args.strip_share > 0 else None
     model = args.out / "model.onnx"
     args.out.mkdir(parents=True, exist_ok=True)
-    write_bytes_atomic(model, (work / "model.onnx").read_bytes())  # no hash file yet: the cell would refuse it
+    write_bytes_atomic(model, (exports / "model.onnx").read_bytes())  # no hash file yet: the cell would refuse it
     digest = sha256_of_file(model)
     spine = None
     if strip_facts:
         spine_file = args.out / STRIP_FILE
-        write_bytes_atomic(spine_file, (work / STRIP_FILE).read_bytes())
+        write_bytes_atomic(spine_file, (exports / STRIP_FILE).read_bytes())
         strip_facts["sha256"] = write_sidecar(spine_file)
         spine = (str(spine_file), strip_facts["sha256"])
     after = _evaluate(str(model), groups, args.threads, spine)
@@ -326,8 +352,9 @@ def _write_results(out: Path, facts: dict, before: dict, after: dict) -> None:
     facts = {**facts, "scored": f"{time.strftime('%Y-%m-%d', time.gmtime())}, {_standard()}",
              "before": {g: {"summary": s, "rows": r} for g, (r, s) in before.items()},
              "after": {g: {"summary": s, "rows": r} for g, (r, s) in after.items()}}
+    text = card(facts, sections, tables)  # first: a record it cannot render leaves both files as they were
     write_bytes_atomic(out / "finetune.json", json.dumps(facts, indent=1, default=float).encode())
-    write_bytes_atomic(out / "card.md", card(facts, sections, tables).encode())
+    write_bytes_atomic(out / "card.md", text.encode())
 
 
 def _standard() -> str:
@@ -338,6 +365,16 @@ def _standard() -> str:
     except (OSError, IndexError):
         return "the planner of this checkout"
     return f"the planner of this checkout ({title})"
+
+
+def _before_strip(facts: dict) -> tuple[bool, str | None]:
+    """Whether the record's 'before' figures were scored with the spine pass (not before there was one), and
+    the SHA-256 of its strip network where the record says (records since the hash was recorded)."""
+    for group in (facts.get("before") or {}).values():
+        summary = group["summary"]
+        if summary.get("spine_pass"):
+            return True, (summary.get("spine_model") or {}).get("sha256")
+    return False, None
 
 
 def _is_recorded(path: Path, sha256: str) -> bool:
@@ -357,16 +394,31 @@ def rescore(out: Path, threads: int = 2, base_file: Path | None = None) -> int:
         groups = {g: [Path(b) for b in facts[g]] for g in ("held_out", "test")}
         strip_rec = facts.get("spine_model")  # the run's strip network, if it adapted one
         spine = (out / strip_rec["file"], str(strip_rec["sha256"])) if strip_rec else None
-    except (OSError, ValueError, KeyError, TypeError) as exc:  # ValueError: JSONDecodeError too
+        before_strip = _before_strip(facts)
+        for key in ("before", "after"):
+            facts.pop(key, None)
+        card(facts, {}, {})  # every field the card needs, before any scoring
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:  # ValueError: JSONDecodeError too
         print(f"{out / 'finetune.json'}: not a fine-tune's record ({type(exc).__name__}: {exc})", file=sys.stderr)
         return 2
-    for key in ("before", "after"):
-        facts.pop(key, None)
-    if not _is_recorded(model, model_sha):
-        print(f"{model} is not the model finetune.json records", file=sys.stderr)
-        return 2
-    if spine and not _is_recorded(*spine):  # before any scoring
-        print(f"{spine[0]} is not the strip network finetune.json records", file=sys.stderr)
+    checks = [(model, model_sha, "model")] + ([(spine[0], spine[1], "strip network")] if spine else [])
+    for path, sha, what in checks:
+        if not _is_recorded(path, sha):  # before any scoring
+            print(f"{path} is not the {what} finetune.json records", file=sys.stderr)
+            return 2
+        try:
+            beside = read_sidecar(path)
+        except SegmentError:  # none, or not a hash
+            beside = None
+        if beside != sha:  # the cell would refuse the folder: no card says otherwise
+            print(f"{sidecar_path(path)} does not hold the {what}'s SHA-256 (an interrupted run?): the cell "
+                  "refuses the folder as it is", file=sys.stderr)
+            return 2
+    before_on, before_sha = before_strip
+    if before_on and before_sha not in (None, SPINE_SHA256):
+        print(f"the 'before' figures were scored with the strip network {before_sha[:12]}..., and this checkout "
+              f"ships {SPINE_SHA256[:12]}...: they would be another model's; re-score from a checkout of then",
+              file=sys.stderr)
         return 2
     base = base_file or (recorded if recorded.is_absolute() else REPO / recorded)  # as _shown wrote it
     if not _is_recorded(base, base_sha):
@@ -382,6 +434,11 @@ def rescore(out: Path, threads: int = 2, base_file: Path | None = None) -> int:
         was_shipped = facts["base"].get("scored_as_shipped", facts["base"].get("before_model", "").startswith(SHIPPED_LABEL))
         base_model, facts["base"]["before_model"], spine_pass = _base_onnx(base, Path(tmp), was_shipped)
         facts["base"]["scored_as_shipped"] = was_shipped  # kept: the label changes, a second rescore must not
+        if not before_on:  # scored without the spine pass (a base shipped before there was one): so again
+            spine_pass = False
+            facts["base"]["before_model"] = facts["base"]["before_model"].replace("the spine pass on", "the spine pass off")
+        elif before_sha is None:
+            facts["base"]["before_model"] += "; the record does not name its strip network: this checkout's"
         before = _evaluate(base_model, groups, threads, spine_pass)
     _write_results(out, facts, before, _evaluate(str(model), groups, threads, spine))
     return 0
@@ -423,7 +480,7 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
     if f["note"]:
         lines += [f["note"], ""]
     lines += [f"- trained on ({len(f['trained_on'])}): " + ", ".join(f"`{b}`" for b in f["trained_on"]),
-              f"- held out by `edge finetune` itself ({len(f['held_out'])}; every fourth in name order): "
+              f"- held out by `edge finetune` itself ({len(f['held_out'])}; a quarter, spread through the name order): "
               + ", ".join(f"`{b}`" for b in f["held_out"])]
     if f["test"]:
         lines.append(f"- test bundles, never trained on ({len(f['test'])}): " + ", ".join(f"`{b}`" for b in f["test"]))

@@ -47,8 +47,9 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--test", nargs="*", type=Path, default=[], metavar="DIR",
                    help="more labelled bundles from the plant, never trained on, also scored before/after")
     p.add_argument("--note", default="", help="where the data came from, for the card")
-    p.add_argument("--work", type=Path, help="keep checkpoints and the cache here (default: a temporary folder); apart "
-                                                       "from --out, neither inside the other")
+    p.add_argument("--work", type=Path, help="keep checkpoints, the cache and the exports here (default: a temporary "
+                                                       "folder); apart from --out, neither inside the other, and not an "
+                                                       "earlier run's output nor the shipped models' folder")
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--warmup", type=int, default=20)

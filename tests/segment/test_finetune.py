@@ -232,6 +232,8 @@ def test_edge_finetune_without_the_strip_stage_writes_no_strip_network(tmp_path,
     (["--lr", "nan"], "--lr"),
     (["--strip-share", "1"], "--strip-share"),  # nothing left for the segment network
     (["--strip-share", "-0.1"], "--strip-share"),
+    (["--minutes", "1e-300"], "give more minutes"),  # before: a card claiming 10**299 samples/s
+    (["--minutes", "5e-324", "--strip-share", "0.9"], "give more minutes"),  # before: a 0 s budget, read as none
 ])
 def test_edge_finetune_refuses_numbers_it_cannot_run_before_training(tmp_path, tiny_plant, capsys, args, words):
     from edge.cli import main
@@ -240,12 +242,42 @@ def test_edge_finetune_refuses_numbers_it_cannot_run_before_training(tmp_path, t
     assert words in capsys.readouterr().err and not (tmp_path / "x").exists()
 
 
-def test_edge_finetune_refuses_a_work_folder_that_is_a_file(tmp_path, tiny_plant, capsys):
+@pytest.mark.parametrize("work", ["a file", "below a file", "an earlier run", "the shipped models"])
+def test_edge_finetune_refuses_a_work_folder_it_would_harm_or_cannot_use(tmp_path, tiny_plant, capsys, work):
+    """The scratch folder's checkpoints, cache and exports must not land on an earlier run's results or on
+    the shipped models (an export there was recorded as the shipped model)."""
     from edge.cli import main
 
     (tmp_path / "w").write_text("x")
-    assert main(["finetune", *map(str, tiny_plant[:2]), "--out", str(tmp_path / "x"), "--work", str(tmp_path / "w")]) == 2
-    assert "--work" in capsys.readouterr().err
+    earlier = tmp_path / "earlier"
+    earlier.mkdir()
+    (earlier / "model.onnx").write_bytes(b"an earlier run's model")
+    folder = {"a file": tmp_path / "w", "below a file": tmp_path / "w" / "sub", "an earlier run": earlier,
+              "the shipped models": train.REPO / "models"}[work]
+    before = {p: p.stat().st_mtime_ns for p in (train.REPO / "models").iterdir()}
+    assert main(["finetune", *map(str, tiny_plant[:2]), "--out", str(tmp_path / "x"), "--work", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "--work" in err and "Traceback" not in err, err
+    assert (earlier / "model.onnx").read_bytes() == b"an earlier run's model"
+    assert {p: p.stat().st_mtime_ns for p in (train.REPO / "models").iterdir()} == before
+
+
+def _a_run(tmp_path, **changes):
+    """A fine-tune's output folder as the command leaves it (site_example's record, a stand-in model with its
+    sidecar, no strip network), the record's base hash and held-out bundles as given."""
+    import hashlib
+
+    out = tmp_path / "run"
+    out.mkdir(exist_ok=True)
+    (out / "model.onnx").write_bytes(b"a model")
+    digest = hashlib.sha256(b"a model").hexdigest()
+    (out / "model.onnx.sha256").write_text(f"{digest}  model.onnx\n")
+    facts = json.loads((train.REPO / "models" / "site_example" / "finetune.json").read_text())
+    facts.update(model={"file": "model.onnx", "sha256": digest}, spine_model=None, test=[])
+    facts["base"]["sha256"] = changes.pop("base_sha256")
+    facts.update(changes)
+    (out / "finetune.json").write_text(json.dumps(facts))
+    return out
 
 
 def test_rescore_refuses_a_base_that_is_not_the_recorded_one(tmp_path, capsys):
@@ -254,12 +286,7 @@ def test_rescore_refuses_a_base_that_is_not_the_recorded_one(tmp_path, capsys):
 
     from training.finetune import rescore
 
-    out = tmp_path / "run"
-    out.mkdir()
-    (out / "model.onnx").write_bytes(b"a model")
-    facts = {"model": {"file": "model.onnx", "sha256": hashlib.sha256(b"a model").hexdigest()},
-             "base": {"file": "models/segment_sepunet.pt", "sha256": "0" * 64}, "held_out": [], "test": []}
-    (out / "finetune.json").write_text(json.dumps(facts))
+    out = _a_run(tmp_path, base_sha256="0" * 64)
     assert rescore(out) == 2  # before: scored the current shipped model as that base
     assert "is not the base finetune.json records" in capsys.readouterr().err
 
@@ -275,11 +302,9 @@ def test_rescore_of_a_record_it_cannot_read_says_so(tmp_path, capsys, record):
     (out / "model.onnx").write_bytes(b"a model")
     base = train.REPO / "models" / "segment_sepunet.pt"
     if record is None:  # a well-formed record whose held-out bundle is gone
-        record = json.dumps({"model": {"file": "model.onnx", "sha256": hashlib.sha256(b"a model").hexdigest()},
-                             "base": {"file": "models/segment_sepunet.pt",
-                                      "sha256": hashlib.sha256(base.read_bytes()).hexdigest()},
-                             "held_out": [str(tmp_path / "gone")], "test": []})
-    (out / "finetune.json").write_text(record)
+        _a_run(tmp_path, base_sha256=hashlib.sha256(base.read_bytes()).hexdigest(), held_out=[str(tmp_path / "gone")])
+    else:
+        (out / "finetune.json").write_text(record)
     assert rescore(out) == 2  # before: JSONDecodeError, KeyError, TypeError or BundleError tracebacks
     assert "finetune.json" in capsys.readouterr().err
 
@@ -295,10 +320,13 @@ def test_edge_finetune_refuses_a_base_that_is_not_a_segment_network_before_any_w
     from training import nets
     other = tmp_path / "deeplab.pt"  # a network make train-compare trains, which the cell does not run
     torch.save({"network": "deeplabv3plus_r18", "model": nets.build("deeplabv3plus_r18").state_dict()}, other)
+    misfit = tmp_path / "older.pt"  # names the cell's network, holds weights of another shape
+    torch.save({"network": "sepunet", "model": {"stem.0.0.weight": torch.zeros(1)}}, misfit)
     for base, words in ((truncated, "not a checkpoint torch can read"),
                         (train.REPO / "models" / "segment_sepunet.onnx", "not a checkpoint torch can read"),
                         (train.REPO / "models" / "spine_strip.pt", "the spine pass's strip network"),
-                        (other, "a deeplabv3plus_r18 network")):  # before: a traceback after the export
+                        (other, "a deeplabv3plus_r18 network"),
+                        (misfit, "do not fit")):  # before: a traceback after the export
         rc = main(["finetune", *map(str, tiny_plant[:2]), "--out", str(tmp_path / "x"), "--base", str(base)])
         err = capsys.readouterr().err
         assert rc == 2 and words in err and "Traceback" not in err, err
@@ -406,3 +434,41 @@ def test_the_card_of_an_older_record_still_renders(with_strip):
     segment_min = facts["minutes_budget"] - (3.7 if with_strip else 0)
     assert f"in {segment_min:.1f} min of the {facts['minutes_budget']:g} min budget" in text
     assert ("300 steps of 8 in 3.7 min (3.7 min budget)" in text) == with_strip
+
+
+def test_rescore_refuses_a_folder_the_cell_would_refuse_or_a_record_it_cannot_card(tmp_path, capsys):
+    """No fresh card for a folder whose hash files are gone or wrong (an interrupted run), and a record missing
+    a field the card needs is refused before any scoring, both files left as they were."""
+    from training.finetune import rescore
+
+    base = train.REPO / "models" / "segment_sepunet.pt"
+    import hashlib
+
+    out = _a_run(tmp_path, base_sha256=hashlib.sha256(base.read_bytes()).hexdigest())
+    (out / "model.onnx.sha256").unlink()
+    assert rescore(out) == 2 and "model.onnx.sha256" in capsys.readouterr().err
+    (out / "model.onnx.sha256").write_text("0000  model.onnx\n")
+    assert rescore(out) == 2 and "interrupted" in capsys.readouterr().err
+    out = _a_run(tmp_path, base_sha256=hashlib.sha256(base.read_bytes()).hexdigest())
+    facts = json.loads((out / "finetune.json").read_text())
+    del facts["train_s"]
+    (out / "finetune.json").write_text(json.dumps(facts))
+    (out / "card.md").write_text("the old card")
+    assert rescore(out) == 2 and "train_s" in capsys.readouterr().err  # before: KeyError after all the scoring
+    assert json.loads((out / "finetune.json").read_text()) == facts and (out / "card.md").read_text() == "the old card"
+
+
+def test_rescore_refuses_before_figures_of_another_strip_network(tmp_path, capsys):
+    """The 'before' column was scored with the strip network the checkout shipped then; one it no longer
+    ships would score another model under the same label."""
+    import hashlib
+
+    from training.finetune import rescore
+
+    base = train.REPO / "models" / "segment_sepunet.pt"
+    out = _a_run(tmp_path, base_sha256=hashlib.sha256(base.read_bytes()).hexdigest())
+    facts = json.loads((out / "finetune.json").read_text())
+    for group in facts["before"].values():
+        group["summary"]["spine_model"]["sha256"] = "cd" * 32
+    (out / "finetune.json").write_text(json.dumps(facts))
+    assert rescore(out) == 2 and "cdcdcdcdcdcd" in capsys.readouterr().err
