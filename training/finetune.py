@@ -20,6 +20,7 @@ import json
 import math
 import os
 import shlex
+import signal
 import sys
 import tempfile
 import time
@@ -223,11 +224,18 @@ def run(args: argparse.Namespace) -> int:
     else:
         work = args.work
         work.mkdir(parents=True, exist_ok=True)
+    # a stop (kill, timeout, systemd) ends the run as Ctrl-C does: the temporary folder's gigabyte of cache goes too
+    previous = signal.signal(signal.SIGTERM, _stop)
     try:
         return _finetune(args, train_set, held, tests, work, t_start)
     finally:
+        signal.signal(signal.SIGTERM, previous)
         if tmp is not None:
             tmp.cleanup()
+
+
+def _stop(signum, frame) -> None:
+    raise SystemExit(128 + signum)
 
 
 OUT_FILES = ("model.onnx", "model.onnx.sha256", STRIP_FILE, STRIP_FILE + ".sha256", "card.md", "finetune.json")

@@ -472,3 +472,29 @@ def test_rescore_refuses_before_figures_of_another_strip_network(tmp_path, capsy
         group["summary"]["spine_model"]["sha256"] = "cd" * 32
     (out / "finetune.json").write_text(json.dumps(facts))
     assert rescore(out) == 2 and "cdcdcdcdcdcd" in capsys.readouterr().err
+
+
+def test_a_stopped_finetune_leaves_no_temporary_folder(tmp_path, tiny_plant):
+    """SIGTERM (kill, timeout, systemd) ends the run as Ctrl-C does: its temporary work folder is removed."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    env = {**os.environ, "TMPDIR": str(scratch), "PYTHONPATH": str(train.REPO)}
+    proc = subprocess.Popen([sys.executable, "-m", "edge", "finetune", *map(str, tiny_plant), "--out",
+                             str(tmp_path / "out"), "--minutes", "5", "--batch", "2", "--bn-batches", "1"],
+                            env=env, cwd=train.REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not any(scratch.glob("edge-finetune-*/run")):  # the training has begun in its folder
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stdout.read() if proc.poll() else "slow"
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    finally:
+        proc.kill()
+    assert not list(scratch.glob("edge-finetune-*")) and not (tmp_path / "out" / "model.onnx.sha256").exists()
