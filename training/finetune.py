@@ -23,6 +23,7 @@ import shlex
 import signal
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -224,12 +225,15 @@ def run(args: argparse.Namespace) -> int:
     else:
         work = args.work
         work.mkdir(parents=True, exist_ok=True)
-    # a stop (kill, timeout, systemd) ends the run as Ctrl-C does: the temporary folder's gigabyte of cache goes too
-    previous = signal.signal(signal.SIGTERM, _stop)
+    # a stop (kill, timeout, systemd) ends the run as Ctrl-C does: the temporary folder's cache and checkpoints
+    # go too (a handler can be set from the main thread only; a caller's thread keeps its own)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _stop) if main_thread else None
     try:
         return _finetune(args, train_set, held, tests, work, t_start)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
         if tmp is not None:
             tmp.cleanup()
 
