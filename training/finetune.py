@@ -145,12 +145,10 @@ def _check_work(work: Path | None, out: Path) -> None:
     shipped = default_model_path().parent.resolve()
     if w == shipped or shipped in w.parents:
         raise ValueError(f"--work {work} is in the shipped models' folder {shipped}; give a scratch folder elsewhere")
-    held = [n for n in OUT_FILES if (work / n).exists()]
+    held = _earlier_results(work)
     if held:
         raise ValueError(f"--work {work} holds {', '.join(held)} of an earlier run; give a scratch folder of its own")
-    nearest = nearest_existing(work)
-    if not nearest.is_dir() or not os.access(nearest, os.W_OK):
-        raise ValueError(f"--work {work} cannot be written ({nearest} is {'not a folder' if not nearest.is_dir() else 'read-only'})")
+    _check_writable("--work", work)
 
 
 SHIPPED_LABEL = "the shipped model"
@@ -249,13 +247,24 @@ def _check_out(out: Path) -> None:
     """--out must take the results when the minutes are spent, and must not hold an earlier run's."""
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file; name a folder")
-    held = [n for n in OUT_FILES if (out / n).exists()]
+    held = _earlier_results(out)
     if held:
         raise ValueError(f"--out {out} already holds {', '.join(held)} of an earlier run; name a new folder "
                          "(or move that one away)")
-    nearest = nearest_existing(out)
+    _check_writable("--out", out)
+
+
+def _earlier_results(folder: Path) -> list[str]:
+    """The files of a fine-tune's results already in ``folder``."""
+    return [n for n in OUT_FILES if (folder / n).exists()]
+
+
+def _check_writable(flag: str, folder: Path) -> None:
+    """ValueError unless ``folder`` is, or can be made in, a writable folder."""
+    nearest = nearest_existing(folder)
     if not nearest.is_dir() or not os.access(nearest, os.W_OK):
-        raise ValueError(f"--out {out} cannot be written ({nearest} is {'not a folder' if not nearest.is_dir() else 'read-only'})")
+        raise ValueError(f"{flag} {folder} cannot be written ({nearest} is "
+                         f"{'not a folder' if not nearest.is_dir() else 'read-only'})")
 
 
 def _evaluate(model: str | None, groups: dict[str, list[Path]], threads: int,

@@ -262,10 +262,13 @@ def test_edge_finetune_refuses_a_work_folder_it_would_harm_or_cannot_use(tmp_pat
     assert {p: p.stat().st_mtime_ns for p in (train.REPO / "models").iterdir()} == before
 
 
-def _a_run(tmp_path, **changes):
+def _a_run(tmp_path, base_sha256: str | None = None, **changes):
     """A fine-tune's output folder as the command leaves it (site_example's record, a stand-in model with its
-    sidecar, no strip network), the record's base hash and held-out bundles as given."""
+    sidecar, no strip network), from the shipped base weights unless ``base_sha256`` names others; other
+    fields of the record as given."""
     import hashlib
+
+    from edge.segment.model_file import sha256_of_file
 
     out = tmp_path / "run"
     out.mkdir(exist_ok=True)
@@ -274,7 +277,7 @@ def _a_run(tmp_path, **changes):
     (out / "model.onnx.sha256").write_text(f"{digest}  model.onnx\n")
     facts = json.loads((train.REPO / "models" / "site_example" / "finetune.json").read_text())
     facts.update(model={"file": "model.onnx", "sha256": digest}, spine_model=None, test=[])
-    facts["base"]["sha256"] = changes.pop("base_sha256")
+    facts["base"]["sha256"] = base_sha256 or sha256_of_file(train.REPO / "models" / "segment_sepunet.pt")
     facts.update(changes)
     (out / "finetune.json").write_text(json.dumps(facts))
     return out
@@ -282,8 +285,6 @@ def _a_run(tmp_path, **changes):
 
 def test_rescore_refuses_a_base_that_is_not_the_recorded_one(tmp_path, capsys):
     """The shipped weights move on; a 'before' column scored with them under the old base's name is wrong."""
-    import hashlib
-
     from training.finetune import rescore
 
     out = _a_run(tmp_path, base_sha256="0" * 64)
@@ -293,16 +294,13 @@ def test_rescore_refuses_a_base_that_is_not_the_recorded_one(tmp_path, capsys):
 
 @pytest.mark.parametrize("record", ['{"model": {"file": "model.onnx"', '{"base": {}}', "[1, 2]", None])
 def test_rescore_of_a_record_it_cannot_read_says_so(tmp_path, capsys, record):
-    import hashlib
-
     from training.finetune import rescore
 
     out = tmp_path / "run"
     out.mkdir()
     (out / "model.onnx").write_bytes(b"a model")
-    base = train.REPO / "models" / "segment_sepunet.pt"
     if record is None:  # a well-formed record whose held-out bundle is gone
-        _a_run(tmp_path, base_sha256=hashlib.sha256(base.read_bytes()).hexdigest(), held_out=[str(tmp_path / "gone")])
+        _a_run(tmp_path, held_out=[str(tmp_path / "gone")])
     else:
         (out / "finetune.json").write_text(record)
     assert rescore(out) == 2  # before: JSONDecodeError, KeyError, TypeError or BundleError tracebacks
@@ -441,15 +439,12 @@ def test_rescore_refuses_a_folder_the_cell_would_refuse_or_a_record_it_cannot_ca
     a field the card needs is refused before any scoring, both files left as they were."""
     from training.finetune import rescore
 
-    base = train.REPO / "models" / "segment_sepunet.pt"
-    import hashlib
-
-    out = _a_run(tmp_path, base_sha256=hashlib.sha256(base.read_bytes()).hexdigest())
+    out = _a_run(tmp_path)
     (out / "model.onnx.sha256").unlink()
     assert rescore(out) == 2 and "model.onnx.sha256" in capsys.readouterr().err
     (out / "model.onnx.sha256").write_text("0000  model.onnx\n")
     assert rescore(out) == 2 and "interrupted" in capsys.readouterr().err
-    out = _a_run(tmp_path, base_sha256=hashlib.sha256(base.read_bytes()).hexdigest())
+    out = _a_run(tmp_path)
     facts = json.loads((out / "finetune.json").read_text())
     del facts["train_s"]
     (out / "finetune.json").write_text(json.dumps(facts))
@@ -461,12 +456,9 @@ def test_rescore_refuses_a_folder_the_cell_would_refuse_or_a_record_it_cannot_ca
 def test_rescore_refuses_before_figures_of_another_strip_network(tmp_path, capsys):
     """The 'before' column was scored with the strip network the checkout shipped then; one it no longer
     ships would score another model under the same label."""
-    import hashlib
-
     from training.finetune import rescore
 
-    base = train.REPO / "models" / "segment_sepunet.pt"
-    out = _a_run(tmp_path, base_sha256=hashlib.sha256(base.read_bytes()).hexdigest())
+    out = _a_run(tmp_path)
     facts = json.loads((out / "finetune.json").read_text())
     for group in facts["before"].values():
         group["summary"]["spine_model"]["sha256"] = "cd" * 32
