@@ -62,6 +62,8 @@ def plan_once(bundle_arg: str, masks_dir: str | None, model_path: str | None) ->
         if masks is None:
             seg = _segmenter(model_path)
             model_info.update(file=str(seg.path), sha256=seg.sha256)
+            if seg.spine_end_mm:  # the model's own calibration of the spine's ends moved them
+                model_info["spine_end_mm"] = seg.spine_end_mm
             t1 = time.perf_counter()
             masks = seg.segment_bundle(bundle)
         t2 = time.perf_counter()

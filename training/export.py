@@ -126,6 +126,19 @@ def check(net: nn.Module, path: Path) -> float:
     return worst
 
 
+def set_metadata(path: Path, key: str, value: str | None) -> None:
+    """``key`` in the ONNX file's metadata_props set to ``value`` (None: removed); the graph is kept as it is."""
+    import onnx
+
+    model = onnx.load(str(path))
+    kept = [p for p in model.metadata_props if p.key != key]
+    del model.metadata_props[:]
+    model.metadata_props.extend(kept)
+    if value is not None:
+        model.metadata_props.add(key=key, value=value)
+    onnx.save(model, str(path))
+
+
 def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 

@@ -9,7 +9,9 @@ computed by ``edge.segment.eval_cmd.evaluate_bundles``.
 
 The output folder gets ``model.onnx``, ``model.onnx.sha256`` (``sha256sum``
 format, what ``[segmenter] model_path`` is checked against), ``card.md`` and
-``finetune.json`` (the figures and per-bundle rows). Checkpoints and the
+``finetune.json`` (the figures and per-bundle rows). The model file carries
+how far the cell carries the spine's ends on (``training.spine_end_choice``,
+chosen on the training bundles before the held-out ones are scored). Checkpoints and the
 training cache go to ``--work`` (a temporary folder by default).
 """
 
@@ -38,8 +40,9 @@ from edge.segment.infer import DEFAULT_FLIPS, default_model_path
 from edge.segment.model_file import read_sidecar, sha256_of_file, sidecar_path, write_sidecar
 from edge.segment.errors import SegmentError
 from edge.segment.shipped import SPINE_SHA256
+from edge.segment import spine_ends
 from edge.segment import spine_strip as ss
-from training import export, nets, strip, train
+from training import export, nets, spine_end_choice, strip, train
 
 REPO = train.REPO
 HOLD_OUT_SHARE = 0.25
@@ -191,6 +194,11 @@ def _number_refusal(args: argparse.Namespace) -> str | None:
         return f"--warmup must be >= 0, got {args.warmup}"
     if not 0 <= args.seed < 2 ** 63:  # numpy takes no negative seed, torch none past 63 bits
         return f"--seed must be in [0, 2**63), got {args.seed}"
+    if args.spine_end_mm is not None:
+        try:
+            spine_ends.check_mm(args.spine_end_mm, "--spine-end-mm")
+        except ValueError as exc:
+            return str(exc)
     if args.work is not None and args.work.exists() and not args.work.is_dir():
         return f"--work {args.work} is a file; name a folder"
     return None
@@ -300,6 +308,23 @@ def _adapt_strip(args: argparse.Namespace, train_set: list[Path], work: Path, ex
             "iou_training_strips": [round(before, 4), round(after, 4)]}
 
 
+def _spine_ends(args: argparse.Namespace, model: Path, spine: tuple[str, None] | None, train_set: list[Path]) -> dict:
+    """How far the cell is to carry the spine's ends on with this model: --spine-end-mm, else chosen on the
+    training bundles; written into the model file (nothing for 0). What the card records."""
+    if args.spine_end_mm is not None:
+        ends = {"mm": args.spine_end_mm, "chosen": "given"}
+    else:
+        t0 = time.monotonic()
+        ends = {**spine_end_choice.choose(model, spine, train_set, args.threads), "chosen": "training bundles"}
+        ends["choice_s"] = round(time.monotonic() - t0, 1)
+        print("spine ends, on the training bundles: " + ", ".join(
+            f"{r['mm']:g} mm {r['plans']} plans {r['curves']} curves" for r in ends["grid"])
+            + f"; chosen {ends['mm']:g} mm", flush=True)
+    if ends["mm"] > 0:
+        export.set_metadata(model, spine_ends.METADATA_KEY, f"{ends['mm']:g}")
+    return ends
+
+
 def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path], tests: list[Path], work: Path, t_start: float) -> int:
     groups = {"held_out": held, "test": tests}
     exports = work / EXPORTS
@@ -323,6 +348,7 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
         return 1
     final = torch.load(work / "run" / "final.pt", map_location="cpu", weights_only=False)
     strip_facts = _adapt_strip(args, train_set, work, exports) if args.strip_share > 0 else None
+    ends = _spine_ends(args, exports / "model.onnx", (str(exports / STRIP_FILE), None) if strip_facts else None, train_set)
     model = args.out / "model.onnx"
     args.out.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(model, (exports / "model.onnx").read_bytes())  # no hash file yet: the cell would refuse it
@@ -346,6 +372,7 @@ def _finetune(args: argparse.Namespace, train_set: list[Path], held: list[Path],
         "lr": args.lr, "batch": args.batch, "warmup": args.warmup, "ema": args.ema, "seed": args.seed, "loss": args.loss,
         "freeze": args.freeze,
         "note": args.note, "load_average": round(os.getloadavg()[0], 1), "spine_model": strip_facts,
+        "spine_ends": ends,
     }
     _write_results(args.out, facts, before, after)
     # last: the cell refuses a model without its hash file, so an interrupted run leaves none it would take
@@ -465,6 +492,20 @@ def rescore(out: Path, threads: int = 2, base_file: Path | None = None) -> int:
     return 0
 
 
+def _ends_words(ends: dict | None) -> str:
+    """The card's account of the spine ends' extension the model file carries."""
+    if ends is None:
+        return "not carried on (a run from before `edge finetune` chose a length)"
+    how = "the cell carries the spine's two ends on along its axis by this much (`edge/segment/spine_ends.py`, " \
+          "recorded in the model file, with the depth only)"
+    if ends["chosen"] == "given":
+        return f"{ends['mm']:g} mm, given with `--spine-end-mm`: {how}"
+    grid = ", ".join(f"{r['mm']:g} mm {r['plans']}/{r['curves']}" for r in ends["grid"])
+    return (f"{ends['mm']:g} mm: {how}; chosen on the {ends['bundles']} training bundles planned from their truth, "
+            f"the most whole plans within {TOLERANCE_MM:.0f} mm, then curves, key points, the shorter (whole plans / "
+            f"curves by length: {grid}), before any held-out figure")
+
+
 def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
     sp = f.get("spine_model")
     # the segment network's part of the budget; a record from before the share was recorded has the strip
@@ -495,6 +536,7 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
                      f"those strips {sp['iou_training_strips'][0]:.3f} before, {sp['iou_training_strips'][1]:.3f} after |")
     else:
         lines.append("| spine pass | none adapted (`--strip-share 0`, or no spine in the training bundles): off for this model |")
+    lines.append(f"| spine ends | {_ends_words(f.get('spine_ends'))} |")
     if f["command"]:
         lines.append(f"| command | `{f['command']}` |")
     lines += ["", "## Data", ""]

@@ -71,7 +71,7 @@ class MaskSource:
     def __init__(self, cfg: SegmenterSection):
         self.cfg = cfg
         self._segmenter = None
-        self.model: dict[str, str] | None = None
+        self.model: dict | None = None
         if cfg.source == "model":
             try:
                 seg = importlib.import_module("edge.segment")
@@ -91,6 +91,8 @@ class MaskSource:
             if self._segmenter.spine_sha256 is not None:  # which strip network drew the spine's ends
                 self.model["spine_model"] = {"file": str(self._segmenter.spine_path),
                                              "sha256": str(self._segmenter.spine_sha256)}
+            if self._segmenter.spine_end_mm:  # the model's own calibration of the spine's ends
+                self.model["spine_end_mm"] = self._segmenter.spine_end_mm
 
     def masks_for(self, bundle: FrameBundle) -> dict[str, np.ndarray]:
         if self._segmenter is None:

@@ -1,9 +1,9 @@
 """`edge eval-model`: the model's IoU and full-pipeline success on fresh synthetic scenes or labelled bundles.
 
     edge eval-model --count 500 --seed 5000000 [--json FILE] [--model ONNX] [--size 1280x720] [--no-refine]
-                    [--no-depth] [--flips 1|2|4] [--spine-pass auto|on|off] [--spine-model ONNX]
+                    [--no-depth] [--flips 1|2|4] [--spine-pass auto|on|off] [--spine-model ONNX] [--spine-end-mm MM]
     edge eval-model --bundles DIR... [--json FILE] [--model ONNX] [--no-refine] [--no-depth] [--flips 1|2|4]
-                    [--spine-pass auto|on|off] [--spine-model ONNX]
+                    [--spine-pass auto|on|off] [--spine-model ONNX] [--spine-end-mm MM]
 
 Seeds are ``seed .. seed + count - 1``; ranges the model trained or validated
 on (edge.segment.seeds) are refused. ``--bundles``: frame bundles with
@@ -39,7 +39,8 @@ The summary's keys (``--json`` adds ``per_scene``, one row per scene):
     truth_one_px                    the control: the truth masks eroded and dilated by 1 px:
                                     success_rate, keypoint_mm_median, curve_mm_median
     tolerance_mm, model, refine_edges, use_depth, flips, spine_pass, spine_model (with the pass on: the
-                                    strip network's file and SHA-256), seeds, size, segment_ms_median, wall_s
+                                    strip network's file and SHA-256), spine_end_mm (the ends' extension:
+                                    the model's own unless --spine-end-mm), seeds, size, segment_ms_median, wall_s
                                     (--bundles: bundles, the folders, instead of seeds, size,
                                     segment_ms_median and wall_s)
 """
@@ -79,6 +80,9 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--spine-model", metavar="ONNX",
                    help="this strip network in the spine pass instead of the shipped one (its SHA-256 reported, not "
                         "checked; implies --spine-pass on)")
+    p.add_argument("--spine-end-mm", type=float, metavar="MM",
+                   help="carry the spine's two ends on by MM along its axis (edge.segment.spine_ends; with depth only) "
+                        "instead of what the model file records (edge finetune's choice; none for the shipped model)")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -156,12 +160,13 @@ def gate(row: dict, confidence: dict[str, float] | None) -> dict:
 
 
 def _init_worker(model: str | None, threads: int, size: tuple[int, int], refine_edges: bool = True,
-                 use_depth: bool = True, flips: int = DEFAULT_FLIPS, spine_pass: bool | None = DEFAULT_SPINE_PASS) -> None:
+                 use_depth: bool = True, flips: int = DEFAULT_FLIPS, spine_pass: bool | None = DEFAULT_SPINE_PASS,
+                 spine_end_mm: float | None = None) -> None:
     from edge.segment import Segmenter, load_default
 
     # no gate inside: the masks are scored either way, the gate's verdict is recorded beside them
     opts = {"intra_op_threads": threads, "min_confidence": {}, "refine_edges": refine_edges, "flips": flips,
-            "spine_pass": spine_pass}
+            "spine_pass": spine_pass, "spine_end_mm": spine_end_mm}
     _worker["seg"] = Segmenter(model, **opts) if model else load_default(**opts)
     _worker["size"] = size
     _worker["use_depth"] = use_depth
@@ -184,17 +189,18 @@ def _eval_seed(seed: int) -> dict:
 
 def evaluate_bundles(model: str | None, folders, *, threads: int = 2, refine_edges: bool = True,
                      use_depth: bool = True, flips: int = DEFAULT_FLIPS, spine_pass: bool | None = DEFAULT_SPINE_PASS,
-                     progress=None) -> tuple[list[dict], dict]:
+                     spine_end_mm: float | None = None, progress=None) -> tuple[list[dict], dict]:
     """Rows and summary (edge.segment.evaluate.summarise) of a model on labelled bundles, segmented as the
     cell does and scored by ``score_bundles``, with the confidence gate's verdict beside each row.
 
     ``model``: an ONNX file (its SHA-256 reported, not checked), None for the shipped one (checked).
+    ``spine_end_mm``: the Segmenter's (None: what the model file records).
     ``progress(line)`` after each bundle. Raises ValueError / EdgeError for a bundle without truth or a
     model that does not load.
     """
     from edge.segment.evaluate import score_bundles, summarise
 
-    _init_worker(model, threads, (0, 0), refine_edges, use_depth, flips, spine_pass)
+    _init_worker(model, threads, (0, 0), refine_edges, use_depth, flips, spine_pass, spine_end_mm)
     seg = _worker["seg"]
     confidence = []
 
@@ -213,7 +219,8 @@ def evaluate_bundles(model: str | None, folders, *, threads: int = 2, refine_edg
 def _settings(seg, use_depth: bool) -> dict:
     """How the masks were made, for the summary: the model and the Segmenter's options."""
     out = {"model": {"file": str(seg.path), "sha256": seg.sha256}, "refine_edges": seg.refine_edges,
-           "use_depth": use_depth, "flips": seg.flips, "spine_pass": seg.spine_sha256 is not None}
+           "use_depth": use_depth, "flips": seg.flips, "spine_pass": seg.spine_sha256 is not None,
+           "spine_end_mm": seg.spine_end_mm}
     if seg.spine_sha256 is not None:
         out["spine_model"] = {"file": str(seg.spine_path), "sha256": seg.spine_sha256}
     return out
@@ -239,7 +246,7 @@ def _run_bundles(args: argparse.Namespace) -> int:
     try:
         rows, summary = evaluate_bundles(args.model, args.bundles, threads=args.threads, refine_edges=args.refine_edges,
                                          use_depth=args.use_depth, flips=args.flips, spine_pass=_spine_pass(args),
-                                         progress=None if args.quiet else lambda line: print(line, flush=True))
+                                         spine_end_mm=args.spine_end_mm, progress=None if args.quiet else lambda line: print(line, flush=True))
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
         return 2
@@ -250,7 +257,8 @@ def _report(what: str, summary: dict, rows: list[dict], json_path: str | None) -
     model = summary["model"]
     print(f"\n{what}, model {Path(model['file']).name} ({model['sha256'][:12]}), "
           f"edge refinement {'on' if summary['refine_edges'] else 'off'}, depth {'on' if summary['use_depth'] else 'off'}, "
-          f"flips {summary['flips']}, spine pass {_spine_words(summary)}")
+          f"flips {summary['flips']}, spine pass {_spine_words(summary)}"
+          + (f", spine ends carried on {summary['spine_end_mm']:g} mm" if summary.get("spine_end_mm") else ""))
     print(table(summary))
     if json_path:
         try:
@@ -297,7 +305,7 @@ def run(args: argparse.Namespace) -> int:
         size = _size(args.size)
         spine_pass = _spine_pass(args)
         _init_worker(args.model, args.threads, size, args.refine_edges, args.use_depth, args.flips,
-                     spine_pass)  # also checks the model before any worker starts
+                     spine_pass, args.spine_end_mm)  # also checks the model before any worker starts
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
         return 2
@@ -312,7 +320,8 @@ def run(args: argparse.Namespace) -> int:
         from multiprocessing import get_context
 
         pool = get_context("spawn").Pool(args.workers, _init_worker, (args.model, args.threads, size, args.refine_edges,
-                                                                      args.use_depth, args.flips, spine_pass))
+                                                                      args.use_depth, args.flips, spine_pass,
+                                                                      args.spine_end_mm))
         results = pool.imap(_eval_seed, seeds)
     try:
         for row in results:

@@ -66,6 +66,9 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strip-share", type=float, default=0.2,
                    help="share of --minutes for adapting the spine pass's strip network too (written beside the model "
                         "as spine_strip.onnx, for [segmenter] spine_model_path); 0 = the segment network alone")
+    p.add_argument("--spine-end-mm", type=float, metavar="MM",
+                   help="carry the spine's two ends on by MM along its axis with this model (edge/segment/spine_ends.py; "
+                        "0 = never) instead of choosing the length on the training bundles (the default)")
     p.add_argument("--seed", type=int, default=20261218)
     p.add_argument("--threads", type=int, default=2)
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from edge.bundle import CameraIntrinsics, FrameBundle
-from edge.segment import height, refine, spine_strip
+from edge.segment import height, refine, spine_ends, spine_strip
 from edge.segment.spine_pass import merge as merge_strip
 from edge.segment.spine_pass import strip_lead, strip_of_labels
 from edge.segment import preprocess as pp
@@ -139,11 +139,14 @@ class Segmenter:
     None (auto): True with the shipped segment model, False with any other (a
     model adapted by ``edge finetune`` has learnt its plant's spine, and the
     generic strip network lost it 2.3 points of spine IoU on that plant).
+    ``spine_end_mm``: how far the spine's two ends are carried on along its axis
+    (edge.segment.spine_ends, with depth only); None: what the model file
+    records (``edge finetune`` measures it on the plant's captures), else 0.
     """
 
     def __init__(self, model_path: str | Path, *, expected_sha256: str | None = None, intra_op_threads: int = 2,
                  min_confidence: dict[str, float] | None = None, refine_edges: bool = True, flips: int = DEFAULT_FLIPS,
-                 spine_pass: bool | tuple[str | Path, str | None] | None = None):
+                 spine_pass: bool | tuple[str | Path, str | None] | None = None, spine_end_mm: float | None = None):
         if not isinstance(intra_op_threads, int) or intra_op_threads < 1:
             raise ValueError(f"intra_op_threads must be a positive int, got {intra_op_threads!r}")
         self.min_confidence = dict(MIN_CONFIDENCE if min_confidence is None else min_confidence)
@@ -168,6 +171,8 @@ class Segmenter:
         # edge refinement run here, beside the main thread
         self._beside = ThreadPoolExecutor(max_workers=1, thread_name_prefix="segment-beside")
         self._check_output()
+        self.spine_end_mm = self._model_spine_end_mm() if spine_end_mm is None else spine_end_mm
+        spine_ends.check_mm(self.spine_end_mm, "spine_end_mm")
         self.spine_path = self.spine_sha256 = self._spine = None
         if not (spine_pass is None or isinstance(spine_pass, bool) or
                 (isinstance(spine_pass, tuple) and len(spine_pass) == 2)):
@@ -181,6 +186,16 @@ class Segmenter:
             _check_input(self.spine_path, self._spine.get_inputs(), self._spine.get_outputs())
             self._spine_input = self._spine.get_inputs()[0].name
             _check_probe(self.spine_path, self._run_spine, (1, 3, spine_strip.STRIP_HEIGHT_PX, 64), 2)
+
+    def _model_spine_end_mm(self) -> float:
+        """The spine end extension the model file records (its metadata), 0 when it records none."""
+        text = self._sess.get_modelmeta().custom_metadata_map.get(spine_ends.METADATA_KEY)
+        if text is None:
+            return 0.0
+        try:
+            return spine_ends.parse_mm(text, f"{self.path} ({spine_ends.METADATA_KEY})")
+        except ValueError as exc:
+            raise SegmentError("model_invalid", str(exc)) from None
 
     def _check_output(self) -> None:
         _check_probe(self.path, self._run, (1, 3, 64, 64), NUM_CLASSES)
@@ -264,8 +279,8 @@ class Segmenter:
                 merge_strip(leads, strip, verdict, x0, y0, step)
             if plane is not None:
                 height.fuse_on_grid(leads, depth_mm, camera, plane, x0, y0, step)
-        return pp.labels_from_logits(logits, box, (W, H), img if self.refine_edges else None, adjust,
-                                     self._beside), conf, plane
+        labels = pp.labels_from_logits(logits, box, (W, H), img if self.refine_edges else None, adjust, self._beside)
+        return spine_ends.extend_spine_ends(labels, self.spine_end_mm, depth_mm, camera), conf, plane
 
     def segment(self, color_bgr: np.ndarray, depth_mm: np.ndarray | None = None,
                 camera: CameraIntrinsics | None = None) -> dict[str, np.ndarray]:
