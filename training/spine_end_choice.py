@@ -42,8 +42,12 @@ def choose(model: Path, spine: tuple[str, str | None] | None, folders: list[Path
             continue
         cases.append((bundle, truth, ref, seg.labels(bundle.color_bgr, bundle.depth_mm, bundle.camera)))
     grid = [_score(cases, mm) for mm in grid_mm]
-    best = max(grid, key=lambda r: (r["plans"], r["curves"], r["keypoints"], -r["mm"]))
-    return {"mm": best["mm"], "bundles": len(cases), "grid": grid}
+    return {"mm": best_of(grid)["mm"], "bundles": len(cases), "grid": grid}
+
+
+def best_of(grid: list[dict]) -> dict:
+    """The row with the most whole plans, then curves, then key points; a tie goes to the shorter length."""
+    return max(grid, key=lambda r: (r["plans"], r["curves"], r["keypoints"], -r["mm"]))
 
 
 def _score(cases: list, mm: float) -> dict:

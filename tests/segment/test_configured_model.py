@@ -138,6 +138,9 @@ def test_the_shipped_site_example_runs_in_the_cell_as_its_card_says(sample_bundl
     src = MaskSource(cfg.segmenter)
     assert src.model["sha256"] == record["model"]["sha256"]
     assert src.model["spine_model"]["sha256"] == record["spine_model"]["sha256"]
+    # the length the run chose for the spine's ends is in the model file, and the cell takes it from there
+    assert src.model["spine_end_mm"] == record["spine_ends"]["mm"] > 0
+    assert f"| spine ends | {record['spine_ends']['mm']:g} mm:" in card
     from edge.bundle import read_bundle
 
     masks = src.masks_for(read_bundle(sample_bundles[0]))  # a sample of its plant, which it never saw

@@ -149,6 +149,16 @@ def test_edge_finetune_end_to_end_on_a_tiny_budget(tmp_path, tiny_plant, capsys)
     assert strip["sha256"] != SPINE_SHA256 and strip["sha256"] in card
     assert facts["after"]["held_out"]["summary"]["spine_pass"]
     assert facts["before"]["held_out"]["summary"]["spine_pass"]  # the shipped base: the shipped strip network
+    # how far the spine's ends are carried on: chosen on the training bundles, in the model file, on the card
+    from edge.segment.spine_ends import METADATA_KEY
+    from training.spine_end_choice import GRID_MM, best_of
+
+    ends = facts["spine_ends"]
+    assert [r["mm"] for r in ends["grid"]] == list(GRID_MM) and ends["bundles"] == 2 and ends["chosen"] == "training bundles"
+    assert ends["mm"] == best_of(ends["grid"])["mm"]
+    assert Segmenter(out / "model.onnx", spine_pass=False).spine_end_mm == ends["mm"]
+    assert facts["after"]["held_out"]["summary"]["spine_end_mm"] == ends["mm"]
+    assert "| spine ends | " in card and "chosen on the 2 training bundles" in card
     # the cell takes both through [segmenter] model_path and spine_model_path, checked against the sidecars
     cfg = config_from_dict({"segmenter": {"model_path": str(out / "model.onnx"),
                                           "spine_model_path": str(out / "spine_strip.onnx")}})
@@ -214,11 +224,17 @@ def test_edge_finetune_without_the_strip_stage_writes_no_strip_network(tmp_path,
 
     out = tmp_path / "site"
     assert main(["finetune", *map(str, tiny_plant), "--out", str(out), "--minutes", "0.01", "--batch", "2",
-                 "--bn-batches", "1", "--strip-share", "0"]) == 0
+                 "--bn-batches", "1", "--strip-share", "0", "--spine-end-mm", "3"]) == 0
     facts = json.loads((out / "finetune.json").read_text())
     assert facts["spine_model"] is None and not (out / "spine_strip.onnx").exists()
     assert not facts["after"]["held_out"]["summary"]["spine_pass"]  # auto: no strip network for this model
-    assert "none adapted" in (out / "card.md").read_text()
+    card = (out / "card.md").read_text()
+    assert "none adapted" in card
+    # a length given is written as given, and the cell's segmenter takes it from the file
+    from edge.segment import Segmenter
+
+    assert facts["spine_ends"] == {"mm": 3.0, "chosen": "given"} and "3 mm, given with `--spine-end-mm`" in card
+    assert Segmenter(out / "model.onnx", spine_pass=False).spine_end_mm == 3.0
 
 
 @pytest.mark.parametrize("args, words", [
@@ -234,6 +250,8 @@ def test_edge_finetune_without_the_strip_stage_writes_no_strip_network(tmp_path,
     (["--strip-share", "-0.1"], "--strip-share"),
     (["--minutes", "1e-300"], "give more minutes"),  # before: a card claiming 10**299 samples/s
     (["--minutes", "5e-324", "--strip-share", "0.9"], "give more minutes"),  # before: a 0 s budget, read as none
+    (["--spine-end-mm", "40"], "--spine-end-mm"),
+    (["--spine-end-mm", "nan"], "--spine-end-mm"),
 ])
 def test_edge_finetune_refuses_numbers_it_cannot_run_before_training(tmp_path, tiny_plant, capsys, args, words):
     from edge.cli import main
@@ -425,6 +443,7 @@ def test_the_card_of_an_older_record_still_renders(with_strip):
 
     facts = json.loads((train.REPO / "models" / "site_example" / "finetune.json").read_text())
     facts.pop("strip_share", None)
+    facts.pop("spine_ends", None)  # from before edge finetune chose how far to carry the spine's ends on
     facts["spine_model"] = {"file": "spine_strip.onnx", "sha256": "ab" * 32, "base": "models/spine_strip.pt",
                             "strips": 40, "steps": 300, "train_s": 222.0, "budget_s": 222.0, "lr": 1e-3,
                             "end_share": 0.5, "iou_training_strips": [0.8, 0.9]} if with_strip else None
@@ -432,6 +451,7 @@ def test_the_card_of_an_older_record_still_renders(with_strip):
     segment_min = facts["minutes_budget"] - (3.7 if with_strip else 0)
     assert f"in {segment_min:.1f} min of the {facts['minutes_budget']:g} min budget" in text
     assert ("300 steps of 8 in 3.7 min (3.7 min budget)" in text) == with_strip
+    assert "| spine ends | not carried on" in text
 
 
 def test_rescore_refuses_a_folder_the_cell_would_refuse_or_a_record_it_cannot_card(tmp_path, capsys):
