@@ -81,16 +81,14 @@ def slide_ends(labels: np.ndarray, xs: np.ndarray, ys: np.ndarray, slide_px: flo
     along = dx * ca + dy * sa
     out = labels.copy()
     H, W = labels.shape
-    steps = np.arange(STEP_PX, slide_px + 1e-9, STEP_PX)
+    steps = np.arange(STEP_PX, slide_px + 1e-9, STEP_PX)[:, None]
     for sign in (1.0, -1.0):
         s = sign * along
         end = s >= s.max() - (2.0 * slide_px + 2.0)  # the end's own shape, slid on
-        ex, ey = xs[end], ys[end]
-        for k in steps:
-            nx = np.rint(ex + sign * k * ca).astype(np.intp)
-            ny = np.rint(ey + sign * k * sa).astype(np.intp)
-            inside = (nx >= 0) & (nx < W) & (ny >= 0) & (ny < H)
-            nx, ny = nx[inside], ny[inside]
-            onto = out[ny, nx] == LABEL_CARCASS
-            out[ny[onto], nx[onto]] = LABEL_SPINE
+        nx = np.rint(xs[end] + sign * ca * steps).astype(np.intp).ravel()  # every step of every end pixel at once
+        ny = np.rint(ys[end] + sign * sa * steps).astype(np.intp).ravel()
+        inside = (nx >= 0) & (nx < W) & (ny >= 0) & (ny < H)
+        nx, ny = nx[inside], ny[inside]
+        onto = out[ny, nx] == LABEL_CARCASS
+        out[ny[onto], nx[onto]] = LABEL_SPINE
     return out
