@@ -44,6 +44,17 @@ def output_file_refusal(path: str | os.PathLike | None, option: str) -> str | No
     return None
 
 
+def folder_holding(path: str | os.PathLike, folders) -> Path | None:
+    """The first of ``folders`` that is ``path`` or lies above it (paths resolved), None if none does: an
+    output written into an input bundle would change that bundle."""
+    p = Path(path).resolve()
+    for folder in folders:
+        f = Path(folder).resolve()
+        if p == f or f in p.parents:
+            return Path(folder)
+    return None
+
+
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
     """Temp file beside the target, fsync, rename over it; the temp file is removed on failure.
 

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import torch
 
-from edge.files import nearest_existing, write_bytes_atomic
+from edge.files import folder_holding, nearest_existing, write_bytes_atomic
 from edge.segment import eval_cmd
 from edge.segment.finetune_cmd import DEFAULT_BASE
 from edge.planner.types import CURVES, KEYPOINTS
@@ -220,6 +220,11 @@ def run(args: argparse.Namespace) -> int:
         _check_base(args.base)
         _check_out(args.out)
         _check_work(args.work, args.out)
+        for flag, folder in (("--out", args.out), ("--work", args.work)):
+            bundle = folder_holding(folder, bundles + tests) if folder is not None else None
+            if bundle is not None:
+                raise ValueError(f"{flag} {folder} is inside the bundle {bundle}: its files would become part of "
+                                 "that bundle; name a folder elsewhere")
     except Exception as exc:  # noqa: BLE001 - any bad input is a usage error with its message
         print(f"edge finetune: {exc}", file=sys.stderr)
         return 2

@@ -52,7 +52,7 @@ import sys
 import time
 from pathlib import Path
 
-from edge.files import output_file_refusal, write_json_atomic
+from edge.files import folder_holding, output_file_refusal, write_json_atomic
 from edge.errors import EdgeError
 from edge.segment.infer import DEFAULT_FLIPS, DEFAULT_SPINE_PASS
 from edge.segment.infer import SPINE_PASS_SETTINGS as SPINE_PASS
@@ -286,6 +286,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
 
     if args.bundles:
+        bundle = folder_holding(args.json, args.bundles) if args.json else None
+        if bundle is not None:
+            print(f"edge eval-model: --json {args.json} is inside the bundle {bundle}, which it scores; "
+                  "name a file elsewhere", file=sys.stderr)
+            return 2
         if args.count is not None or args.seed is not None:
             print("edge eval-model: give either --bundles or --count/--seed, not both", file=sys.stderr)
             return 2

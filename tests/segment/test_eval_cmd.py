@@ -120,6 +120,14 @@ def test_eval_model_refuses_a_strip_network_with_the_spine_pass_off_or_missing(t
 def test_eval_model_refuses_a_json_path_and_a_size_it_cannot_use_before_evaluating(tmp_path, capsys, sample_bundles):
     assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--json", str(tmp_path), "--quiet"]) == 2
     assert "is a folder" in capsys.readouterr().err
+    # not into a bundle it scores: the file would become part of that bundle
+    import shutil
+
+    bundle = tmp_path / "b"
+    shutil.copytree(sample_bundles[0], bundle)
+    for inside in (bundle / "scores.json", bundle / "truth" / "scores.json"):
+        assert main(["eval-model", "--bundles", str(bundle), "--json", str(inside), "--quiet"]) == 2
+        assert "inside the bundle" in capsys.readouterr().err and not inside.exists()
     for size in ("10x10", "5000x5000", "1281x721"):
         assert main(["eval-model", "--count", "1", "--seed", "910000", "--size", size]) == 2
         assert "not one of the Kinect's colour modes" in capsys.readouterr().err

@@ -86,3 +86,17 @@ def test_record_writes_the_files_own_hash_and_keeps_the_other_models(tmp_path, m
     spec.loader.exec_module(mod)
     assert (mod.SPINE_FILE, mod.SPINE_SHA256) == ("strip.onnx", digest)
     assert (mod.MODEL_FILE, mod.MODEL_SHA256) == ("segment_sepunet.onnx", "a" * 64)  # the other model's kept
+
+
+@pytest.mark.parametrize("pair", [("segment_sepunet.pt", "segment_sepunet.onnx", 4, (288, 512)),
+                                  ("spine_strip.pt", "spine_strip.onnx", 2, (96, 512))], ids=["segment", "strip"])
+def test_each_shipped_onnx_file_is_its_shipped_weights(pair):
+    """The fine-tuning starts from the .pt beside each shipped .onnx: the two must be one network's weights."""
+    weights, graph, classes, (h, w) = pair
+    net, _ = export.load_checkpoint(export.REPO / "models" / weights)
+    sess = ort.InferenceSession(str(export.REPO / "models" / graph), providers=["CPUExecutionProvider"])
+    x = torch.rand(1, 3, h, w, generator=torch.Generator().manual_seed(7)) * 255.0
+    with torch.no_grad():
+        want = export.Normalised(net).eval()(x).numpy()
+    got = sess.run(None, {sess.get_inputs()[0].name: x.numpy()})[0]
+    assert got.shape == (1, classes, h // 2, w // 2) and np.abs(got - want).max() < 1e-3

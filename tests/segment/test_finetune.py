@@ -217,6 +217,11 @@ def test_edge_finetune_refuses_bad_input_before_training(tmp_path, tiny_plant, c
     assert main(["finetune", *map(str, tiny_plant[:2]), "--out", str(earlier)]) == 2
     assert "already holds model.onnx" in capsys.readouterr().err
     assert (earlier / "model.onnx").read_bytes() == b"an earlier run"
+    # nor inside a bundle given (training or test): its files would become part of that bundle
+    for flag, inside in (("--out", tiny_plant[1] / "site"), ("--work", tiny_plant[0] / "truth" / "w")):
+        outs = ["--out", str(out)] if flag == "--work" else []
+        assert main(["finetune", *map(str, tiny_plant[:2]), flag, str(inside), *outs]) == 2
+        assert "inside the bundle" in capsys.readouterr().err and not inside.exists()
 
 
 def test_edge_finetune_without_the_strip_stage_writes_no_strip_network(tmp_path, tiny_plant):
