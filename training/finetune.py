@@ -325,8 +325,8 @@ def _spine_ends(args: argparse.Namespace, model: Path, spine: tuple[str, None] |
         print("spine ends, on the training bundles: " + ", ".join(
             f"{r['mm']:g} mm {r['plans']} plans {r['curves']} curves" for r in ends["grid"])
             + f"; chosen {ends['mm']:g} mm", flush=True)
-    if ends["mm"] > 0:
-        export.set_metadata(model, spine_ends.METADATA_KEY, f"{ends['mm']:g}")
+    if ends["mm"] > 0:  # repr: the file and the record hold the same number
+        export.set_metadata(model, spine_ends.METADATA_KEY, repr(float(ends["mm"])))
     return ends
 
 
@@ -504,7 +504,8 @@ def _ends_words(ends: dict | None) -> str:
     how = "the cell carries the spine's two ends on along its axis by this much (`edge/segment/spine_ends.py`, " \
           "recorded in the model file, with the depth only)"
     if ends["chosen"] == "given":
-        return f"{ends['mm']:g} mm, given with `--spine-end-mm`: {how}"
+        return (f"{ends['mm']:g} mm, given with `--spine-end-mm`: {how}" if ends["mm"] > 0 else
+                "0 mm, given with `--spine-end-mm`: not carried on (the model file records no length)")
     grid = ", ".join(f"{r['mm']:g} mm {r['plans']}/{r['curves']}" for r in ends["grid"])
     return (f"{ends['mm']:g} mm: {how}; chosen on the {ends['bundles']} training bundles planned from their truth, "
             f"the most whole plans within {TOLERANCE_MM:.0f} mm, then curves, key points, the shorter (whole plans / "

@@ -220,7 +220,7 @@ def _settings(seg, use_depth: bool) -> dict:
     """How the masks were made, for the summary: the model and the Segmenter's options."""
     out = {"model": {"file": str(seg.path), "sha256": seg.sha256}, "refine_edges": seg.refine_edges,
            "use_depth": use_depth, "flips": seg.flips, "spine_pass": seg.spine_sha256 is not None,
-           "spine_end_mm": seg.spine_end_mm}
+           "spine_end_mm": seg.spine_end_mm if use_depth else 0.0}  # without depth nothing is carried on
     if seg.spine_sha256 is not None:
         out["spine_model"] = {"file": str(seg.spine_path), "sha256": seg.spine_sha256}
     return out

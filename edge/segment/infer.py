@@ -171,7 +171,7 @@ class Segmenter:
         # edge refinement run here, beside the main thread
         self._beside = ThreadPoolExecutor(max_workers=1, thread_name_prefix="segment-beside")
         self._check_output()
-        self.spine_end_mm = self._model_spine_end_mm() if spine_end_mm is None else spine_end_mm
+        self.spine_end_mm = self._model_spine_end_mm(data) if spine_end_mm is None else spine_end_mm
         spine_ends.check_mm(self.spine_end_mm, "spine_end_mm")
         self.spine_path = self.spine_sha256 = self._spine = None
         if not (spine_pass is None or isinstance(spine_pass, bool) or
@@ -187,11 +187,13 @@ class Segmenter:
             self._spine_input = self._spine.get_inputs()[0].name
             _check_probe(self.spine_path, self._run_spine, (1, 3, spine_strip.STRIP_HEIGHT_PX, 64), 2)
 
-    def _model_spine_end_mm(self) -> float:
+    def _model_spine_end_mm(self, data: bytes) -> float:
         """The spine end extension the model file records (its metadata), 0 when it records none."""
         text = self._sess.get_modelmeta().custom_metadata_map.get(spine_ends.METADATA_KEY)
         if text is None:
             return 0.0
+        if data.count(spine_ends.METADATA_KEY.encode()) > 1:  # onnxruntime keeps one of them, silently
+            raise SegmentError("model_invalid", f"{self.path} records {spine_ends.METADATA_KEY} more than once")
         try:
             return spine_ends.parse_mm(text, f"{self.path} ({spine_ends.METADATA_KEY})")
         except ValueError as exc:

@@ -8,7 +8,8 @@ learns most of the cap but still stops short at one end or the other (by up
 to 14 mm there, and not at all elsewhere), and the spine's ends are key
 points P4 and P5, which Γ1 and Γ2 hang on. The extension moves each end
 outward by a length in mm, as a copy of the end slid along the axis, over
-carcass pixels only (never into the ribs or off the body). The length is the
+carcass pixels only: each pixel's slide stops where it meets the ribs, the
+background or the image's edge, so the band never continues beyond them. The length is the
 plant's: ``edge finetune`` chooses it on the captures it trained on and
 writes it into the model file (METADATA_KEY); the generic model has none (0:
 nothing moves). Millimetres, the unit of the convention and of the cut's
@@ -30,6 +31,9 @@ METADATA_KEY = "edge.spine_end_mm"  # in the ONNX file's metadata_props: the len
 MAX_MM = 30.0  # the band is 30-70 mm wide: a cap longer than that is no labelling convention
 MIN_PIECE_SHARE = 0.1  # pieces of the band smaller than this share of the largest are chips (as the planner's)
 STEP_PX = 0.5  # the slide's step: half a pixel leaves no gaps at any angle
+# No slide beyond this: 30 mm is 49 px at 3840x2160 from the cell's mount (1.1 m); more means a depth far
+# from any carcass on the table, and the masks are left as the network drew them (the work grows as its square).
+MAX_SLIDE_PX = 96.0
 
 
 def parse_mm(text: object, where: str) -> float:
@@ -67,6 +71,8 @@ def extend_spine_ends(labels: np.ndarray, end_mm: float, depth_mm: np.ndarray | 
     if z.size == 0:
         return labels
     slide_px = end_mm * 0.5 * (camera.fx + camera.fy) / float(np.median(z))
+    if slide_px > MAX_SLIDE_PX:
+        return labels
     return slide_ends(labels, xs.astype(np.float64), ys.astype(np.float64), slide_px)
 
 
@@ -81,14 +87,20 @@ def slide_ends(labels: np.ndarray, xs: np.ndarray, ys: np.ndarray, slide_px: flo
     along = dx * ca + dy * sa
     out = labels.copy()
     H, W = labels.shape
-    steps = np.arange(STEP_PX, slide_px + 1e-9, STEP_PX)[:, None]
     for sign in (1.0, -1.0):
         s = sign * along
         end = s >= s.max() - (2.0 * slide_px + 2.0)  # the end's own shape, slid on
-        nx = np.rint(xs[end] + sign * ca * steps).astype(np.intp).ravel()  # every step of every end pixel at once
-        ny = np.rint(ys[end] + sign * sa * steps).astype(np.intp).ravel()
-        inside = (nx >= 0) & (nx < W) & (ny >= 0) & (ny < H)
-        nx, ny = nx[inside], ny[inside]
-        onto = out[ny, nx] == LABEL_CARCASS
-        out[ny[onto], nx[onto]] = LABEL_SPINE
+        ex, ey = xs[end], ys[end]
+        going = np.ones(len(ex), bool)  # each end pixel's slide, until it meets what is not carcass or spine
+        for k in np.arange(STEP_PX, slide_px + 1e-9, STEP_PX):
+            nx = np.rint(ex + sign * k * ca).astype(np.intp)
+            ny = np.rint(ey + sign * k * sa).astype(np.intp)
+            going &= (nx >= 0) & (nx < W) & (ny >= 0) & (ny < H)
+            idx = np.flatnonzero(going)
+            under = labels[ny[idx], nx[idx]]  # what the network drew there (the band itself is passed over)
+            going[idx[(under != LABEL_CARCASS) & (under != LABEL_SPINE)]] = False
+            onto = idx[under == LABEL_CARCASS]
+            out[ny[onto], nx[onto]] = LABEL_SPINE
+            if not going.any():
+                break
     return out

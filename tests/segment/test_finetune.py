@@ -457,6 +457,8 @@ def test_the_card_of_an_older_record_still_renders(with_strip):
     assert f"in {segment_min:.1f} min of the {facts['minutes_budget']:g} min budget" in text
     assert ("300 steps of 8 in 3.7 min (3.7 min budget)" in text) == with_strip
     assert "| spine ends | not carried on" in text
+    facts["spine_ends"] = {"mm": 0.0, "chosen": "given"}  # --spine-end-mm 0: nothing recorded, nothing moves
+    assert "| spine ends | 0 mm, given with `--spine-end-mm`: not carried on" in card(facts, {}, {})
 
 
 def test_rescore_refuses_a_folder_the_cell_would_refuse_or_a_record_it_cannot_card(tmp_path, capsys):

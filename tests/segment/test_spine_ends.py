@@ -17,16 +17,16 @@ ANGLE_DEG = 10.0
 FOCAL_PX = 500.0
 
 
-def _camera(h: int, w: int) -> CameraIntrinsics:
-    return CameraIntrinsics(width=w, height=h, fx=FOCAL_PX, fy=FOCAL_PX, cx=w / 2, cy=h / 2)
+def _camera(h: int, w: int, fx: float = FOCAL_PX, fy: float = FOCAL_PX) -> CameraIntrinsics:
+    return CameraIntrinsics(width=w, height=h, fx=fx, fy=fy, cx=w / 2, cy=h / 2)
 
 
-def _carcass(h=240, w=480, band_len=240, band_w=16):
-    """Carcass everywhere but a 10 px rim, a straight band tilted by ANGLE_DEG through the middle."""
+def _carcass(h=240, w=480, band_len=240, band_w=16, angle_deg=ANGLE_DEG):
+    """Carcass everywhere but a 10 px rim, a straight band tilted by ``angle_deg`` through the middle."""
     labels = np.zeros((h, w), np.uint8)
     labels[10:-10, 10:-10] = pp.LABEL_CARCASS
     yy, xx = np.mgrid[0:h, 0:w].astype(float)
-    a = math.radians(ANGLE_DEG)
+    a = math.radians(angle_deg)
     u = (xx - w / 2) * math.cos(a) + (yy - h / 2) * math.sin(a)
     v = -(xx - w / 2) * math.sin(a) + (yy - h / 2) * math.cos(a)
     labels[(np.abs(u) <= band_len / 2) & (np.abs(v) <= band_w / 2)] = pp.LABEL_SPINE
@@ -38,18 +38,20 @@ def _extent(labels, u):
     return float(u[s].min()), float(u[s].max())
 
 
-@pytest.mark.parametrize("depth_mm", [1000, 2000])
-def test_each_end_moves_along_the_axis_by_the_length_at_the_spines_depth(depth_mm):
-    labels, u, _ = _carcass()
+@pytest.mark.parametrize("depth_mm, angle_deg, fy", [(1000, 10, FOCAL_PX), (2000, 10, FOCAL_PX), (1000, -35, FOCAL_PX),
+                                                   (1000, 40, FOCAL_PX), (1000, 10, 3 * FOCAL_PX)])
+def test_each_end_moves_along_the_axis_by_the_length_at_the_spines_depth(depth_mm, angle_deg, fy):
+    labels, u, v = _carcass(angle_deg=angle_deg)
     depth = np.full(labels.shape, depth_mm, np.uint16)
-    out = extend_spine_ends(labels, 8.0, depth, _camera(*labels.shape))
-    slide_px = 8.0 * FOCAL_PX / depth_mm  # 4 px at 1 m, 2 px at 2 m
+    out = extend_spine_ends(labels, 8.0, depth, _camera(*labels.shape, fy=fy))
+    slide_px = 8.0 * (FOCAL_PX + fy) / 2 / depth_mm  # 4 px at 1 m, 2 px at 2 m; the mean focal length
     (lo0, hi0), (lo1, hi1) = _extent(labels, u), _extent(out, u)
     assert hi1 - hi0 == pytest.approx(slide_px, abs=0.8) and lo0 - lo1 == pytest.approx(slide_px, abs=0.8)
     grown = np.count_nonzero(out == pp.LABEL_SPINE) - np.count_nonzero(labels == pp.LABEL_SPINE)
     assert grown == pytest.approx(2 * slide_px * 16, rel=0.35)  # the band's own width at both ends, no wider
     changed = out != labels
     assert np.all(labels[changed] == pp.LABEL_CARCASS) and np.all(out[changed] == pp.LABEL_SPINE)
+    assert np.all(np.abs(v[changed]) <= 8.75)  # along the band's own axis, not off it
 
 
 def test_never_onto_the_ribs_nor_off_the_body():
@@ -59,6 +61,24 @@ def test_never_onto_the_ribs_nor_off_the_body():
     assert np.array_equal(out == pp.LABEL_RIBS, labels == pp.LABEL_RIBS)
     assert np.array_equal(out == pp.LABEL_BACKGROUND, labels == pp.LABEL_BACKGROUND)
     assert np.any(out != labels)  # the other end, inside the body, moved
+
+
+def test_the_slide_stops_at_the_first_pixel_that_is_not_carcass():
+    """Ribs or background across an end stop the band there: it never continues on the far side."""
+    for across in (pp.LABEL_RIBS, pp.LABEL_BACKGROUND):
+        labels, u, v = _carcass()
+        labels[(u > 121.5) & (u < 124.5)] = across  # a 3 px strip just past the anterior end (at u = 120)
+        out = extend_spine_ends(labels, 16.0, np.full(labels.shape, 1000, np.uint16), _camera(*labels.shape))
+        assert not np.any((out == pp.LABEL_SPINE) & (u > 124)), across
+        assert np.any((out == pp.LABEL_SPINE) & (u < -121))  # the other end moved its 8 px
+
+
+def test_no_slide_where_the_depth_would_make_it_longer_than_any_carcass_could_need():
+    labels, _, _ = _carcass()
+    cam = _camera(*labels.shape, fx=2000.0, fy=2000.0)
+    near = np.full(labels.shape, 300, np.uint16)  # 30 mm at 0.3 m: 200 px, past MAX_SLIDE_PX
+    assert extend_spine_ends(labels, 30.0, near, cam) is labels
+    assert extend_spine_ends(labels, 10.0, near, cam) is not labels  # 67 px: within
 
 
 def test_a_chip_beside_the_band_is_no_end():
@@ -128,6 +148,15 @@ def test_a_model_recording_a_length_that_is_none_is_refused_at_load(model_with, 
     assert e.value.code == "model_invalid" and METADATA_KEY in e.value.message
 
 
+def test_a_model_recording_two_lengths_is_refused_at_load(tmp_path):
+    twice = tmp_path / "twice.onnx"
+    once = _with_metadata(default_model_path().read_bytes(), METADATA_KEY, "4")
+    twice.write_bytes(_with_metadata(once, METADATA_KEY, "6"))  # onnxruntime would keep one, silently
+    with pytest.raises(SegmentError) as e:
+        Segmenter(twice, spine_pass=False)
+    assert e.value.code == "model_invalid" and "more than once" in e.value.message
+
+
 @pytest.mark.parametrize("value", [-0.5, 31.0, float("nan"), True])
 def test_a_length_given_that_is_none_is_refused(value):
     with pytest.raises(ValueError, match="spine end extension"):
@@ -146,6 +175,10 @@ def test_eval_model_reports_the_length_and_refuses_a_bad_one(sample_bundles, tmp
     assert json.loads(out.read_text())["spine_end_mm"] == 5.0
     assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--quiet", "--spine-end-mm", "50"]) == 2
     assert "spine end extension" in capsys.readouterr().err
+    # without depth nothing is carried on, and the report says none was
+    assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--quiet", "--spine-end-mm", "5", "--no-depth",
+                 "--json", str(out)]) == 0
+    assert "spine ends carried on" not in capsys.readouterr().out and json.loads(out.read_text())["spine_end_mm"] == 0
 
 
 def test_the_plan_and_the_cell_record_a_models_length(model_with, sample_bundles, tmp_path):
