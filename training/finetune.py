@@ -11,8 +11,9 @@ The output folder gets ``model.onnx``, ``model.onnx.sha256`` (``sha256sum``
 format, what ``[segmenter] model_path`` is checked against), ``card.md`` and
 ``finetune.json`` (the figures and per-bundle rows). The model file carries
 how far the cell carries the spine's ends on (``training.spine_end_choice``,
-chosen on the training bundles before the held-out ones are scored). Checkpoints and the
-training cache go to ``--work`` (a temporary folder by default).
+chosen on the training bundles before the held-out ones are scored).
+Checkpoints and the training cache go to ``--work`` (a temporary folder by
+default).
 """
 
 from __future__ import annotations

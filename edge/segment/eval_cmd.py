@@ -246,7 +246,8 @@ def _run_bundles(args: argparse.Namespace) -> int:
     try:
         rows, summary = evaluate_bundles(args.model, args.bundles, threads=args.threads, refine_edges=args.refine_edges,
                                          use_depth=args.use_depth, flips=args.flips, spine_pass=_spine_pass(args),
-                                         spine_end_mm=args.spine_end_mm, progress=None if args.quiet else lambda line: print(line, flush=True))
+                                         spine_end_mm=args.spine_end_mm,
+                                         progress=None if args.quiet else lambda line: print(line, flush=True))
     except (ValueError, EdgeError) as exc:
         print(f"edge eval-model: {exc}", file=sys.stderr)
         return 2

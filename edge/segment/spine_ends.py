@@ -9,10 +9,10 @@ to 14 mm there, and not at all elsewhere), and the spine's ends are key
 points P4 and P5, which Γ1 and Γ2 hang on. The extension moves each end
 outward by a length in mm, as a copy of the end slid along the axis, over
 carcass pixels only: each pixel's slide stops where it meets the ribs, the
-background or the image's edge, so the band never continues beyond them. The length is the
-plant's: ``edge finetune`` chooses it on the captures it trained on and
-writes it into the model file (METADATA_KEY); the generic model has none (0:
-nothing moves). Millimetres, the unit of the convention and of the cut's
+background or the image's edge, so the band never continues beyond them.
+The length is the plant's: ``edge finetune`` chooses it on the captures it
+trained on and writes it into the model file (METADATA_KEY); the generic
+model has none (0: nothing moves). Millimetres, the unit of the convention and of the cut's
 tolerance, become pixels by the colour camera's focal length over the
 spine's own depth, so a plant's length holds at any colour mode. Pure
 functions over arrays.
@@ -28,7 +28,7 @@ import numpy as np
 from edge.segment.preprocess import LABEL_CARCASS, LABEL_SPINE
 
 METADATA_KEY = "edge.spine_end_mm"  # in the ONNX file's metadata_props: the length in mm, as decimal text
-MAX_MM = 30.0  # the band is 30-70 mm wide: a cap longer than that is no labelling convention
+MAX_MM = 30.0  # about the band's width on the plant's carcasses: a cap longer than that is no labelling convention
 MIN_PIECE_SHARE = 0.1  # pieces of the band smaller than this share of the largest are chips (as the planner's)
 STEP_PX = 0.5  # the slide's step: half a pixel leaves no gaps at any angle
 # No slide beyond this: 30 mm is 49 px at 3840x2160 from the cell's mount (1.1 m); more means a depth far
@@ -54,7 +54,8 @@ def check_mm(value: object, where: str) -> None:
 def extend_spine_ends(labels: np.ndarray, end_mm: float, depth_mm: np.ndarray | None, camera) -> np.ndarray:
     """The labels (uint8, preprocess's classes) with the spine's two ends carried on by ``end_mm`` along
     its principal axis; the same array when there is nothing to do. Without a depth image (or none
-    measured on the spine) a millimetre has no size in pixels, and nothing moves."""
+    measured on the spine) a millimetre has no size in pixels, and nothing moves; nor where the slide
+    would exceed MAX_SLIDE_PX."""
     if end_mm <= 0.0 or depth_mm is None or camera is None:
         return labels
     spine = (labels == LABEL_SPINE).view(np.uint8)
