@@ -62,8 +62,9 @@ class CameraSection:
 class SegmenterSection:
     source: str = _opt("model", "model = the ONNX segmenter; truth = the bundle's truth/ masks (tests, simulation)",
                        choices=("model", "truth"))
-    model_path: str = _opt("", "ONNX model file (e.g. one made by `edge finetune`, which records in it how far the spine's "
-                                "ends are carried on for its plant: edge/segment/spine_ends.py); empty = the shipped default model")
+    model_path: str = _opt("", "ONNX model file, an absolute path (e.g. one made by `edge finetune`, which records in it how "
+                                "far the spine's ends are carried on for its plant: edge/segment/spine_ends.py); empty = the "
+                                "shipped default model")
     expected_sha256: str = _opt("", "refuse a model_path whose SHA-256 differs; empty = the hash in <model_path>.sha256 "
                                 "beside it (a model without either is refused)")
     intra_op_threads: int = _opt(2, "onnxruntime intra-op threads", lo=1, hi=64)
@@ -83,7 +84,8 @@ class SegmenterSection:
                                  "its model.onnx, refused unless its SHA-256 is the one in <spine_model_path>.sha256; "
                                  "empty = the shipped one")
     use_depth: bool = _opt(True, "take the carcass's outline from its height above the table (depth.png and the camera's "
-                           "intrinsics, edge.segment.height); false = the network's outline alone")
+                           "intrinsics, edge.segment.height); false = the network's outline alone, and no length for the "
+                           "spine's ends that a model from edge finetune carries")
 
 
 @dataclass(frozen=True)

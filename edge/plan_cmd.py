@@ -1,4 +1,5 @@
-"""`edge plan BUNDLE [--masks DIR] [--out RESULT.json] [--overlay PICTURE.png]` (BUNDLE.md).
+"""`edge plan BUNDLE [--masks DIR] [--model ONNX [--spine-model ONNX]] [--out RESULT.json] [--overlay PICTURE.png]`
+(BUNDLE.md).
 
 Exit status: 0 planned, 3 implausible or not plannable (incl. no model), 2 bad command line or bundle.
 """
@@ -29,25 +30,36 @@ STAGES = ("load", "segment", "plan", "lift")  # timing_ms always has these and "
 def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("bundle", help="frame bundle folder")
     p.add_argument("--masks", metavar="DIR", help="use body.png, ribs.png, spine.png from DIR instead of the model")
-    p.add_argument("--model", metavar="ONNX", help="segmentation model (default: the shipped one)")
+    p.add_argument("--model", metavar="ONNX", help="segmentation model (default: the shipped one); checked against "
+                                                   "the .sha256 beside it when there is one, as the cell checks model_path")
+    p.add_argument("--spine-model", metavar="ONNX",
+                   help="the spine pass's strip network (e.g. the spine_strip.onnx edge finetune writes beside its "
+                        "model.onnx), checked against its .sha256 as the cell checks spine_model_path: with an adapted "
+                        "model, what the cell runs; without it such a model plans without the spine pass")
     p.add_argument("--out", metavar="RESULT.json", help="write the result here (default: standard output)")
     p.add_argument("--overlay", metavar="PICTURE.png", help="draw regions, P1..P7 and G1..G5 on the colour image")
 
 
-def _segmenter(model_path: str | None):
-    """The model, or EdgeError('model_missing') when none is shipped or installed."""
+def _segmenter(model_path: str | None, spine_model: str | None = None):
+    """The model (and the strip network given), hash-checked as the cell checks them, or
+    EdgeError('model_missing') when none is shipped or installed."""
     try:
         from edge import segment
 
         segment.load_default  # noqa: B018 - present once a model is shipped
     except (ImportError, AttributeError) as exc:
         raise EdgeError("model_missing", f"no segmentation model in this build ({exc}); use --masks DIR") from None
+    from edge.segment.model_file import read_sidecar, sidecar_path
+
+    spine = {} if spine_model is None else {"spine_pass": (spine_model, read_sidecar(spine_model))}
     if model_path:
-        return segment.Segmenter(model_path)
-    return segment.load_default()
+        expected = read_sidecar(model_path) if sidecar_path(model_path).exists() else None
+        return segment.Segmenter(model_path, expected_sha256=expected, **spine)
+    return segment.load_default(**spine)
 
 
-def plan_once(bundle_arg: str, masks_dir: str | None, model_path: str | None) -> tuple[dict[str, Any], Any, Any, Any]:
+def plan_once(bundle_arg: str, masks_dir: str | None, model_path: str | None,
+              spine_model: str | None = None) -> tuple[dict[str, Any], Any, Any, Any]:
     """Returns (result JSON, bundle, masks, pixel plan or None). Raises BundleError for a bad bundle."""
     t0 = time.perf_counter()
     timing: dict[str, float] = {}
@@ -60,8 +72,10 @@ def plan_once(bundle_arg: str, masks_dir: str | None, model_path: str | None) ->
     pixel = None
     try:
         if masks is None:
-            seg = _segmenter(model_path)
+            seg = _segmenter(model_path, spine_model)
             model_info.update(file=str(seg.path), sha256=seg.sha256)
+            if seg.spine_sha256 is not None:  # which strip network drew the spine's ends, as the cell records it
+                model_info["spine_model"] = {"file": str(seg.spine_path), "sha256": seg.spine_sha256}
             if seg.spine_end_mm:  # the model's own calibration of the spine's ends moved them
                 model_info["spine_end_mm"] = seg.spine_end_mm
             t1 = time.perf_counter()
@@ -125,11 +139,13 @@ def _write_stdout(data: bytes) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     refusal = _output_refusal(args)
+    if args.spine_model and args.masks:
+        refusal = "--spine-model is for the model's spine pass, and with --masks no model runs"
     if refusal:
         print(f"edge plan: {refusal}", file=sys.stderr)
         return EXIT_USAGE
     try:
-        result, bundle, masks, pixel = plan_once(args.bundle, args.masks, args.model)
+        result, bundle, masks, pixel = plan_once(args.bundle, args.masks, args.model, args.spine_model)
     except BundleError as err:
         print(f"edge plan: bad bundle: {err}", file=sys.stderr)
         return EXIT_USAGE

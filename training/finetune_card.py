@@ -144,5 +144,9 @@ def card(f: dict, sections: dict[str, str], tables: dict[str, str]) -> str:
               "`spine_model_path = \".../spine_strip.onnx\"`; the cell refuses to start unless each file's "
               "SHA-256 is the one in its `.sha256` file (or `expected_sha256` for the model). The confidence gate's defaults "
               "(`min_rib_confidence`, `min_spine_confidence`) were set for the shipped model; check them on the "
-              "plant's captures. Re-score with `edge eval-model --model model.onnx [--spine-model spine_strip.onnx] --bundles DIR...`.", ""]
+              "plant's captures. Re-score with `edge eval-model --model model.onnx "
+              + ("--spine-model spine_strip.onnx " if sp else "") + "--bundles DIR...` and check a plan with `edge plan "
+              "BUNDLE --model model.onnx" + (" --spine-model spine_strip.onnx" if sp else "") + "`: as the cell segments. "
+              "The length for the spine's ends, where the run chose one, is inside `model.onnx` and needs the depth "
+              "(`use_depth`, on by default).", ""]
     return "\n".join(lines)

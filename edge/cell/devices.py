@@ -91,7 +91,7 @@ class MaskSource:
             if self._segmenter.spine_sha256 is not None:  # which strip network drew the spine's ends
                 self.model["spine_model"] = {"file": str(self._segmenter.spine_path),
                                              "sha256": str(self._segmenter.spine_sha256)}
-            if self._segmenter.spine_end_mm:  # the model's own calibration of the spine's ends
+            if self._segmenter.spine_end_mm and cfg.use_depth:  # the model's own length for the spine's ends (with depth)
                 self.model["spine_end_mm"] = self._segmenter.spine_end_mm
 
     def masks_for(self, bundle: FrameBundle) -> dict[str, np.ndarray]:

@@ -282,6 +282,8 @@ def run(args: argparse.Namespace) -> int:
     from edge.segment.seeds import overlaps_reserved
 
     refusal = output_file_refusal(args.json, "--json")
+    if args.spine_end_mm is not None and not args.use_depth:
+        refusal = "--spine-end-mm needs the depth (a millimetre has no size in pixels without it): drop --no-depth"
     if refusal:
         print(f"edge eval-model: {refusal}", file=sys.stderr)
         return 2

@@ -53,7 +53,11 @@ def write_sidecar(model: str | Path) -> str:
 
 
 def read_sidecar(model: str | Path) -> str:
-    """The SHA-256 recorded beside the model; SegmentError('model_hash_missing') when absent or not a hash."""
+    """The SHA-256 recorded beside the model; SegmentError('model_hash_missing') when absent or not a hash,
+    'model_missing' when the model itself is not there (a mistyped path is no missing hash file)."""
+    if not Path(model).is_file():
+        what = "a folder, not a model file" if Path(model).is_dir() else "no model file there"
+        raise SegmentError("model_missing", f"{model}: {what}")
     side = sidecar_path(model)
     try:
         words = side.read_text(encoding="ascii").split()

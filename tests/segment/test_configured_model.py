@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import shutil
 
+import numpy as np
+
 import pytest
 
 from edge.cell.devices import MaskSource
@@ -145,3 +147,40 @@ def test_the_shipped_site_example_runs_in_the_cell_as_its_card_says(sample_bundl
 
     masks = src.masks_for(read_bundle(sample_bundles[0]))  # a sample of its plant, which it never saw
     assert masks["body"].any() and masks["ribs"].any() and masks["spine"].any()
+
+
+@pytest.mark.parametrize("key", ["model_path", "spine_model_path"])
+def test_a_mistyped_model_path_is_named_as_no_model_not_as_a_missing_hash(tmp_path, key):
+    for wrong in (tmp_path / "modle.onnx", tmp_path):  # a typo, or the run's folder instead of its file
+        e = refused({key: str(wrong)})
+        assert f"segmenter.{key}" in e.message and "sha256" not in e.message.lower(), e.message
+
+
+def test_edge_plan_with_a_site_model_and_its_strip_network_plans_what_the_cell_plans(sample_bundles, tmp_path, capsys):
+    """`edge plan --model M --spine-model S`, the check before shipping, segments as the cell with model_path M and
+    spine_model_path S does, each file checked against its .sha256 as the cell checks them."""
+    from edge.bundle import read_bundle
+    from edge.cli import main
+    from edge.plan_cmd import plan_once
+    from tests.conftest import REPO
+
+    folder = REPO / "models" / "site_example"
+    model, strip = folder / "model.onnx", folder / "spine_strip.onnx"
+    result, _, masks, _ = plan_once(str(sample_bundles[0]), None, str(model), str(strip))
+    cfg = config_from_dict({"segmenter": {"model_path": str(model), "spine_model_path": str(strip)}})
+    src = MaskSource(cfg.segmenter)
+    cell = src.masks_for(read_bundle(sample_bundles[0]))
+    assert all(np.array_equal(masks[k], cell[k]) for k in ("body", "ribs", "spine"))
+    assert result["model"]["spine_model"] == src.model["spine_model"] and result["model"]["spine_end_mm"] > 0
+    # a model whose .sha256 says otherwise, or a strip network without one, is refused as the cell refuses them
+    bad = tmp_path / "m"
+    bad.mkdir()
+    shutil.copyfile(model, bad / "model.onnx")
+    (bad / "model.onnx.sha256").write_text("0" * 64 + "  model.onnx\n")
+    shutil.copyfile(strip, bad / "strip.onnx")
+    assert plan_once(str(sample_bundles[0]), None, str(bad / "model.onnx"))[0]["error"]["code"] == "model_hash_mismatch"
+    assert plan_once(str(sample_bundles[0]), None, str(model), str(bad / "strip.onnx"))[0]["error"]["code"] == \
+        "model_hash_missing"
+    assert main(["plan", str(sample_bundles[0]), "--masks", str(sample_bundles[0] / "truth"), "--spine-model",
+                 str(strip)]) == 2
+    assert "no model runs" in capsys.readouterr().err

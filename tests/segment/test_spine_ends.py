@@ -175,8 +175,12 @@ def test_eval_model_reports_the_length_and_refuses_a_bad_one(sample_bundles, tmp
     assert json.loads(out.read_text())["spine_end_mm"] == 5.0
     assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--quiet", "--spine-end-mm", "50"]) == 2
     assert "spine end extension" in capsys.readouterr().err
-    # without depth nothing is carried on, and the report says none was
-    assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--quiet", "--spine-end-mm", "5", "--no-depth",
+    # without depth nothing can be carried on: a length asked for is refused, a model's own is reported as none
+    assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--quiet", "--spine-end-mm", "5", "--no-depth"]) == 2
+    assert "needs the depth" in capsys.readouterr().err
+    model = tmp_path / "m.onnx"
+    model.write_bytes(_with_metadata(default_model_path().read_bytes(), METADATA_KEY, "5"))
+    assert main(["eval-model", "--bundles", str(sample_bundles[0]), "--quiet", "--model", str(model), "--no-depth",
                  "--json", str(out)]) == 0
     assert "spine ends carried on" not in capsys.readouterr().out and json.loads(out.read_text())["spine_end_mm"] == 0
 
@@ -193,4 +197,6 @@ def test_the_plan_and_the_cell_record_a_models_length(model_with, sample_bundles
     write_sidecar(model)
     src = MaskSource(config_from_dict({"segmenter": {"model_path": str(model)}}).segmenter)
     assert src.model["spine_end_mm"] == 3.0
+    no_depth = MaskSource(config_from_dict({"segmenter": {"model_path": str(model), "use_depth": False}}).segmenter)
+    assert "spine_end_mm" not in no_depth.model  # nothing is carried on without the depth: none recorded
     assert "spine_end_mm" not in plan_once(str(sample_bundles[0]), None, None)[0]["model"]
