@@ -80,6 +80,8 @@ def check_install(cfg: CellConfig):
     refuse_if_in_use(cfg)  # before the camera: the running daemon holds it, and a busy Kinect says less
     try:
         masks = devices.MaskSource(cfg.segmenter)
+        # which model (its hash, its strip network, its spine ends' length) the cell plans with, in its log
+        log.info("mask_source", **(masks.model or {"source": cfg.segmenter.source}))
         camera = devices.open_camera(cfg.camera)
     except EdgeError as exc:
         if exc.code in INSTALL_CODES:

@@ -216,6 +216,8 @@ def test_a_start_that_fails_after_recovery_keeps_the_unfinished_cycle(tmp_path, 
     camera = {"kind": "sim", "options": {"sources": [str(sample_bundles[0])]}}
     r = edge_run(tmp_path, segmenter={"source": "truth"}, camera=camera)  # the I/O is not up yet
     assert r.returncode == 1 and "modbus_lost" in r.stdout + r.stderr
+    said = [line for line in (r.stdout + r.stderr).splitlines() if "mask_source" in line]
+    assert said and "truth" in said[0]  # the log says what the cell plans from, before the devices
     j = Journal(cfg.journal_path)
     interrupted = j.recover()
     unreset = j.unreset_fault()
