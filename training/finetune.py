@@ -110,11 +110,10 @@ def _check_work(work: Path | None, out: Path) -> None:
     checkpoints and cache are written and may be deleted."""
     if work is None:
         return
-    w, o = work.resolve(), out.resolve()
-    if w == o or o in w.parents or w in o.parents:
+    if folder_holding(work, [out]) or folder_holding(out, [work]):
         raise ValueError(f"--work {work} and --out {out} overlap; give them folders apart")
     shipped = default_model_path().parent.resolve()
-    if w == shipped or shipped in w.parents:
+    if folder_holding(work, [shipped]):
         raise ValueError(f"--work {work} is in the shipped models' folder {shipped}; give a scratch folder elsewhere")
     held = _earlier_results(work)
     if held:

@@ -4,8 +4,10 @@ the run's record alone, so a record is rendered again without torch or the model
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from edge.planner.types import CURVES, KEYPOINTS
-from edge.segment.evaluate import CLASSES, TOLERANCE_MM
+from edge.segment.evaluate import CLASSES, TOLERANCE_MM, summarise
 from edge.segment.infer import DEFAULT_FLIPS
 
 
@@ -45,10 +47,6 @@ def figures_table(columns: dict[str, dict]) -> str:
 def tables_of(facts: dict) -> tuple[dict[str, str], dict[str, str]]:
     """The card's sections (their titles) and before/after tables, from a record with its 'before' and
     'after' figures; with --test bundles, one more for all the plant's unseen bundles together."""
-    from pathlib import Path
-
-    from edge.segment.evaluate import summarise
-
     held, tests = facts["held_out"], facts["test"]
     before, after = facts["before"], facts["after"]
     sections = {"held_out": f"Held-out bundles ({len(held)}: {', '.join(Path(b).name for b in held)})",
