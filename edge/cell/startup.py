@@ -25,6 +25,7 @@ from __future__ import annotations
 import fcntl
 import os
 import re
+import socket
 import sqlite3
 import threading
 import time
@@ -89,6 +90,43 @@ def check_install(cfg: CellConfig):
         raise
     return camera, masks
 
+
+
+def preflight(cfg: CellConfig) -> list[str]:
+    """`edge run --check`: step 1 as the daemon runs it (the state directory, the model and its hashes, the
+    camera opened and closed), a line for each; an InstallError as start-up raises it. Nothing is written
+    and nothing on the line is reached: the MCU and the I/O device are only opened by the daemon, which sends
+    STOP the moment the MCU's port is open."""
+    camera, masks = check_install(cfg)
+    try:
+        camera.close()
+    except Exception as exc:  # noqa: BLE001 - a camera that opened but will not close is still a camera
+        log.warning("camera_close_failed", error=str(exc))
+    lines = [f"state directory: {cfg.cell.state_dir} and journal {cfg.journal_path} can be made and written"]
+    if masks.model:
+        lines.append(f"model: {masks.model['file']} (sha256 {masks.model['sha256']})")
+        if "spine_model" in masks.model:
+            lines.append(f"strip network: {masks.model['spine_model']['file']} "
+                         f"(sha256 {masks.model['spine_model']['sha256']})")
+        if "spine_end_mm" in masks.model:
+            lines.append(f"the model carries the spine's ends on by {masks.model['spine_end_mm']:g} mm")
+    else:
+        lines.append(f"masks: {cfg.segmenter.source} (no model)")
+    lines.append(f"camera: {cfg.camera.kind}, opened and closed")
+    st = cfg.modbus.status
+    if st.enabled:
+        try:
+            socket.create_server((st.host, st.port)).close()  # what the status server will bind, freed at once
+        except OSError as exc:
+            raise _port_unusable(exc) from exc
+        lines.append(f"status server: {st.host}:{st.port} can be listened on")
+    port = cfg.mcu.port
+    if port.startswith("/") and not os.path.exists(port):  # a URL (socket://, a pty) is not a file to look for
+        lines.append(f"warning: mcu.port {port} does not exist now (the daemon retries it for "
+                     f"cell.startup_timeout_s, then exits 1 and systemd starts it again)")
+    lines.append(f"not reached: the MCU ({port}) and the I/O device ({cfg.modbus.host}:{cfg.modbus.port}); "
+                 "the daemon's start-up reaches them")
+    return lines
 
 WORK_JOIN_S = 8.0  # the capture or plan in hand, at exit: well inside the unit's TimeoutStopSec (15 s)
 LOCK_RETRY_S = 0.2  # a trial start's probe holds the lock for an instant: the service waits that out
@@ -216,9 +254,13 @@ def start_status_server(cfg: CellConfig) -> StatusServer:
     try:
         server.start()
     except OSError as exc:
-        raise InstallError("status_port_unusable", f"{exc} (modbus.status.host, modbus.status.port: a port "
-                           "below 1024 needs privileges the unit does not grant, or another program has it)") from exc
+        raise _port_unusable(exc) from exc
     return server
+
+
+def _port_unusable(exc: OSError) -> InstallError:
+    return InstallError("status_port_unusable", f"{exc} (modbus.status.host, modbus.status.port: a port "
+                        "below 1024 needs privileges the unit does not grant, or another program has it)")
 
 
 class Started:

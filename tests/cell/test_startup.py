@@ -6,6 +6,7 @@ Real processes: `edge run` as systemd runs it, the simulated MCU on a pty.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -19,6 +20,7 @@ from edge.cell.mcu import Mcu
 from edge.cell.startup import (EXIT_INSTALL, InstallError, lock_state, open_journal, open_writer,
                                start_status_server, startup_fault)
 from edge.config import CellConfig, render_example, with_overrides
+from edge.segment.model_file import sha256_of_file
 from firmware_protocol.job import job_from_curves
 from firmware_protocol.link import McuLink
 from firmware_protocol.sim import SimProcess, read_exec_log
@@ -26,7 +28,7 @@ from firmware_protocol.sim import SimProcess, read_exec_log
 from .helpers import free_port, wait_for
 
 
-def edge_run(tmp_path, edit=lambda text: text, **sections):
+def edge_run(tmp_path, edit=lambda text: text, args=(), **sections):
     cfg = with_overrides(CellConfig(), cell={"state_dir": str(tmp_path / "state"), "startup_timeout_s": 0.5,
                                              **sections.pop("cell", {})},
                          modbus={"host": "127.0.0.1", "port": free_port()}, **sections)
@@ -34,7 +36,7 @@ def edge_run(tmp_path, edit=lambda text: text, **sections):
         enabled=True, host="127.0.0.1", port=free_port())})
     path = tmp_path / "cell.toml"
     path.write_text(edit(render_example(cfg)))
-    return subprocess.run([sys.executable, "-m", "edge", "run", "--config", str(path)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "edge", "run", "--config", str(path), *args], capture_output=True,
                           text=True, timeout=120)
 
 
@@ -347,3 +349,46 @@ def test_a_state_dir_that_cannot_be_locked_exits_78_naming_it(tmp_path):
     with pytest.raises(InstallError) as e:
         lock_state(_cfg(tmp_path))
     assert e.value.code == "state_dir_unwritable" and "state" in e.value.message
+
+
+def test_check_runs_the_install_checks_and_exits_without_writing_or_reaching_the_line(tmp_path, sample_bundles):
+    """`edge run --check`: 0 and what it checked; the I/O device configured here does not answer, and is not
+    reached (a start would exit 1, modbus_lost)."""
+    from edge.segment.infer import default_model_path
+    model = default_model_path()
+    r = edge_run(tmp_path, args=["--check"], segmenter={"source": "model"},
+                 camera={"kind": "sim", "options": {"sources": [str(sample_bundles[0])]}})
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert str(model) in r.stdout and sha256_of_file(model) in r.stdout and "fit to start" in r.stdout
+    assert "modbus_lost" not in r.stdout + r.stderr and "not reached" in r.stdout
+    assert not (tmp_path / "state").exists()
+
+
+def test_check_refuses_what_the_daemon_would_refuse_with_its_code(tmp_path):
+    from edge.segment.infer import default_model_path
+    model = default_model_path()
+    good = sha256_of_file(model)
+    r = edge_run(tmp_path, args=["--check"], edit=lambda t: t.replace(good, "0" * 64),
+                 segmenter={"source": "model", "model_path": str(model), "expected_sha256": good})
+    assert r.returncode == EXIT_INSTALL and "segmenter.expected_sha256" in r.stderr, r.stderr[-2000:]
+    assert "fit to start" not in r.stdout and not (tmp_path / "state").exists()
+
+
+def test_check_says_the_state_dir_is_in_use_while_a_daemon_holds_it(tmp_path):
+    cfg = _cfg(tmp_path)
+    held = lock_state(cfg)  # what a running daemon holds
+    try:
+        r = edge_run(tmp_path, args=["--check"], cell={"state_dir": cfg.cell.state_dir}, segmenter={"source": "truth"},
+                     camera={"kind": "synthetic"})
+    finally:
+        for f in held:
+            f.close()
+    assert r.returncode == EXIT_INSTALL and "state_dir_in_use" in r.stderr, r.stderr[-2000:]
+
+
+def test_check_names_a_status_port_another_program_has(tmp_path):
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = taken.getsockname()[1]
+        r = edge_run(tmp_path, args=["--check"], segmenter={"source": "truth"}, camera={"kind": "synthetic"},
+                     edit=lambda t: re.sub(r"(\[modbus\.status\][^\[]*?\nport = )\d+", rf"\g<1>{port}", t))
+    assert r.returncode == EXIT_INSTALL and "status_port_unusable" in r.stderr, r.stderr[-2000:]
