@@ -114,6 +114,8 @@ def _finite(v: Any) -> bool:
 
 def _number(name: str, obj: dict, key: str, positive: bool = False) -> float:
     v = obj.get(key)
+    if key not in obj:
+        raise BundleError(name, f"'{key}' is missing (a finite number)")
     if not _finite(v):
         raise BundleError(name, f"'{key}' must be a finite number, got {str(v)[:40]!r}")
     if positive and v <= 0:
@@ -273,9 +275,13 @@ def _read_png(folder: Path, name: str, dtype: type, channels: int, size: tuple[i
 def read_bundle(folder: str | os.PathLike, with_truth: bool = True, prefix: str = "") -> FrameBundle:
     """Read and validate a bundle folder; raises BundleError naming the file (after ``prefix``)."""
     root = Path(folder)
+    try:
+        is_folder = root.is_dir()
+    except OSError as exc:  # a folder above it this user may not search
+        raise BundleError(str(folder), f"cannot be read ({exc.strerror or exc})") from None
+    if not is_folder:  # named as given, once: ``prefix`` is for the files inside
+        raise BundleError(str(folder), "not a bundle folder")
     with _named_under(prefix), _readable(root, str(folder)):
-        if not root.is_dir():
-            raise BundleError(str(folder), "not a bundle folder")
         return _read_bundle(root, with_truth, str(folder))
 
 

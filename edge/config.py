@@ -40,7 +40,7 @@ def _opt(default: Any, doc: str, *, lo: float | None = None, hi: float | None = 
 @dataclass(frozen=True)
 class CellSection:
     name: str = _opt("cell-1", "name of this cell in logs and on the line")
-    state_dir: str = _opt("/var/lib/edge-cell", "where the journal and the bundles live (systemd StateDirectory)")
+    state_dir: str = _opt("/var/lib/edge-cell", "where the journal and the bundles live (systemd StateDirectory); an absolute path, as every path here")
     tick_hz: float = _opt(50.0, "main loop rate: interlocks are polled at this rate (at least 50 Hz)", lo=50.0, hi=1000.0)
     startup_timeout_s: float = _opt(30.0, "how long to wait for the I/O and the MCU at start before exiting 1", lo=0.5, hi=600.0)
     reset_timeout_s: float = _opt(5.0, "after reset is pressed: the MCU's handshake and fault clear must finish within this", lo=0.5, hi=60.0)
@@ -185,7 +185,7 @@ class ModbusSection:
 
 @dataclass(frozen=True)
 class JournalSection:
-    path: str = _opt("", "SQLite cycle journal; empty = <state_dir>/journal.sqlite")
+    path: str = _opt("", "SQLite cycle journal (an absolute path); empty = <state_dir>/journal.sqlite")
     keep_cycles: int = _opt(2000, "keep the bundles (images, overlay) and the journal's plan and job JSON of at most "
                             "this many recent cycles; older bundles are removed, older cycles keep their journal row, "
                             "states, acks and faults", lo=1, hi=10_000_000)
@@ -312,6 +312,12 @@ def _cross_checks(cfg: CellConfig) -> None:
             bad(key, "must not be empty")
     if cfg.journal.path and not cfg.journal.path.strip():  # empty means the default; blanks would be a file named so
         bad("journal.path", "must be empty (the default) or a path, not blanks")
+    for key, value in (("cell.state_dir", cfg.cell.state_dir), ("journal.path", cfg.journal.path),
+                       ("segmenter.model_path", cfg.segmenter.model_path),
+                       ("segmenter.spine_model_path", cfg.segmenter.spine_model_path)):
+        if value.strip() and not Path(value).is_absolute():  # systemd starts the daemon in /, a check by hand elsewhere
+            bad(key, f"{value!r} must be an absolute path: a relative one names another file for each working "
+                "directory (the service's is /)")
     if m.cut_height_mm < m.table_clearance_mm:
         bad("motion.cut_height_mm", f"{m.cut_height_mm} is below motion.table_clearance_mm {m.table_clearance_mm}")
     for axis in "xyz":

@@ -139,8 +139,12 @@ def _write_stdout(data: bytes) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     refusal = _output_refusal(args)
-    if args.spine_model and args.masks:
-        refusal = "--spine-model is for the model's spine pass, and with --masks no model runs"
+    if args.masks and (args.spine_model or args.model):
+        flag = "--model" if args.model else "--spine-model"
+        refusal = f"{flag} is for planning from the model, and with --masks no model runs: give one or the other"
+    for flag, path in (("--model", args.model), ("--spine-model", args.spine_model)):
+        if refusal is None and path and not Path(path).is_file():
+            refusal = f"{flag} {path}: {'a folder, not a model file' if Path(path).is_dir() else 'no model file there'}"
     if refusal:
         print(f"edge plan: {refusal}", file=sys.stderr)
         return EXIT_USAGE

@@ -267,7 +267,10 @@ class McuLink:
         """The operator's reset, without waiting: a fresh handshake, then CLEAR until the MCU is idle."""
         self._require_open()
         if self._raw is not None and self._raw.state == "running" and self._raw.boot_id == self._boot_id:
-            raise McuError("mcu_busy", "the MCU is running: stop() first, clear_fault() is an unlock")
+            # CLEAR ends in idle, which a running job also reaches by finishing: never a reset over motion
+            self.stop()
+            said = "has not answered since it said it was running" if self._stale else "says it is still running"
+            raise McuError("mcu_busy", f"the MCU {said}: STOP sent again; press reset once it has stopped")
         if not self.port.is_open:
             if self.port.try_reopen(time.monotonic(), force=True):
                 self._port_opened()

@@ -104,6 +104,58 @@ class JournalUnusable(Exception):
     """The file is not a journal this release can write (a newer schema, another database)."""
 
 
+def check_readable(path: str | Path) -> None:
+    """JournalUnusable for what opening the journal at ``path`` would refuse (not a database, damaged, of a
+    later release, another program's), found without writing: no lock, no -shm, no WAL replayed
+    (``immutable``), so a crash's WAL is not looked at. Nothing there is no refusal: a first start makes it."""
+    p = Path(path)
+    if not p.exists():
+        return
+    db = sqlite3.connect(f"{p.resolve().as_uri()}?immutable=1", uri=True)
+    try:
+        verdict = db.execute("PRAGMA quick_check").fetchone()[0]
+        if verdict != "ok":
+            raise JournalUnusable(f"damaged (quick_check: {verdict})")
+        refuse_foreign(db)
+    finally:
+        db.close()
+
+
+def refuse_foreign(db: sqlite3.Connection) -> tuple[int, set[str]]:
+    """The schema version and tables, or JournalUnusable for a file this release must not write."""
+    version = int(db.execute("PRAGMA user_version").fetchone()[0])
+    tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    if version > SCHEMA_VERSION:
+        raise JournalUnusable(f"schema version {version} is newer than this release's ({SCHEMA_VERSION})")
+    if version < 0 or 0 < version < 3:  # schemas 1 and 2 were unversioned: another program's number
+        raise JournalUnusable(f"schema version {version} was never a journal's: not this cell's journal")
+    if version == 0 and tables and "cycles" not in tables:
+        raise JournalUnusable(f"holds tables {', '.join(sorted(tables))}: not this cell's journal")
+    if version >= 3:  # versioned: its tables must be the ones that version made
+        _check_columns(db, version)
+    elif tables:  # unversioned (schemas 1 and 2): the tables it has must be this journal's, less timing_json
+        for table in tables & COLUMNS.keys():
+            _check_table(db, table, COLUMNS[table] - {"timing_json"})
+    return version, tables
+
+
+def _columns(db: sqlite3.Connection, table: str) -> set[str]:
+    return {r[1] for r in db.execute(f"PRAGMA table_info({table})")}
+
+
+def _check_columns(db: sqlite3.Connection, version: int = SCHEMA_VERSION) -> None:
+    for table, want in COLUMNS.items():
+        if SINCE.get(table, 0) > version:
+            continue
+        _check_table(db, table, want)
+
+
+def _check_table(db: sqlite3.Connection, table: str, want: set[str]) -> None:
+    missing = want - _columns(db, table)
+    if missing:
+        raise JournalUnusable(f"table {table} lacks {', '.join(sorted(missing))}: not this cell's journal")
+
+
 @dataclass(frozen=True)
 class Interrupted:
     cycle_id: int
@@ -124,7 +176,7 @@ class Journal:
         # autocommit mode: each statement below is its own durable transaction
         self.db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=busy_timeout_s)
         try:
-            version, tables = self._refuse_foreign()  # before WAL, which rewrites the file's header
+            version, tables = refuse_foreign(self.db)  # before WAL, which rewrites the file's header
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=FULL")
             self.db.execute("PRAGMA foreign_keys=ON")
@@ -133,35 +185,18 @@ class Journal:
             self.db.close()
             raise
 
-    def _refuse_foreign(self) -> tuple[int, set[str]]:
-        """The schema version and tables, or JournalUnusable for a file this release must not write."""
-        version = int(self.db.execute("PRAGMA user_version").fetchone()[0])
-        tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-        if version > SCHEMA_VERSION:
-            raise JournalUnusable(f"schema version {version} is newer than this release's ({SCHEMA_VERSION})")
-        if version < 0 or 0 < version < 3:  # schemas 1 and 2 were unversioned: another program's number
-            raise JournalUnusable(f"schema version {version} was never a journal's: not this cell's journal")
-        if version == 0 and tables and "cycles" not in tables:
-            raise JournalUnusable(f"holds tables {', '.join(sorted(tables))}: not this cell's journal")
-        if version >= 3:  # versioned: its tables must be the ones that version made
-            self._check_columns(version)
-        elif tables:  # unversioned (schemas 1 and 2): the tables it has must be this journal's, less timing_json
-            for table in tables & COLUMNS.keys():
-                self._check_table(table, COLUMNS[table] - {"timing_json"})
-        return version, tables
-
     def _migrate(self, version: int, tables: set[str]) -> None:
         """Create or bring the schema up to SCHEMA_VERSION; the version is set last, so an upgrade cut short
         (a kill, systemd's start timeout, a full disk) is taken up again at the next open."""
         if version == SCHEMA_VERSION:
             return
         with self._tx():
-            if "cycles" in tables and "timing_json" not in self._columns("cycles"):
+            if "cycles" in tables and "timing_json" not in _columns(self.db, "cycles"):
                 self.db.execute("ALTER TABLE cycles ADD COLUMN timing_json TEXT")
             for statement in SCHEMA.split(";"):
                 if statement.strip():
                     self.db.execute(statement)
-            self._check_columns()  # before any row is read: another program's table is refused, not half-read
+            _check_columns(self.db)  # before any row is read: another program's table is refused, not half-read
         if "cycles" in tables:
             self._move_json_rows()
         self.db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
@@ -186,20 +221,6 @@ class Journal:
                                 "job_json = COALESCE(cycle_json.job_json, excluded.job_json)", ids)
                 self.db.execute(f"UPDATE cycles SET plan_json = NULL, job_json = NULL WHERE id IN ({marks})", ids)
             self.db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
-
-    def _columns(self, table: str) -> set[str]:
-        return {r[1] for r in self.db.execute(f"PRAGMA table_info({table})")}
-
-    def _check_columns(self, version: int = SCHEMA_VERSION) -> None:
-        for table, want in COLUMNS.items():
-            if SINCE.get(table, 0) > version:
-                continue
-            self._check_table(table, want)
-
-    def _check_table(self, table: str, want: set[str]) -> None:
-        missing = want - self._columns(table)
-        if missing:
-            raise JournalUnusable(f"table {table} lacks {', '.join(sorted(missing))}: not this cell's journal")
 
     def close(self) -> None:
         self.db.close()

@@ -217,6 +217,9 @@ class SimCamera:
         path = write_bundle(b, bundle_dir)
         return FrameBundle(b.color_bgr, b.depth_mm, b.camera, b.T_base_camera, b.meta, (), b.truth, str(path))
 
+    def close(self) -> None:
+        """The Camera interface's; the sources were read whole at start: nothing is held open."""
+
 
 def _without_ribs(src: FrameBundle):
     """An implausible carcass: the ribs painted over with the carcass' own colour (and gone from the truth)."""

@@ -1,9 +1,11 @@
 """`edge run --config cell.toml`: the cell daemon (systemd runs it; see systemd/edge-cell.service).
 
-`--check` runs the daemon's install checks (the configuration, the state
-directory, the model and its hashes, the camera) and exits: 0 when the daemon
-would get past them, 78 when it would not. It writes nothing and reaches
-neither the MCU nor the I/O device.
+`--check` runs the daemon's install checks without starting it
+(edge/cell/preflight.py: the configuration, the state directory, the journal,
+the model and its hashes, the camera, the status port) and exits with the
+status the daemon's start-up would: 0 when it would get past them, 78 for an
+install-class error, 1 for one a retry may mend (a camera that does not open).
+It writes nothing and reaches neither the MCU nor the I/O device.
 
 Exit status: 0 after SIGTERM/SIGINT, 1 when the devices did not come up
 (systemd restarts it), 78 for a bad configuration or another install-class
@@ -22,9 +24,10 @@ from edge.logs import setup_logging
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="the cell's TOML configuration (see cell.toml)")
     parser.add_argument("--check", action="store_true",
-                        help="run the install checks (configuration, state directory, model and its hashes, camera), "
-                             "print what was checked and exit: 0 fit to start, 78 not; writes nothing, reaches neither "
-                             "the MCU nor the I/O device")
+                        help="run the install checks (configuration, state directory, journal, model and its hashes, "
+                             "camera, status port), print what was checked and exit as start-up would: 0 fit to start, "
+                             "78 an install error, 1 one a retry may mend; writes nothing, reaches neither the MCU nor "
+                             "the I/O device")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _check(cfg, path: str) -> int:
-    from edge.cell.startup import EXIT_INSTALL, EXIT_OK, EXIT_STARTUP, INSTALL_CODES, preflight
+    from edge.cell.preflight import RUNNING_LINE, RUNNING_VERDICT, preflight
+    from edge.cell.startup import EXIT_INSTALL, EXIT_OK, EXIT_STARTUP, INSTALL_CODES
     from edge.errors import EdgeError
     try:
         lines = preflight(cfg)
@@ -54,5 +58,5 @@ def _check(cfg, path: str) -> int:
     print(f"{path}: the configuration is valid")
     for line in lines:
         print(line)
-    print("fit to start")
+    print(RUNNING_VERDICT if lines and lines[0].startswith(RUNNING_LINE) else "fit to start")
     return EXIT_OK

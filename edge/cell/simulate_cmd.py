@@ -5,7 +5,9 @@ loopback), the simulated MCU on a pty and a camera serving bundles; prints a
 summary table and writes the JSON summary. Overlays of every planned cycle
 land beside the bundles in OUT/state/bundles/. See edge/cell/simulation.py
 for the fault spec. Exit status 0 when every cycle ended (completed or
-faulted and reset), 1 when the cell got stuck, 2 for a bad command line.
+faulted and reset), 1 when the cell got stuck, broke a segment's exactly-once,
+or a fault of the spec was never injected (no cycle reached its state, curve
+or cycle number), 2 for a bad command line.
 """
 
 from __future__ import annotations
@@ -57,6 +59,8 @@ def table(summary: dict, vision: list[float]) -> str:
     lines.append(f"tick_ms p50 {t['p50']:.1f}, p99 {t['p99']:.1f}, max {t['max']:.1f} over {t['ticks']} ticks "
                  f"(main thread's CPU: p50 {c['p50']:.1f}, p99 {c['p99']:.1f}, max {c['max']:.1f}); "
                  f"daemon_crashes {summary['daemon_crashes']}")
+    if summary.get("faults_not_injected"):
+        lines.append(f"NEVER INJECTED: {', '.join(summary['faults_not_injected'])}")
     for f in summary["faults"]:
         # a fault with no cycle (`"cycle": null` in the JSON) came while none ran, e.g. the MCU's boot latch
         where = "outside any cycle" if f["cycle"] is None else f"cycle {f['cycle']}"
@@ -125,6 +129,10 @@ def run(args: argparse.Namespace) -> int:
     broken = exactly_once_broken(summary)
     if broken:
         print(f"edge simulate: {broken}", file=sys.stderr)
+        return 1
+    if summary["faults_not_injected"]:  # a run that tested nothing of what was asked is no pass
+        print(f"edge simulate: never injected: {', '.join(summary['faults_not_injected'])} (no cycle got there: "
+              "more --cycles, or another state)", file=sys.stderr)
         return 1
     return 0
 

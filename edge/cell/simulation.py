@@ -42,6 +42,9 @@ cycle numbers of ``camera-fail`` and ``implausible``):
 
 STATE is idle, fixture_check, capture, plan, G1..G5 or push_out; for kill and
 sigterm also fault (the daemon stopped while the cell waits for its reset).
+A fault no cycle got to (its state, curve or cycle number) is named in the
+summary's ``faults_not_injected``, and `edge simulate` exits 1: a run that
+tested nothing of what it was asked is no pass.
 """
 
 from __future__ import annotations
@@ -129,7 +132,8 @@ class FaultSpec:
                 spec.at_curve[name] = arg
             elif name in ("camera-fail", "implausible"):
                 if not arg.isdigit() or int(arg) < 1:
-                    raise SpecError("fault_spec_invalid", f"{item!r}: expected {name}@N, N >= 1 (the N-th capture)")
+                    raise SpecError("fault_spec_invalid", f"{item!r}: expected {name}@N, N >= 1 (cycle N, "
+                                    "as the journal numbers them)")
                 (spec.camera_fail if name == "camera-fail" else spec.implausible).append(int(arg))
             elif item == "start-in-fault":
                 spec.start_in_fault = True
@@ -414,6 +418,17 @@ class Simulation:
 # ---------------------------------------------------------------- the summary
 
 
+def not_injected(faults: FaultSpec, rows: list[dict], states_seen: set[str]) -> list[str]:
+    """The --faults items that never fired: a state no cycle reached (what fired was taken off
+    ``faults.at_state``), a curve no cycle cut, a cycle number the run never got to."""
+    out = [f"{fault}@{state.removeprefix('cut_')}" for fault, state in faults.at_state.items()]
+    out += [f"{fault}@{curve}" for fault, curve in faults.at_curve.items() if f"cut_{curve}" not in states_seen]
+    ids = {r["id"] for r in rows}
+    out += [f"{name}@{n}" for name, ns in (("camera-fail", faults.camera_fail), ("implausible", faults.implausible))
+            for n in ns if n not in ids]
+    return out
+
+
 def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
     j = Journal(sim.cfg.journal_path)
     try:
@@ -466,6 +481,7 @@ def summarize(sim: Simulation, cycles: int) -> dict[str, Any]:
             "segments_of_unjournalled_jobs": unjournalled,
             **tick_ms(sim.daemon_log),
             "daemon_crashes": len(sim.obs.crashes),
+            "faults_not_injected": not_injected(sim.faults, rows, {st for r in rows for _, st in j.events(r["id"])}),
         }
     finally:
         j.close()

@@ -25,7 +25,6 @@ from __future__ import annotations
 import fcntl
 import os
 import re
-import socket
 import sqlite3
 import threading
 import time
@@ -70,6 +69,10 @@ def check_state_dir(cfg: CellConfig) -> None:
     """The state directory and the journal's folder exist or can be made, by this user (nothing written)."""
     for wanted in (Path(cfg.cell.state_dir), cfg.journal_path.parent):
         p = nearest_existing(wanted)
+        dangling = next((q for q in (wanted, *wanted.parents) if q.is_symlink() and not q.exists()), None)
+        if dangling is not None:  # making the folder would fail on it (an unmounted disk, a moved folder)
+            raise InstallError("state_dir_unwritable", f"{wanted}: {dangling} is a link to {os.readlink(dangling)}, "
+                               "which does not exist (a disk not mounted?) (cell.state_dir, journal.path)")
         if not p.is_dir() or not os.access(p, os.W_OK | os.X_OK):
             raise InstallError("state_dir_unwritable", f"{wanted}: {p} is not a folder this user "
                                f"(uid {os.getuid()}) can write (cell.state_dir, journal.path)")
@@ -79,54 +82,43 @@ def check_install(cfg: CellConfig):
     """Step 1: the camera and the mask source, or an InstallError."""
     check_state_dir(cfg)
     refuse_if_in_use(cfg)  # before the camera: the running daemon holds it, and a busy Kinect says less
+    masks = install_step(devices.MaskSource, cfg.segmenter)
+    # which model (its hash, its strip network, its spine ends' length) the cell plans with, in its log
+    log.info("mask_source", **(masks.model or {"source": cfg.segmenter.source}))
+    for warning in simulated_inputs(cfg):
+        log.warning("simulated_input", message=warning)
+    return install_step(devices.open_camera, cfg.camera), masks
+
+
+def install_step(step: Callable, *args):
+    """``step(*args)``, its install-class errors raised as InstallError (exit 78)."""
     try:
-        masks = devices.MaskSource(cfg.segmenter)
-        # which model (its hash, its strip network, its spine ends' length) the cell plans with, in its log
-        log.info("mask_source", **(masks.model or {"source": cfg.segmenter.source}))
-        camera = devices.open_camera(cfg.camera)
+        return step(*args)
     except EdgeError as exc:
         if exc.code in INSTALL_CODES:
             raise InstallError(exc.code, exc.message) from exc
         raise
-    return camera, masks
 
 
+SIMULATED_CAMERAS = frozenset({"synthetic", "sim"})
 
-def preflight(cfg: CellConfig) -> list[str]:
-    """`edge run --check`: step 1 as the daemon runs it (the state directory, the model and its hashes, the
-    camera opened and closed), a line for each; an InstallError as start-up raises it. Nothing is written
-    and nothing on the line is reached: the MCU and the I/O device are only opened by the daemon, which sends
-    STOP the moment the MCU's port is open."""
-    camera, masks = check_install(cfg)
-    try:
-        camera.close()
-    except Exception as exc:  # noqa: BLE001 - a camera that opened but will not close is still a camera
-        log.warning("camera_close_failed", error=str(exc))
-    lines = [f"state directory: {cfg.cell.state_dir} and journal {cfg.journal_path} can be made and written"]
-    if masks.model:
-        lines.append(f"model: {masks.model['file']} (sha256 {masks.model['sha256']})")
-        if "spine_model" in masks.model:
-            lines.append(f"strip network: {masks.model['spine_model']['file']} "
-                         f"(sha256 {masks.model['spine_model']['sha256']})")
-        if "spine_end_mm" in masks.model:
-            lines.append(f"the model carries the spine's ends on by {masks.model['spine_end_mm']:g} mm")
-    else:
-        lines.append(f"masks: {cfg.segmenter.source} (no model)")
-    lines.append(f"camera: {cfg.camera.kind}, opened and closed")
-    st = cfg.modbus.status
-    if st.enabled:
-        try:
-            socket.create_server((st.host, st.port)).close()  # what the status server will bind, freed at once
-        except OSError as exc:
-            raise _port_unusable(exc) from exc
-        lines.append(f"status server: {st.host}:{st.port} can be listened on")
-    port = cfg.mcu.port
-    if port.startswith("/") and not os.path.exists(port):  # a URL (socket://, a pty) is not a file to look for
-        lines.append(f"warning: mcu.port {port} does not exist now (the daemon retries it for "
-                     f"cell.startup_timeout_s, then exits 1 and systemd starts it again)")
-    lines.append(f"not reached: the MCU ({port}) and the I/O device ({cfg.modbus.host}:{cfg.modbus.port}); "
-                 "the daemon's start-up reaches them")
-    return lines
+
+def simulated_inputs(cfg: CellConfig) -> list[str]:
+    """What would make this cell cut from pictures that are not its table's, or plan without the model:
+    right for a bench or a simulation, wrong on a line."""
+    out = []
+    if cfg.camera.kind in SIMULATED_CAMERAS:
+        out.append(f"camera.kind = {cfg.camera.kind!r} is a simulated camera: the cell would cut along curves "
+                   "planned on generated pictures, not on the table's carcass")
+    elif cfg.camera.kind == "replay":
+        out.append("camera.kind = 'replay' serves recorded bundles: the cell would cut along curves planned "
+                   "on earlier captures, not on the table's carcass")
+    if cfg.segmenter.source != "model":
+        out.append(f"segmenter.source = {cfg.segmenter.source!r}: masks from the bundles' truth/ folders, "
+                   "not from the model (a real camera has none)")
+    return out
+
+
 
 WORK_JOIN_S = 8.0  # the capture or plan in hand, at exit: well inside the unit's TimeoutStopSec (15 s)
 LOCK_RETRY_S = 0.2  # a trial start's probe holds the lock for an instant: the service waits that out
@@ -254,11 +246,11 @@ def start_status_server(cfg: CellConfig) -> StatusServer:
     try:
         server.start()
     except OSError as exc:
-        raise _port_unusable(exc) from exc
+        raise port_unusable(exc) from exc
     return server
 
 
-def _port_unusable(exc: OSError) -> InstallError:
+def port_unusable(exc: OSError) -> InstallError:
     return InstallError("status_port_unusable", f"{exc} (modbus.status.host, modbus.status.port: a port "
                         "below 1024 needs privileges the unit does not grant, or another program has it)")
 

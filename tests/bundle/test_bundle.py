@@ -329,3 +329,17 @@ def test_a_file_or_folder_that_cannot_be_read_is_refused_naming_it(tmp_path, unr
     assert "Traceback" not in run.stderr and "cannot be read" in run.stderr + run.stdout
     named = str(b) if unreadable == "." else unreadable.split("/")[-1]
     assert named in run.stderr + run.stdout
+
+
+def test_a_missing_folder_and_a_missing_intrinsic_are_named_plainly(tmp_path, sample_bundles):
+    with pytest.raises(BundleError) as e:
+        read_bundle(tmp_path / "nosuch", prefix=f"{tmp_path / 'nosuch'}/")
+    assert str(e.value) == f"{tmp_path / 'nosuch'}: not a bundle folder"  # the path once
+    b = tmp_path / "b"
+    shutil.copytree(sample_bundles[0], b)
+    cam = json.loads((b / "camera.json").read_text())
+    del cam["fx"]
+    (b / "camera.json").write_text(json.dumps(cam))
+    with pytest.raises(BundleError) as e:
+        read_bundle(b)
+    assert "'fx' is missing" in str(e.value)

@@ -68,6 +68,10 @@ def test_any_accepted_string_renders_as_toml_that_reads_back(tmp_path):
     ({"cell": {"state_dir": "/var/lib/a\0b"}}, "cell.state_dir"),  # before: ValueError traceback, exit 1
     ({"segmenter": {"model_path": "a\0b"}}, "segmenter.model_path"),
     ({"journal": {"path": "  "}}, "journal.path"),  # before: a journal file named by the blanks, in the cwd
+    ({"cell": {"state_dir": "var/state"}}, "cell.state_dir"),  # relative: another folder in each working directory
+    ({"journal": {"path": "journal.sqlite"}}, "journal.path"),
+    ({"segmenter": {"model_path": "m.onnx"}}, "segmenter.model_path"),
+    ({"segmenter": {"spine_model_path": "models/s.onnx"}}, "segmenter.spine_model_path"),
     ({"cell": {"name": " "}}, "cell.name"),
     ({"motion": {"safe_z_mm": 2.0, "cut_height_mm": 3.0}}, "motion.safe_z_mm"),  # travel at the cutting height
     ({"mcu": {"clear_timeout_s": 5.0}, "cell": {"reset_timeout_s": 5.0}}, "mcu.clear_timeout_s"),

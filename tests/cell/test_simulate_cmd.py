@@ -96,7 +96,7 @@ def test_the_summary_counts_segments_over_the_jobs_the_journal_still_holds(tmp_p
     from types import SimpleNamespace
 
     from edge.cell.journal import Journal
-    from edge.cell.simulation import summarize
+    from edge.cell.simulation import FaultSpec, summarize
     from edge.config import CellConfig, with_overrides
 
     cfg = with_overrides(CellConfig(), journal={"path": str(tmp_path / "j.sqlite")})
@@ -114,7 +114,8 @@ def test_the_summary_counts_segments_over_the_jobs_the_journal_still_holds(tmp_p
     log = tmp_path / "exec.jsonl"
     log.write_text("".join(json.dumps({"job_id": job, "curve": "G1", "segment": k}) + "\n"
                            for job, n in ((1, 2), (2, 3)) for k in range(n)))
-    sim = SimpleNamespace(cfg=cfg, exec_log=log, daemon_log=tmp_path / "none.log", obs=SimpleNamespace(crashes=[]))
+    sim = SimpleNamespace(cfg=cfg, exec_log=log, daemon_log=tmp_path / "none.log", obs=SimpleNamespace(crashes=[]),
+                          faults=FaultSpec())
     s = summarize(sim, 2)
     assert (s["segments_sent"], s["segments_executed"], s["segments_duplicated"]) == (3, 3, 0)
     # a segment run twice in a job whose JSON is gone, and motion of a job the journal never recorded, still show
@@ -131,3 +132,24 @@ def test_the_summary_counts_segments_over_the_jobs_the_journal_still_holds(tmp_p
     from edge.cell.simulate_cmd import exactly_once_broken
     assert exactly_once_broken(s) == "1 segments run twice; 1 segments of completed cycles never run"
     assert exactly_once_broken({**s, "segments_duplicated": 0, "segments_missing_in_completed_cycles": 0}) is None
+
+
+def test_faults_that_never_fired_are_named():
+    from edge.cell.simulation import FaultSpec, not_injected
+    spec = FaultSpec.parse("estop@G2,kill@fault,mcu-silent@G4,camera-fail@1,camera-fail@5,implausible@2")
+    del spec.at_state["estop"]  # what the run injects it takes off the spec
+    rows = [{"id": 1}, {"id": 2}]
+    seen = {"idle", "capture", "cut_G1", "cut_G2", "fault"}
+    assert not_injected(spec, rows, seen) == ["kill@fault", "mcu-silent@G4", "camera-fail@5"]
+    assert "NEVER INJECTED: kill@fault" in __import__("edge.cell.simulate_cmd", fromlist=["table"]).table(
+        _summary(faults_not_injected=["kill@fault"]), [])
+
+
+def test_a_run_whose_fault_never_fired_is_no_pass(tmp_path):
+    """One cycle cannot reach cycle 3's capture: the run says so and exits 1, not 0."""
+    r = edge("--cycles", "1", "--faults", "camera-fail@3", "--out", str(tmp_path / "run"), "--json",
+             str(tmp_path / "s.json"))
+    assert r.returncode == 1 and "never injected: camera-fail@3" in r.stderr, r.stderr[-2000:]
+    import json
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["faults_not_injected"] == ["camera-fail@3"]

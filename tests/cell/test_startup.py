@@ -374,16 +374,67 @@ def test_check_refuses_what_the_daemon_would_refuse_with_its_code(tmp_path):
     assert "fit to start" not in r.stdout and not (tmp_path / "state").exists()
 
 
-def test_check_says_the_state_dir_is_in_use_while_a_daemon_holds_it(tmp_path):
+def test_check_on_a_running_cell_checks_the_configuration_and_the_model_and_says_what_it_left(tmp_path):
+    from edge.segment.infer import default_model_path
+    model = default_model_path()
     cfg = _cfg(tmp_path)
     held = lock_state(cfg)  # what a running daemon holds
     try:
-        r = edge_run(tmp_path, args=["--check"], cell={"state_dir": cfg.cell.state_dir}, segmenter={"source": "truth"},
-                     camera={"kind": "synthetic"})
+        fine = edge_run(tmp_path, args=["--check"], cell={"state_dir": cfg.cell.state_dir},
+                        segmenter={"source": "model"}, camera={"kind": "synthetic"})
+        wrong = edge_run(tmp_path, args=["--check"], cell={"state_dir": cfg.cell.state_dir},
+                         edit=lambda t: t.replace(sha256_of_file(model), "0" * 64),
+                         segmenter={"source": "model", "model_path": str(model), "expected_sha256": sha256_of_file(model)})
     finally:
         for f in held:
             f.close()
-    assert r.returncode == EXIT_INSTALL and "state_dir_in_use" in r.stderr, r.stderr[-2000:]
+    assert fine.returncode == 0, fine.stderr[-2000:]
+    assert "a daemon is running" in fine.stdout and sha256_of_file(model) in fine.stdout
+    assert "fit to start with; the rest is the running daemon's" in fine.stdout and "opened and closed" not in fine.stdout
+    assert wrong.returncode == EXIT_INSTALL and "segmenter.expected_sha256" in wrong.stderr
+
+
+def test_a_state_dir_behind_a_link_to_nothing_is_named_by_check_and_by_the_daemon(tmp_path):
+    (tmp_path / "data").symlink_to(tmp_path / "unmounted_disk")
+    for args in (["--check"], []):
+        r = edge_run(tmp_path, args=args, cell={"state_dir": str(tmp_path / "data" / "state")},
+                     segmenter={"source": "truth"}, camera={"kind": "synthetic"})
+        assert r.returncode == EXIT_INSTALL, (args, r.stderr[-2000:])
+        assert "state_dir_unwritable" in r.stdout + r.stderr and "which does not exist" in r.stdout + r.stderr
+        assert not (tmp_path / "unmounted_disk").exists()
+
+
+def test_check_refuses_a_damaged_journal_without_touching_it(tmp_path):
+    journal = tmp_path / "state" / "journal.sqlite"
+    journal.parent.mkdir()
+    journal.write_bytes(b"SQLite format 3\x00" + bytes(range(256)) * 16)
+    before = (journal.read_bytes(), journal.stat().st_mtime_ns, sorted(p.name for p in journal.parent.iterdir()))
+    r = edge_run(tmp_path, args=["--check"], segmenter={"source": "truth"}, camera={"kind": "synthetic"})
+    assert r.returncode == EXIT_INSTALL and "journal_unusable" in r.stderr, r.stderr[-2000:]
+    assert (journal.read_bytes(), journal.stat().st_mtime_ns, sorted(p.name for p in journal.parent.iterdir())) == before
+
+
+def test_check_reads_a_good_journal_without_writing_it(tmp_path):
+    cfg = _cfg(tmp_path)
+    journal, *_ = open_journal(cfg)
+    journal.begin_cycle("capture")
+    journal.close()
+    folder = cfg.journal_path.parent
+    before = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in folder.iterdir()}
+    r = edge_run(tmp_path, args=["--check"], segmenter={"source": "truth"}, camera={"kind": "synthetic"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in folder.iterdir()} == before
+
+
+def test_check_warns_of_a_simulated_camera_masks_from_truth_and_a_low_disk(tmp_path):
+    free = tmp_path / "free_mb"
+    free.write_text("0")
+    r = edge_run(tmp_path, args=["--check"], segmenter={"source": "truth"}, camera={"kind": "synthetic"},
+                 simulate={"free_mb_file": str(free)})
+    assert r.returncode == 0, r.stderr[-2000:]
+    warnings = [line for line in r.stdout.splitlines() if line.startswith("warning:")]
+    assert any("simulated camera" in w for w in warnings) and any("segmenter.source = 'truth'" in w for w in warnings)
+    assert any("disk_low" in w for w in warnings)
 
 
 def test_check_names_a_status_port_another_program_has(tmp_path):

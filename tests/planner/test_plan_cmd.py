@@ -61,10 +61,19 @@ def test_bad_masks_folder_names_the_file(sample_bundles, tmp_path):
     assert r.returncode == 2 and "body.png: missing" in r.stderr
 
 
-def test_missing_model_file_is_reported_not_run(sample_bundles, tmp_path):
+def test_a_model_path_with_no_model_file_is_a_bad_command_line(sample_bundles, tmp_path):
+    """BUNDLE.md: 2 for a bad command line; a mistyped --model or --spine-model is one, refused before any work."""
     r = edge("plan", str(sample_bundles[0]), "--model", str(tmp_path / "none.onnx"))
-    assert r.returncode == 3
-    assert json.loads(r.stdout)["error"]["code"] == "model_missing"
+    assert r.returncode == 2 and "--model" in r.stderr and "no model file there" in r.stderr and not r.stdout
+    r = edge("plan", str(sample_bundles[0]), "--spine-model", str(tmp_path))
+    assert r.returncode == 2 and "--spine-model" in r.stderr and "a folder, not a model file" in r.stderr
+
+
+def test_masks_and_a_model_together_are_refused(sample_bundles, tmp_path):
+    from edge.segment.infer import default_model_path
+    r = edge("plan", str(sample_bundles[0]), "--masks", str(sample_bundles[0] / "truth"), "--model",
+             str(default_model_path()))
+    assert r.returncode == 2 and "give one or the other" in r.stderr and not r.stdout
 
 
 def test_out_and_overlay_into_folders_not_there_yet_are_created(sample_bundles, tmp_path):

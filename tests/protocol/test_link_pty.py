@@ -240,3 +240,27 @@ def test_an_info_the_host_cannot_work_with_is_refused(sim_factory, args, words):
         run_until(link, lambda s: False, 2)
     assert err.value.code == "handshake_failed" and words in err.value.message
     link.close()
+
+
+def test_a_reset_asked_while_the_mcu_runs_stops_it_and_says_so(sim_factory):
+    """CLEAR ends in idle, which a running job also reaches by finishing: a reset over motion sends STOP
+    again and tells the operator to press reset once it has stopped; it never waits the job out."""
+    sim = sim_factory("--time-scale", "4", "--spinup-ms", "0")
+    link, _ = open_cleared(sim.path)
+    link.start_job(slow_job())
+    run_until(link, lambda s: s.segments_executed >= 1, 5)
+    with pytest.raises(McuError) as err:
+        link.begin_clear()
+    assert err.value.code == "mcu_busy"
+    assert "still running: STOP sent again; press reset once it has stopped" in err.value.message
+    try:
+        st = run_until(link, lambda s: s.state != "running", 2)
+    except McuError as exc:  # the stopped job's fault, raised by the poll that sees it
+        assert exc.code.startswith("mcu_fault_"), exc.code
+        st = link.poll(0.3)
+    assert st.state == "stopped" and not st.saw_on
+    n_done = len(read_exec_log(sim.exec_log))
+    assert link.clear_fault().state == "idle"
+    time.sleep(0.3)
+    assert len(read_exec_log(sim.exec_log)) == n_done  # nothing of the job ran after the STOP
+    link.close()
