@@ -12,6 +12,7 @@ Fault codes: ``config_invalid``, ``config_unreadable``.
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 import tomllib
@@ -280,7 +281,9 @@ def _checked(cls: type, data: dict, prefix: str) -> dict[str, Any]:
     known = {f.name: f for f in fields(cls)}
     for name in data:
         if name not in known:
-            raise ConfigError("config_invalid", f"{prefix}{name}: unknown key")
+            near = difflib.get_close_matches(str(name), list(known), n=1)
+            hint = f" (did you mean {prefix}{near[0]}?)" if near else ""
+            raise ConfigError("config_invalid", f"{prefix}{name}: unknown key{hint}")
     values = {}
     for name, f in known.items():
         if name not in data:

@@ -41,10 +41,12 @@ def open_camera(cfg: CameraSection) -> Camera:
             return SimCamera(**options)
         factory = importlib.import_module("edge.camera.factory")
         return factory.open_camera(cfg.kind, **options)
-    except EdgeError:
+    except EdgeError as exc:
+        if exc.code == "camera_sdk_missing":  # the key that asks for it, for the person who reads exit 78
+            raise EdgeError(exc.code, f"{exc.message} (camera.kind = {cfg.kind!r})") from exc
         raise
     except ImportError as exc:  # an install that lacks the camera's SDK
-        raise EdgeError("camera_sdk_missing", f"cannot open the {cfg.kind} camera: {exc}") from exc
+        raise EdgeError("camera_sdk_missing", f"cannot open the {cfg.kind} camera: {exc} (camera.kind = {cfg.kind!r})") from exc
     except (TypeError, ValueError) as exc:  # camera.options that the camera does not take
         raise EdgeError("camera_config_invalid", f"camera.options for {cfg.kind}: {exc}") from exc
     except OSError as exc:

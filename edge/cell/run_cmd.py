@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = load_config(args.config)
     except ConfigError as exc:
-        print(f"edge run: bad configuration: {exc.message}", file=sys.stderr)
+        print(f"edge run: bad configuration: {args.config}: {exc.message}", file=sys.stderr)
         return EXIT_CONFIG
     setup_logging(cfg.logging.level, cfg.logging.format, cell=cfg.cell.name)
     if args.check:

@@ -84,6 +84,14 @@ def test_bad_values_are_refused_naming_the_key(data, key):
     assert e.value.message.startswith(key), e.value.message
 
 
+def test_an_unknown_key_names_the_nearest_known_one():
+    with pytest.raises(ConfigError, match=r"cell.tikc_hz: unknown key \(did you mean cell.tick_hz\?\)"):
+        config_from_dict({"cell": {"tikc_hz": 50}})
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"cell": {"zzzz": 50}})
+    assert e.value.message == "cell.zzzz: unknown key"
+
+
 def test_bad_toml_and_missing_file(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text("[cell\nname=1")
@@ -113,4 +121,4 @@ def test_edge_run_exits_78_on_a_bad_config(tmp_path):
     p.write_text("[modbus]\nport = 0\n")
     r = subprocess.run([sys.executable, "-m", "edge", "run", "--config", str(p)], capture_output=True, text=True, timeout=60)
     assert r.returncode == EXIT_CONFIG, r.stderr
-    assert "modbus.port" in r.stderr
+    assert f"{p}: modbus.port" in r.stderr  # the file and the key
