@@ -30,12 +30,11 @@ from .volume import open_volume
 
 log = get_logger("edge.cell")
 
-RUNNING_LINE = "a daemon is running on"
-RUNNING_VERDICT = "the configuration and the model are fit to start with; the rest is the running daemon's"
 
 
 def preflight(cfg: CellConfig) -> list[str]:
-    """The lines to print, warnings among them; an InstallError (or another EdgeError) as start-up raises it."""
+    """The lines to print, warnings among them, the verdict last; an InstallError (or another EdgeError) as
+    start-up raises it."""
     check_state_dir(cfg)
     try:
         refuse_if_in_use(cfg)
@@ -46,7 +45,7 @@ def preflight(cfg: CellConfig) -> list[str]:
         running = True
     lines = []
     if running:
-        lines.append(f"{RUNNING_LINE} {cfg.cell.state_dir}: its lock, journal, camera and status port "
+        lines.append(f"a daemon is running on {cfg.cell.state_dir}: its lock, journal, camera and status port "
                      "are not checked; the configuration and the model are")
     else:
         _check_journal(cfg)
@@ -70,6 +69,8 @@ def preflight(cfg: CellConfig) -> list[str]:
                      "cell.startup_timeout_s, then exits 1 and systemd starts it again)")
     lines.append(f"not reached: the MCU ({port}) and the I/O device ({cfg.modbus.host}:{cfg.modbus.port}); "
                  "the daemon's start-up reaches them")
+    lines.append("the configuration and the model are fit to start with; the rest is the running daemon's"
+                 if running else "fit to start")
     return lines
 
 

@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _check(cfg, path: str) -> int:
-    from edge.cell.preflight import RUNNING_LINE, RUNNING_VERDICT, preflight
+    from edge.cell.preflight import preflight
     from edge.cell.startup import EXIT_INSTALL, EXIT_OK, EXIT_STARTUP, INSTALL_CODES
     from edge.errors import EdgeError
     try:
@@ -58,5 +58,4 @@ def _check(cfg, path: str) -> int:
     print(f"{path}: the configuration is valid")
     for line in lines:
         print(line)
-    print(RUNNING_VERDICT if lines and lines[0].startswith(RUNNING_LINE) else "fit to start")
     return EXIT_OK

@@ -119,7 +119,6 @@ def simulated_inputs(cfg: CellConfig) -> list[str]:
     return out
 
 
-
 WORK_JOIN_S = 8.0  # the capture or plan in hand, at exit: well inside the unit's TimeoutStopSec (15 s)
 LOCK_RETRY_S = 0.2  # a trial start's probe holds the lock for an instant: the service waits that out
 
