@@ -113,9 +113,9 @@ def _finite(v: Any) -> bool:
 
 
 def _number(name: str, obj: dict, key: str, positive: bool = False) -> float:
-    v = obj.get(key)
     if key not in obj:
         raise BundleError(name, f"'{key}' is missing (a finite number)")
+    v = obj[key]
     if not _finite(v):
         raise BundleError(name, f"'{key}' must be a finite number, got {str(v)[:40]!r}")
     if positive and v <= 0:
