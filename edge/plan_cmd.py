@@ -22,6 +22,7 @@ from edge.errors import EdgeError
 from edge.files import output_file_refusal, write_bytes_atomic
 from edge.planner import lift_plan, plan_masks
 from edge.result import error_to_json, plan_to_json
+from edge.segment.model_file import not_a_model_file
 
 EXIT_OK, EXIT_USAGE, EXIT_NOT_PLANNED = 0, 2, 3
 STAGES = ("load", "segment", "plan", "lift")  # timing_ms always has these and "total"; 0.0 for a stage not run
@@ -143,8 +144,9 @@ def run(args: argparse.Namespace) -> int:
         flag = "--model" if args.model else "--spine-model"
         refusal = f"{flag} is for planning from the model, and with --masks no model runs: give one or the other"
     for flag, path in (("--model", args.model), ("--spine-model", args.spine_model)):
-        if refusal is None and path and not Path(path).is_file():
-            refusal = f"{flag} {path}: {'a folder, not a model file' if Path(path).is_dir() else 'no model file there'}"
+        what = not_a_model_file(path) if path else None
+        if refusal is None and what:
+            refusal = f"{flag} {path}: {what}"
     if refusal:
         print(f"edge plan: {refusal}", file=sys.stderr)
         return EXIT_USAGE

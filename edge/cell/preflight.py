@@ -24,8 +24,8 @@ from edge.logs import get_logger
 
 from . import devices
 from .journal import JournalUnusable, check_readable
-from .startup import (InstallError, check_state_dir, install_step, port_unusable, refuse_if_in_use,
-                      simulated_inputs)
+from .startup import (InstallError, check_state_dir, install_step, journal_unusable, port_unusable,
+                      refuse_if_in_use, simulated_inputs)
 from .volume import open_volume
 
 log = get_logger("edge.cell")
@@ -78,8 +78,7 @@ def _check_journal(cfg: CellConfig) -> None:
     try:
         check_readable(cfg.journal_path)
     except (sqlite3.Error, JournalUnusable) as exc:
-        raise InstallError("journal_unusable", f"{cfg.journal_path}: {type(exc).__name__}: {exc} (journal.path; "
-                           "move the file aside to start a new journal)") from exc
+        raise journal_unusable(cfg, exc) from exc
 
 
 def _model_lines(model: dict | None, cfg: CellConfig) -> list[str]:

@@ -228,8 +228,12 @@ def open_journal(cfg: CellConfig):
     except (sqlite3.Error, JournalUnusable) as exc:
         if journal is not None:
             journal.close()
-        raise InstallError("journal_unusable", f"{cfg.journal_path}: {type(exc).__name__}: {exc} (journal.path; "
-                           "move the file aside to start a new journal, or free the disk)") from exc
+        raise journal_unusable(cfg, exc) from exc
+
+
+def journal_unusable(cfg: CellConfig, exc: Exception) -> InstallError:
+    return InstallError("journal_unusable", f"{cfg.journal_path}: {type(exc).__name__}: {exc} (journal.path; "
+                        "move the file aside to start a new journal, or free the disk)")
 
 
 def open_writer(cfg: CellConfig, journal: Journal) -> JournalWriter:

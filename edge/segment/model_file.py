@@ -52,11 +52,18 @@ def write_sidecar(model: str | Path) -> str:
     return digest
 
 
+def not_a_model_file(model: str | Path) -> str | None:
+    """Why nothing at ``model`` can be a model (a folder, nothing there), None when a file is there."""
+    if Path(model).is_file():
+        return None
+    return "a folder, not a model file" if Path(model).is_dir() else "no model file there"
+
+
 def read_sidecar(model: str | Path) -> str:
     """The SHA-256 recorded beside the model; SegmentError('model_hash_missing') when absent or not a hash,
     'model_missing' when the model itself is not there (a mistyped path is no missing hash file)."""
-    if not Path(model).is_file():
-        what = "a folder, not a model file" if Path(model).is_dir() else "no model file there"
+    what = not_a_model_file(model)
+    if what:
         raise SegmentError("model_missing", f"{model}: {what}")
     side = sidecar_path(model)
     try:
