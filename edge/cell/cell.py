@@ -103,14 +103,14 @@ class Cell:
                 raise
             self.io_ok = False
             self.note_in_fault(exc.code, exc.message)
-        self._pump_mcu(in_fault)
-        if not in_fault:
+        if not in_fault:  # before the MCU is pumped: not one more segment of a job once an interlock says no
             err = self.journal.error
             if err:
                 raise CellFault("journal_failed", f"the journal cannot be written: {err}")
             for need in spec.needs:
                 if not getattr(self.io, need):
                     raise CellFault(NEED_FAULT[need], f"{NEED_TEXT[need]} during {self.state}")
+        self._pump_mcu(in_fault)
         state = self.state
         spec.on_tick(self)
         if self.state == state and self.deadline is not None and self.clock() > self.deadline:

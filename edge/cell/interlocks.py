@@ -21,8 +21,12 @@ reads 1 when safe, so a broken wire reads unsafe.
 - A failed request, a refused one, an answer of the wrong length, a poll
   slower than ``timeout_s`` in all (its requests together) or a stale
   heartbeat raises ``InterlockError``; the link is then closed and reopened
-  on a later poll. The heartbeat's history outlives the reconnect: a counter
+  on a later poll, or at once by the fault path's ``safe_off``, which must
+  reach the coils. The heartbeat's history outlives the reconnect: a counter
   frozen before it is still frozen after it.
+- Each poll reads, then judges, then writes: the outputs go out only after
+  the readings passed, and never with the push rod extending in a poll that
+  read the e-stop or the guard unsafe.
 
 Fault codes: ``modbus_lost`` (no connection or no answer),
 ``modbus_refused`` (the device answered with a Modbus exception: wrong map?),
@@ -32,7 +36,7 @@ Fault codes: ``modbus_lost`` (no connection or no answer),
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 from pymodbus.client import ModbusTcpClient
 from pymodbus.exceptions import ModbusException, ModbusIOException
@@ -105,6 +109,14 @@ class InputFilter:
                 self._released_s[name] = self._released_s.get(name, 0.0) + dt
             else:
                 self._released_s[name] = max(0.0, self._released_s.get(name, 0.0) - CHATTER_DRAIN * dt)
+
+    def forget_press(self, name: str) -> None:
+        """A press of ``name`` under way (held, or not yet through the debounce) gives no edge: the button
+        must be released and pressed again."""
+        if self._stable is None or self._last is None:
+            return
+        self._stable[name] = self._last[0][name]
+        self._pending.pop(name, None)
 
     def update(self, raw: dict[str, bool], now_s: float) -> IoState:
         if self._stable is None:  # baseline: no edges from the first sample
@@ -200,6 +212,10 @@ class Interlocks:
         """Takes effect at the next poll (within one tick)."""
         self._outputs = outputs
 
+    def forget_press(self, button: str) -> None:
+        """The cell is ready for a start (or a reset) from now on: one pressed before is not one."""
+        self.filter.forget_press(button)
+
     def _check(self, response, what: str, field: str | None = None, count: int = 0):
         if response.isError():
             raise InterlockError("modbus_refused", f"the I/O device refused {what}: {response}")
@@ -261,9 +277,16 @@ class Interlocks:
         beat = self._check(c.read_input_registers(self.cfg.registers.io_heartbeat, count=1, device_id=dev),
                            "reading its heartbeat", "registers", 1).registers[0]
         self._in_time(t0)
-        if self._outputs != self._written or now - self._written_at >= OUTPUT_REFRESH_S:
-            self._write_outputs(c, dev, t0)
-            self._written, self._written_at = self._outputs, now
+        # The readings are judged before anything is written: a heartbeat found frozen writes nothing, and
+        # the push rod is not told to extend in the poll that read the e-stop or the guard unsafe.
+        if not self.heartbeat.update(beat, now):
+            raise InterlockError("modbus_heartbeat",
+                                 f"the I/O side's heartbeat stopped changing for {self.cfg.heartbeat_timeout_s} s")
+        state = self.filter.update(raw, now)
+        out = self._outputs if state.safe else replace(self._outputs, push_rod_extend=False)
+        if out != self._written or now - self._written_at >= OUTPUT_REFRESH_S:
+            self._write_outputs(c, dev, out, t0)
+            self._written, self._written_at = out, now
             self._in_time(t0)
         if now - self._beat_at >= self.cfg.heartbeat_period_s:
             self._pc_beat = (self._pc_beat + 1) & 0xFFFF
@@ -272,19 +295,16 @@ class Interlocks:
                         "our heartbeat")
             self._beat_at = now
             self._in_time(t0)
-        if not self.heartbeat.update(beat, now):
-            raise InterlockError("modbus_heartbeat",
-                                 f"the I/O side's heartbeat stopped changing for {self.cfg.heartbeat_timeout_s} s")
-        return self.filter.update(raw, now)
+        return state
 
-    def _write_outputs(self, c: ModbusTcpClient, dev: int, started: float | None = None) -> None:
+    def _write_outputs(self, c: ModbusTcpClient, dev: int, out: Outputs, started: float | None = None) -> None:
         # One request per run of adjacent coils (with the default map: one request).
         def write(first: int, values: list[bool]) -> None:
             if started is not None:  # within the poll: what is left of its timeout
                 self._left(c, started)
             self._check(c.write_coils(first, values, device_id=dev), "the outputs")
 
-        pairs = sorted((getattr(self.cfg.outputs, f.name), getattr(self._outputs, f.name)) for f in fields(Outputs))
+        pairs = sorted((getattr(self.cfg.outputs, f.name), getattr(out, f.name)) for f in fields(Outputs))
         run: list[bool] = []
         start = pairs[0][0]
         for i, (addr, value) in enumerate(pairs):
@@ -296,13 +316,19 @@ class Interlocks:
                 write(start, run)
 
     def safe_off(self) -> None:
-        """Best effort, at once: every output to its safe state (used when faulting and at exit)."""
+        """Best effort, at once: every output to its safe state (used when faulting and at exit).
+
+        A poll that failed has closed the link, and most Modbus faults come from one: the link is opened
+        again here, once, rather than leaving the coils as they were (the push rod extending) until the
+        next poll's reconnect. Bounded by modbus.timeout_s for the connect and again for the write."""
         self._outputs = Outputs(light_red=True, cell_fault=True)
-        if self._client is None:
-            return
         try:
-            self._client.comm_params.timeout_connect = self.cfg.timeout_s  # a whole timeout, whatever a poll left
-            self._write_outputs(self._client, self.cfg.device_id)
+            if self._client is None:
+                self.connect()  # InterlockError when the device cannot be reached: nothing more to do
+                self._next_connect_s = self.clock() + RECONNECT_EVERY_S  # the polls go on from this link
+            c = self._client
+            c.comm_params.timeout_connect = self.cfg.timeout_s  # a whole timeout, whatever a poll left
+            self._write_outputs(c, self.cfg.device_id, self._outputs)
             self._written, self._written_at = self._outputs, self.clock()
         except (ModbusException, OSError, InterlockError):
             self.close()

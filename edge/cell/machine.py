@@ -29,7 +29,6 @@ __all__ = ["CURVES", "PACKML", "STATES", "TRANSITIONS", "WORKING", "StateSpec", 
 # PackML (ISA-TR88.00.02) state numbers used here
 PACKML = {"stopped": 2, "starting": 3, "idle": 4, "resetting": 15, "execute": 6, "aborted": 9, "completing": 16}
 
-IDLE_OUT = Outputs(light_green=True, cell_ready=True)
 BUSY_OUT = Outputs(light_amber=True, cell_busy=True)
 FAULT_OUT = Outputs(light_red=True, cell_fault=True)
 
@@ -56,7 +55,7 @@ def _const(out: Outputs) -> Callable[[object], Outputs]:
 
 
 STATES: tuple[StateSpec, ...] = (
-    StateSpec("idle", "idle", 1, ("estop_ok",), _const(IDLE_OUT), None, None, steps.tick_idle),
+    StateSpec("idle", "idle", 1, ("estop_ok",), steps.idle_outputs, None, steps.enter_idle, steps.tick_idle),
     StateSpec("fixture_check", "starting", 2, SAFE, _const(BUSY_OUT), lambda c: c.cfg.cell.fixture_check_timeout_s,
               None, steps.tick_fixture_check, steps.fixture_check_expired),
     StateSpec("capture", "execute", 3, CLAMPED, _const(BUSY_OUT), lambda c: c.cfg.cell.capture_plan_timeout_s,

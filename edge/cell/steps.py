@@ -22,7 +22,22 @@ def no_deadline(cell) -> Exception:
 
 # ------------------------------------------------------------ idle and fixture_check
 
+IDLE_READY_OUT = Outputs(light_green=True, cell_ready=True)
+IDLE_WAITING_OUT = Outputs(light_amber=True)  # a start would be refused: the light says so, not ready
+
+
+def enter_idle(cell) -> None:
+    # A start pressed while the cell was resetting or pushing out (its debounce ending in idle) would start
+    # a cycle the operator never saw the green light for.
+    cell.interlocks.forget_press("start")
+
+
+def idle_outputs(cell) -> Outputs:
+    return IDLE_READY_OUT if cell.not_ready_reason() is None else IDLE_WAITING_OUT
+
+
 def tick_idle(cell) -> None:
+    cell.apply_outputs()  # what makes the cell ready can change in idle (the guard, the rod, the MCU link)
     if not cell.io.start_pressed:
         return
     why = cell.not_ready_reason()

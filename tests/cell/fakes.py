@@ -53,6 +53,9 @@ class FakeInterlocks:
     def set_outputs(self, out: Outputs) -> None:
         self.outputs = out
 
+    def forget_press(self, button: str) -> None:
+        self.io = replace(self.io, **{f"{button}_pressed": False})
+
     def safe_off(self) -> None:
         self.events.append("outputs_safe")
         self.outputs = Outputs(light_red=True, cell_fault=True)
@@ -72,9 +75,11 @@ class FakeMcu:
         self.jobs = []
         self.reset_result: bool | EdgeError = True
         self.reset_phase = ""
+        self.polls = 0  # each poll is where the real link streams more of the job
 
     def poll(self, timeout_s: float) -> McuStatus:
         assert timeout_s == 0.0, "a tick never waits on the serial line"
+        self.polls += 1
         return self.st
 
     def stop(self) -> None:

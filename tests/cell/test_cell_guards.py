@@ -11,6 +11,7 @@ from dataclasses import replace
 import pytest
 
 from edge.cell.faults import BOOT_LATCH
+from edge.cell.interlocks import InputFilter, Outputs
 from edge.cell.mcu import McuFault
 from edge.cell.startup import startup_fault
 
@@ -28,6 +29,8 @@ def journal_writes(events, kind: str) -> list[tuple]:
 @pytest.mark.parametrize("why", ["guard_open", "push_rod_out", "mcu_closed"])
 def test_a_start_the_cell_is_not_ready_for_is_refused_and_nothing_begins(why):
     cell, dev, events, _ = make_cell()
+    cell.tick()
+    assert dev.interlocks.outputs == Outputs(light_green=True, cell_ready=True)
     if why == "guard_open":
         dev.interlocks.set(guard_closed=False)
     elif why == "push_rod_out":
@@ -38,6 +41,59 @@ def test_a_start_the_cell_is_not_ready_for_is_refused_and_nothing_begins(why):
     cell.tick()
     assert cell.state == "idle" and cell.cycle_id is None
     assert journal_writes(events, "begin") == [] and not [e for e in events if e[0] == "capture"]
+    # the light and the line's cell_ready say what the start found: not ready
+    assert dev.interlocks.outputs == Outputs(light_amber=True)
+
+
+class FilteredInterlocks:
+    """The fake's readings through the real debounce and edge filter, one poll per tick."""
+
+    def __init__(self, fake, clock):
+        self.fake, self.clock = fake, clock
+        self.raw = dict(start=False, reset=False, estop_ok=True, guard_closed=True, fixture_clamped=True,
+                        push_rod_retracted=True, push_rod_extended=False)
+        self.filter = InputFilter(0.03)
+
+    def poll(self):
+        return self.filter.update(dict(self.raw), self.clock.t)
+
+    def forget_press(self, button):
+        self.filter.forget_press(button)
+
+    def __getattr__(self, name):  # outputs, safe_off: the fake's
+        return getattr(self.fake, name)
+
+
+@pytest.mark.parametrize("pressed_before_idle_s", [0.0, 0.02])
+def test_a_start_pressed_before_the_cell_was_idle_starts_nothing(pressed_before_idle_s):
+    """Pressed while resetting, its debounce ending in idle: no cycle until it is released and pressed."""
+    cell, dev, events, clock = make_cell(initial="fault")
+    io = dev.interlocks = cell.interlocks = FilteredInterlocks(dev.interlocks, clock)
+
+    def tick(n=1):
+        for _ in range(n):
+            clock.t += 0.02
+            cell.tick()
+
+    tick()
+    dev.mcu.reset_result = False  # the MCU's reset takes a while
+    io.raw["reset"] = True
+    tick(3)
+    io.raw["reset"] = False
+    assert cell.state == "resetting"
+    io.raw["start"] = True
+    if pressed_before_idle_s:
+        tick(1)
+    dev.mcu.reset_result = True
+    tick(1)
+    assert cell.state == "idle"
+    tick(5)  # the press's debounce ends in idle
+    assert cell.state == "idle" and cell.cycle_id is None
+    io.raw["start"] = False
+    tick(3)
+    io.raw["start"] = True
+    tick(3)
+    assert cell.state != "idle" and cell.cycle_id is not None  # a press made in idle starts the cycle
 
 
 def test_cycle_ids_go_up_by_one_per_cycle():
@@ -89,6 +145,20 @@ def test_an_mcu_status_in_fault_during_the_cut_faults_at_once_under_its_code():
     dev.mcu.st = status("fault", job_id=7, curve="G2", fault="limit")
     cell.tick()
     assert cell.state == "fault" and cell.last_fault == "mcu_fault_limit" and events[0] == "stop"
+
+
+@pytest.mark.parametrize("unsafe", [{"guard_closed": False}, {"estop_ok": False}, {"fixture_clamped": False}])
+def test_the_tick_that_reads_an_interlock_no_sends_no_more_of_the_job(unsafe):
+    """The link streams the job's segments when it is polled: the needs are judged before that."""
+    cell, dev, events, _ = make_cell()
+    into_cut(cell, dev, events)
+    polls = dev.mcu.polls
+    cell.tick()
+    assert dev.mcu.polls == polls + 1  # a tick in the cut pumps the link
+    events.clear()
+    dev.interlocks.set(**unsafe)
+    cell.tick()
+    assert cell.state == "fault" and events[0] == "stop" and dev.mcu.polls == polls + 1
 
 
 @pytest.mark.parametrize("state", ["idle", "stopped"])

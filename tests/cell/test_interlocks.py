@@ -47,10 +47,39 @@ def test_safety_trips_at_once_but_recovers_only_when_stable():
     assert f.update(RAW, 0.07).estop_ok
 
 
+def test_a_press_under_way_is_forgotten_until_the_button_is_released():
+    f = InputFilter(debounce_s=0.03)
+    f.update(RAW, 0.0)
+    f.update({**RAW, "start": True}, 0.01)  # pressed, not yet through the debounce
+    f.forget_press("start")
+    assert not any(f.update({**RAW, "start": True}, 0.02 + 0.01 * k).start_pressed for k in range(10))
+    f.update(RAW, 0.2)
+    f.update(RAW, 0.25)  # released, and stable
+    f.update({**RAW, "start": True}, 0.3)
+    assert f.update({**RAW, "start": True}, 0.35).start_pressed
+    f.forget_press("reset")  # nothing under way: nothing changes
+    assert not f.update(RAW, 0.4).reset_pressed
+
+
 def test_heartbeat_monitor():
     h = HeartbeatMonitor(timeout_s=1.0)
     assert h.update(5, 0.0) and h.update(5, 0.9) and not h.update(5, 1.1)
     assert h.update(6, 1.2)
+
+
+def _coils(cfg: ModbusSection) -> dict[str, bool]:
+    """The device's coils as they are now, read by a second master (the plant's own view lags a step)."""
+    from pymodbus.client import ModbusTcpClient
+
+    c = ModbusTcpClient(cfg.host, port=cfg.port, timeout=1)
+    assert c.connect()
+    try:
+        names = list(Outputs.__dataclass_fields__)
+        addrs = {n: getattr(cfg.outputs, n) for n in names}
+        bits = c.read_coils(0, count=max(addrs.values()) + 1, device_id=cfg.device_id).bits
+        return {n: bool(bits[a]) for n, a in addrs.items()}
+    finally:
+        c.close()
 
 
 @pytest.fixture
@@ -195,13 +224,14 @@ class SlowRelay:
             except OSError:
                 continue
             upstream = socket.create_connection(("127.0.0.1", self.target_port))
-            threading.Thread(target=self._pump, args=(client, upstream, 0.0), daemon=True).start()
-            threading.Thread(target=self._pump, args=(upstream, client, self.delay_s), daemon=True).start()
+            threading.Thread(target=self._pump, args=(client, upstream, False), daemon=True).start()
+            threading.Thread(target=self._pump, args=(upstream, client, True), daemon=True).start()
 
-    def _pump(self, src, dst, delay_s):
+    def _pump(self, src, dst, replies: bool):
         try:
             while data := src.recv(4096):
-                time.sleep(delay_s)
+                if replies:
+                    time.sleep(self.delay_s)  # read each time: a test can slow a device down mid-run
                 dst.sendall(data)
         except OSError:
             pass
@@ -230,6 +260,72 @@ def test_a_device_slow_on_every_request_is_a_fault(plant):
         fast.close()
     finally:
         relay.close()
+
+
+def test_the_fault_path_reaches_the_coils_after_a_poll_that_failed(plant):
+    """A slow poll closes the link; the fault's safe_off must not wait for a later poll's reconnect to take
+    the push rod's output off (it kept the rod extending for half a second)."""
+    cfg, io = plant
+    relay = SlowRelay(cfg.port, delay_s=0.0)
+    try:
+        il = Interlocks(replace(cfg, port=relay.port, timeout_s=0.1))
+        il.connect()
+        il.set_outputs(Outputs(push_rod_extend=True, light_amber=True, cell_busy=True))
+        il.poll()
+        assert _coils(cfg)["push_rod_extend"]
+        relay.delay_s = 0.06
+        with pytest.raises(InterlockError):
+            il.poll()  # its two reads take 120 ms: a fault, and the link closed
+        assert not il.connected and _coils(cfg)["push_rod_extend"]
+        t0 = time.monotonic()
+        il.safe_off()  # no poll after it
+        took = time.monotonic() - t0
+        coils = _coils(cfg)
+        assert not coils["push_rod_extend"] and coils["light_red"] and coils["cell_fault"] and not coils["cell_busy"]
+        assert took < 0.3 and il.connected
+        il.close()
+    finally:
+        relay.close()
+
+
+def test_safe_off_with_the_device_gone_returns_without_raising(plant):
+    cfg, io = plant
+    il = Interlocks(cfg)
+    io.kill_server()
+    t0 = time.monotonic()
+    il.safe_off()
+    assert not il.connected and time.monotonic() - t0 < 2 * cfg.timeout_s + 0.5
+
+
+def test_the_rod_is_not_told_to_extend_in_the_poll_that_reads_the_guard_open(plant):
+    """The poll reads before it writes; the guard read open in it keeps the rod's output off, whatever the
+    cell asked for before it saw the reading."""
+    cfg, io = plant
+    il = Interlocks(cfg)
+    il.connect()
+    il.poll()
+    io.set(guard_closed=False)
+    time.sleep(0.05)
+    il.set_outputs(Outputs(push_rod_extend=True, light_amber=True, cell_busy=True))
+    assert not il.poll().guard_closed
+    coils = _coils(cfg)
+    assert not coils["push_rod_extend"] and coils["light_amber"]  # the rest of the outputs as asked
+    io.set(guard_closed=True)
+    wait_for(lambda: il.poll().guard_closed and _coils(cfg)["push_rod_extend"], what="extend once the guard is closed")
+    il.close()
+
+
+def test_a_frozen_heartbeat_writes_nothing_in_its_poll(plant):
+    cfg, io = plant
+    il = Interlocks(replace(cfg, heartbeat_timeout_s=0.3))
+    il.connect()
+    il.poll()
+    io.set(heartbeat_frozen=True)
+    time.sleep(0.4)
+    il.set_outputs(Outputs(push_rod_extend=True))
+    with pytest.raises(InterlockError) as e:
+        il.poll()
+    assert e.value.code == "modbus_heartbeat" and not _coils(cfg)["push_rod_extend"]
 
 
 def test_a_poll_of_slow_answers_ends_within_twice_the_timeout(plant):
