@@ -21,6 +21,7 @@ from collections import Counter
 from typing import Callable, Optional
 
 import serial
+from serial.urlhandler import protocol_socket
 
 from . import codec as c
 from .errors import McuError
@@ -31,6 +32,13 @@ OUT_STALL_S = 1.0  # writes put off this long, the line never ready for more: th
 # A write is made only when the line can take more (select), so it waits at most while the rest of one
 # frame (< 100 bytes) finds room, the moment a line stops draining; this bounds that wait.
 WRITE_TIMEOUT_S = 0.1
+# socket:// (a serial server on the cell's network, which answers a connect in milliseconds): pyserial's
+# own connect timeout (5 s; its only use is the connect) would hold the caller's loop that long, every
+# reconnect, while a peer drops the attempts. pyserial is pinned (==3.5): the name is checked here.
+SOCKET_CONNECT_TIMEOUT_S = 0.05
+if not hasattr(protocol_socket, "POLL_TIMEOUT"):
+    raise ImportError("pyserial's socket:// connect timeout (protocol_socket.POLL_TIMEOUT) has moved")
+protocol_socket.POLL_TIMEOUT = SOCKET_CONNECT_TIMEOUT_S
 
 
 class Port:

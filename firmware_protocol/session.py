@@ -162,7 +162,8 @@ class McuLink:
         self._clear: Optional[dict] = None
         self._first_session = False    # the handshake after connect(): a fault latched before it is known
         self._stop_pending = False
-        self._stop_token = 0  # the Q sent behind the latest STOP: only its answer shows the STOP's effect
+        self._stop_token = 0  # the Q behind the first STOP of the series: its answer, or a later one, shows it
+        self._stops = 0       # STOPs asked for so far: a start_job that saw one arrive does not start
         self._stop_t = -1e9
         self._last_rx_t = 0.0
         self._silent_reported = False
@@ -219,8 +220,11 @@ class McuLink:
                            "clear_fault() (the operator's reset) before a new job")
         if st.state == "running":
             raise McuError("mcu_busy", "MCU is still running")
+        stops = self._stops
         prepared = job if isinstance(job, PreparedJob) else self.prepare_job(job)
         with self._wlock:
+            if self._stops != stops:  # stop() from another thread while the job was checked and encoded
+                raise McuError("mcu_busy", "STOP arrived while the job was being started: not started")
             self._stop_pending = False
             self._job = None
             self._pending = prepared
@@ -257,6 +261,7 @@ class McuLink:
         """Immediate STOP; safe from any thread; never raises."""
         try:
             with self._wlock:
+                self._stops += 1
                 self._pending = None
                 self._abandon("stop")
                 self._send_stop(time.monotonic(), flush=True, repeat=True)
@@ -355,10 +360,14 @@ class McuLink:
         """A STOP and a Q behind it; with ``repeat``, repeated until the answer to such a Q shows it stopped."""
         # a status already on the wire, or an unsolicited one, may predate the STOP's arrival: the answer
         # to a Q sent behind it cannot (the MCU decodes frames in order), so only that ends the repeats.
-        # The token is taken before the repeats are armed: the polling thread, reading a status between
-        # the two, would otherwise hold it against the previous STOP's token and end them at once.
-        self._stop_token = token = next(self._tokens)
+        # A repeat takes a new token but the series is judged by its first: with a round trip longer than
+        # the repeat, the latest token's answer is always overtaken by the next repeat and the series would
+        # never end. The token is set before the repeats are armed: the polling thread, reading a status
+        # between the two, would otherwise hold it against the previous series' token and end them at once.
+        token = next(self._tokens)
         if repeat:
+            if not self._stop_pending:
+                self._stop_token = token
             self._stop_pending = True
         self.port.send_stop(flush)
         self._stop_t = now
@@ -544,8 +553,8 @@ class McuLink:
             if self._raw is not None and self._raw.boot_id == self._boot_id:
                 self._hs_waiting, self._hs_deadline = False, None
                 self._first_session = False
-                if self._pending is not None:   # the fresh session is up: the job goes out from here
-                    with self._wlock:
+                with self._wlock:  # the fresh session is up: the job goes out from here (unless stopped)
+                    if self._pending is not None:
                         self._job, self._pending = _Job(self._pending), None
             elif now - self._query_t > QUERY_EVERY_S:   # INFO in, but no status of this boot yet: ask
                 self._query_t = now

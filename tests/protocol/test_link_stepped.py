@@ -347,3 +347,111 @@ def test_a_failed_open_closes_the_port_again(stepped, how):
             with link:
                 pass
     assert e.value.code == "handshake_failed" and not link.port.is_open
+
+
+class SlowRepliesMcu(SteppedMcu):
+    """The MCU's frames reach the host ``delay_s`` late (a loaded host, a serial server far off)."""
+
+    def __init__(self, delay_s: float):
+        super().__init__()
+        self.delay_s = delay_s
+        self.held: list[tuple[float, bytes]] = []
+
+    def step(self, read: bool = True) -> None:
+        now = time.monotonic()
+        if read:
+            try:
+                data = os.read(self.master, 65536)
+            except BlockingIOError:
+                data = b""
+            self.core.on_lines(self.lines.feed(data), now)
+        self.core.tick(now)
+        self.held += [(now + self.delay_s, f) for f in self.core.take_output()]
+        while self.held and self.held[0][0] <= now:
+            os.write(self.master, self.held.pop(0)[1])
+
+
+def test_the_stop_repeats_end_when_the_round_trip_is_longer_than_the_repeat():
+    """The answer to the first STOP's Q (or a later one) ends them: the latest repeat's would always be
+    overtaken by the next repeat, and the host would repeat STOP for as long as nothing else happened."""
+    mcu = SlowRepliesMcu(delay_s=0.15)
+    try:
+        link = McuLink(mcu.path, open_timeout_s=3.0)
+        link.connect()
+        pump_until(link, mcu, lambda: link.handshake_done, 3.0)
+        link.begin_clear()
+        pump_until(link, mcu, lambda: link.clear_done, 3.0)
+        link.start_job(five_curve_job(points=40))
+        pump_until(link, mcu, lambda: mcu.core.state == "running", 3.0)
+        link.stop()
+        pump(link, mcu, 1.0)
+        assert mcu.core.state == "stopped" and link.status.state == "stopped"
+        sent = link.counters["stops_sent"]
+        pump(link, mcu, 1.0)
+        assert link.counters["stops_sent"] == sent and sent <= 4, sent  # before: one more every 100 ms
+        link.close()
+    finally:
+        mcu.close()
+
+
+def test_a_stop_while_start_job_prepares_the_job_is_not_overwritten_by_it(stepped):
+    """stop() from another thread inside start_job's checks: the job must not start after it."""
+    mcu = stepped()
+    link = McuLink(mcu.path)
+    link.connect()
+    pump(link, mcu, 0.3)
+    link.begin_clear()
+    pump(link, mcu, 0.3)
+    prepare = link.prepare_job
+
+    def stopped_meanwhile(job):
+        out = prepare(job)
+        link.stop()
+        return out
+
+    link.prepare_job = stopped_meanwhile
+    with pytest.raises(McuError) as e:
+        link.start_job(five_curve_job(points=10))
+    assert e.value.code == "mcu_busy" and "STOP" in e.value.message
+    pump(link, mcu, 0.5)
+    assert mcu.executed == [] and mcu.core.state != "running"
+    link.prepare_job = prepare
+    link.start_job(five_curve_job(job_id=8, points=10))  # the next start, with no STOP in it, goes
+    pump_until(link, mcu, lambda: len(mcu.executed) > 0, 3.0)
+    assert mcu.executed
+    link.close()
+
+
+def test_a_socket_port_whose_peer_drops_the_connect_gives_up_within_its_budget():
+    """A serial server that does not answer must not hold the caller's loop for pyserial's own 5 s."""
+    import socket
+    from collections import Counter
+
+    from firmware_protocol.port import SOCKET_CONNECT_TIMEOUT_S, Port
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(0)
+    port = srv.getsockname()[1]
+    held = []
+    try:
+        for _ in range(4):  # fill the accept queue: later attempts are dropped, a connect waits
+            s = socket.socket()
+            s.setblocking(False)
+            try:
+                s.connect(("127.0.0.1", port))
+            except BlockingIOError:
+                pass
+            held.append(s)
+        time.sleep(0.1)
+        p = Port(f"socket://127.0.0.1:{port}", 115200, counters=Counter(), on_lost=lambda e: None)
+        t = time.monotonic()
+        opened = p.try_reopen(time.monotonic(), force=True)
+        took = time.monotonic() - t
+        p.close()
+        assert took < SOCKET_CONNECT_TIMEOUT_S + 0.25, took  # before: 5 s
+        assert not opened or took < 0.05  # a kernel that took the attempt after all: it was quick
+    finally:
+        for s in held:
+            s.close()
+        srv.close()
