@@ -162,6 +162,8 @@ class PtyServer:
                     self.tx_wire.push(self.tx_noise.corrupt_bytes(copy), now)
             out = self.tx_wire.pop_ready(now)
             if out:
+                # What the pty does not take (all of it, or the tail of a partial write) is lost, as a
+                # UART's bytes are when the host's receive buffer is full: the periodic STA repeats the state.
                 try:
                     os.write(self.master, out)
                 except OSError as err:       # nobody listening and the pty is full: bytes go nowhere

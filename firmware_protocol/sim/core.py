@@ -255,6 +255,8 @@ class McuCore:
             self.seg_info = None
             return self._enqueue(msg, now, state_changed=True)
         if self.rx_job is None:
+            if self.state == RUNNING:     # the running job's JEND is taken: nothing more belongs to it
+                return self._latch(now, "protocol")
             return                        # frames of a stopped job still on the wire
         problem = self._check(msg)
         if problem:

@@ -201,6 +201,18 @@ def test_out_of_limit_or_out_of_structure_frames_fault_before_moving():
     assert (core.state, core.fault) == ("fault", "protocol")
 
 
+@pytest.mark.parametrize("after", [c.JobEnd(99), c.CurveBegin("G1", 1), c.CurveEnd("G5")])
+def test_a_frame_after_the_running_jobs_end_latches_protocol(after):
+    """PROTOCOL.md §5: once JEND is taken nothing more belongs to the job (a JEND of another id included);
+    frames after a STOP are discarded, those after the job's own end are a host's bug."""
+    core, log = _core()
+    _session(core)
+    msgs = _job_frames()
+    for seq, m in enumerate(msgs + [after], start=1):  # no tick: the job is still running
+        _send(core, seq, m)
+    assert (core.state, core.fault) == ("fault", "protocol") and not log
+
+
 def test_a_hello_of_another_version_mid_job_latches_session_and_opens_none():
     core, _ = _core()
     _session(core)
