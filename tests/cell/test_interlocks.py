@@ -188,12 +188,18 @@ def test_loss_of_connection_is_a_fault_and_recovers(plant):
     assert il.connected
 
 
-def test_frozen_io_heartbeat_is_a_fault_also_after_the_reconnect(plant):
-    cfg, io = plant
+def _heartbeat_frozen(cfg, io) -> Interlocks:
+    """A link polled once, and then the I/O side's heartbeat stopped."""
     il = Interlocks(replace(cfg, heartbeat_timeout_s=0.3))
     il.connect()
     il.poll()
     io.set(heartbeat_frozen=True)
+    return il
+
+
+def test_frozen_io_heartbeat_is_a_fault_also_after_the_reconnect(plant):
+    cfg, io = plant
+    il = _heartbeat_frozen(cfg, io)
     with pytest.raises(InterlockError) as e:
         wait_for(lambda: il.poll() and False, 3, what="heartbeat fault")
     assert e.value.code == "modbus_heartbeat"
@@ -317,10 +323,9 @@ def test_the_rod_is_not_told_to_extend_in_the_poll_that_reads_the_guard_open(pla
 
 def test_a_frozen_heartbeat_writes_nothing_in_its_poll(plant):
     cfg, io = plant
-    il = Interlocks(replace(cfg, heartbeat_timeout_s=0.3))
-    il.connect()
-    il.poll()
-    io.set(heartbeat_frozen=True)
+    il = _heartbeat_frozen(cfg, io)
+    time.sleep(0.05)
+    il.poll()  # the frozen count seen (the plant may have counted once more before it froze)
     time.sleep(0.4)
     il.set_outputs(Outputs(push_rod_extend=True))
     with pytest.raises(InterlockError) as e:

@@ -41,7 +41,10 @@ class SteppedMcu:
                 data = b""
             self.core.on_lines([line for line in self.lines.feed(data) if not self.lose(line)], now)
         self.core.tick(now)
-        for frame in self.core.take_output():
+        self.send(self.core.take_output(), now)
+
+    def send(self, frames: list[bytes], now: float) -> None:
+        for frame in frames:
             os.write(self.master, frame)
 
     def close(self) -> None:
@@ -77,6 +80,16 @@ def pump_until(link, mcu, done, timeout_s):
         link.poll(0.003)
 
 
+def cleared_link(mcu):
+    """A link through its handshake and the operator's reset: the MCU idle, ready for a job."""
+    link = McuLink(mcu.path)
+    link.connect()
+    pump(link, mcu, 0.3)
+    link.begin_clear()
+    pump(link, mcu, 0.3)
+    return link
+
+
 @pytest.fixture
 def stepped():
     made = []
@@ -93,11 +106,7 @@ def stepped():
 def test_a_lost_stop_is_repeated_though_a_status_from_before_it_says_idle(stepped):
     lost = StopLoss(0)
     mcu = stepped(lose=lost)
-    link = McuLink(mcu.path)
-    link.connect()
-    pump(link, mcu, 0.3)
-    link.begin_clear()
-    pump(link, mcu, 0.3)
+    link = cleared_link(mcu)
     assert link.status.state == "idle"
     link.start_job(five_curve_job(points=10))
     while link._job is None or link._job.sent == 0:
@@ -196,11 +205,7 @@ def test_a_status_older_than_the_acks_says_nothing_of_the_job(stepped):
     """The status announcing the job lost on the line: the last one the host holds predates the job, while
     the ACKs of its segments arrive; only a status that itself counts our segments may judge the job lost."""
     mcu = stepped()
-    link = McuLink(mcu.path)
-    link.connect()
-    pump(link, mcu, 0.3)
-    link.begin_clear()
-    pump(link, mcu, 0.3)
+    link = cleared_link(mcu)
     assert link.status.state == "idle" and link.status.job_id == 0
     job = five_curve_job(points=10)
     link.start_job(job)
@@ -247,11 +252,7 @@ def test_a_round_trip_longer_than_the_hello_repeat_still_completes_the_handshake
 
 
 def running_link(mcu, points=10):
-    link = McuLink(mcu.path)
-    link.connect()
-    pump(link, mcu, 0.3)
-    link.begin_clear()
-    pump(link, mcu, 0.3)
+    link = cleared_link(mcu)
     link.start_job(five_curve_job(points=points))
     return link
 
@@ -357,16 +358,8 @@ class SlowRepliesMcu(SteppedMcu):
         self.delay_s = delay_s
         self.held: list[tuple[float, bytes]] = []
 
-    def step(self, read: bool = True) -> None:
-        now = time.monotonic()
-        if read:
-            try:
-                data = os.read(self.master, 65536)
-            except BlockingIOError:
-                data = b""
-            self.core.on_lines(self.lines.feed(data), now)
-        self.core.tick(now)
-        self.held += [(now + self.delay_s, f) for f in self.core.take_output()]
+    def send(self, frames: list[bytes], now: float) -> None:
+        self.held += [(now + self.delay_s, f) for f in frames]
         while self.held and self.held[0][0] <= now:
             os.write(self.master, self.held.pop(0)[1])
 
@@ -397,11 +390,7 @@ def test_the_stop_repeats_end_when_the_round_trip_is_longer_than_the_repeat():
 def test_a_stop_while_start_job_prepares_the_job_is_not_overwritten_by_it(stepped):
     """stop() from another thread inside start_job's checks: the job must not start after it."""
     mcu = stepped()
-    link = McuLink(mcu.path)
-    link.connect()
-    pump(link, mcu, 0.3)
-    link.begin_clear()
-    pump(link, mcu, 0.3)
+    link = cleared_link(mcu)
     prepare = link.prepare_job
 
     def stopped_meanwhile(job):
