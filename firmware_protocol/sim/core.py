@@ -80,6 +80,7 @@ class McuCore:
         self.queue: collections.deque = collections.deque()
         self.ooo: dict[int, c.Message] = {}            # frames that overtook a lost one
         self.rx_job: Optional[dict] = None             # structure of the job being received
+        self.job_ended = False  # the running job's JEND taken: nothing more of it may come (not after a STOP)
         self.job_id, self.executed, self.done = 0, 0, False
         self.seg: Optional[Line] = None                # the whole segment being executed
         self.move: Optional[Profile] = None            # its profile from where it was last planned
@@ -251,11 +252,12 @@ class McuCore:
             if msg.job_id == 0 or msg.n_curves != len(CURVE_NAMES):   # 0 is STA's "no job"
                 return self._latch(now, "protocol")
             self.rx_job = {"job_id": msg.job_id, "curves": 0, "curve": None, "next": 0, "n": 0}
+            self.job_ended = False
             self.state, self.job_id, self.executed, self.done = RUNNING, msg.job_id, 0, False
             self.seg_info = None
             return self._enqueue(msg, now, state_changed=True)
         if self.rx_job is None:
-            if self.state == RUNNING:     # the running job's JEND is taken: nothing more belongs to it
+            if self.job_ended and self.state == RUNNING:   # nothing more belongs to the job
                 return self._latch(now, "protocol")
             return                        # frames of a stopped job still on the wire
         problem = self._check(msg)
@@ -287,7 +289,7 @@ class McuCore:
             if (msg.job_id != job["job_id"] or job["curve"] is not None
                     or job["curves"] != len(CURVE_NAMES)):
                 return "protocol"
-            self.rx_job = None
+            self.rx_job, self.job_ended = None, True
         return None
 
     def _enqueue(self, msg: c.Message, now: float, state_changed: bool = False) -> None:
@@ -322,7 +324,7 @@ class McuCore:
         if self.state != RUNNING:
             return
         self._halt_motion(freeze=False)
-        self.rx_job = None
+        self.rx_job, self.job_ended = None, False   # what of the job is still on the wire is discarded
         if self.at_rest:
             self.state = STOPPED
 
