@@ -64,8 +64,8 @@ class FilteredInterlocks:
         return getattr(self.fake, name)
 
 
-@pytest.mark.parametrize("pressed_before_idle_s", [0.0, 0.02])
-def test_a_start_pressed_before_the_cell_was_idle_starts_nothing(pressed_before_idle_s):
+@pytest.mark.parametrize("ticks_pressed_while_resetting", [0, 1])
+def test_a_start_pressed_before_the_cell_was_idle_starts_nothing(ticks_pressed_while_resetting):
     """Pressed while resetting, its debounce ending in idle: no cycle until it is released and pressed."""
     cell, dev, events, clock = make_cell(initial="fault")
     io = dev.interlocks = cell.interlocks = FilteredInterlocks(dev.interlocks, clock)
@@ -82,8 +82,7 @@ def test_a_start_pressed_before_the_cell_was_idle_starts_nothing(pressed_before_
     io.raw["reset"] = False
     assert cell.state == "resetting"
     io.raw["start"] = True
-    if pressed_before_idle_s:
-        tick(1)
+    tick(ticks_pressed_while_resetting)
     dev.mcu.reset_result = True
     tick(1)
     assert cell.state == "idle"

@@ -213,6 +213,23 @@ def test_a_frame_after_the_running_jobs_end_latches_protocol(after):
     assert (core.state, core.fault) == ("fault", "protocol") and not log
 
 
+def test_the_frames_of_a_stopped_job_still_on_the_wire_are_discarded():
+    """PROTOCOL.md §8: after a STOP, until the next JOB, sequenced frames are ACKed and discarded, also
+    the job's JEND and what follows it, and also while the axes still brake."""
+    core, log = _core()
+    _session(core)
+    msgs = _job_frames(6)
+    for seq, m in enumerate(msgs[:4], start=1):
+        _send(core, seq, m)
+    core.tick(0.05)  # moving
+    _send(core, 0, c.Stop(), 0.05)
+    for seq, m in enumerate(msgs[4:] + [c.CurveEnd("G5")], start=5):
+        _send(core, seq, m, 0.05)
+    assert core.state in ("running", "stopped") and core.fault is None  # braking, or at rest
+    core.tick(1.0)
+    assert (core.state, core.fault) == ("stopped", None) and core.expected == len(msgs) + 2
+
+
 def test_a_hello_of_another_version_mid_job_latches_session_and_opens_none():
     core, _ = _core()
     _session(core)
