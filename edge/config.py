@@ -24,6 +24,10 @@ from typing import Any
 from edge.errors import EdgeError
 
 EXIT_CONFIG = 78  # sysexits.h EX_CONFIG
+MAX_INPUT_SPAN = 2000  # discrete inputs one FC2 request may read (the Modbus specification's limit)
+# systemd/edge-cell.service gives the start TimeoutStartSec=90: the I/O and MCU wait, the journal's recovery
+# and the model's load must fit inside it, or the unit kills the start instead of the daemon exiting 1.
+UNIT_START_LIMIT_S = 75.0
 
 
 class ConfigError(EdgeError):
@@ -331,8 +335,10 @@ def _cross_checks(cfg: CellConfig) -> None:
         bad("motion.safe_z_mm", f"{m.safe_z_mm} is outside the z soft limits [{m.z_min_mm}, {m.z_max_mm}]")
     if m.safe_z_mm <= m.table_z_mm + m.cut_height_mm:
         bad("motion.safe_z_mm", "must be above the cutting height")
-    if not (m.x_min_mm <= m.park_x_mm <= m.x_max_mm and m.y_min_mm <= m.park_y_mm <= m.y_max_mm):
-        bad("motion.park_x_mm", "park position outside the soft limits")
+    for axis in "xy":
+        park, lo, hi = getattr(m, f"park_{axis}_mm"), getattr(m, f"{axis}_min_mm"), getattr(m, f"{axis}_max_mm")
+        if not lo <= park <= hi:
+            bad(f"motion.park_{axis}_mm", f"{park}: the park position is outside the {axis} soft limits [{lo}, {hi}]")
     if m.smooth_window % 2 == 0:
         bad("motion.smooth_window", f"must be odd, got {m.smooth_window}")
     for name in ("rapid_feed_mm_s", "plunge_feed_mm_s", "retract_feed_mm_s", "cut_feed_mm_s"):
@@ -349,6 +355,15 @@ def _cross_checks(cfg: CellConfig) -> None:
             if addr in seen:
                 bad(f"modbus.{group}.{f.name}", f"address {addr} already used by modbus.{group}.{seen[addr]}")
             seen[addr] = f.name
+    inputs = {f.name: getattr(cfg.modbus.inputs, f.name) for f in fields(cfg.modbus.inputs)}
+    first, last = min(inputs, key=inputs.get), max(inputs, key=inputs.get)
+    if inputs[last] - inputs[first] + 1 > MAX_INPUT_SPAN:  # they are read in one request (FC2)
+        bad(f"modbus.inputs.{last}", f"address {inputs[last]} is {inputs[last] - inputs[first]} past "
+            f"modbus.inputs.{first} {inputs[first]}: the inputs are read in one request of at most "
+            f"{MAX_INPUT_SPAN} bits")
+    if cfg.cell.startup_timeout_s > UNIT_START_LIMIT_S:
+        bad("cell.startup_timeout_s", f"{cfg.cell.startup_timeout_s} s: above {UNIT_START_LIMIT_S:g} s the "
+            "systemd unit's TimeoutStartSec (90 s) kills the start before it can exit 1")
     if cfg.mcu.clear_timeout_s >= cfg.cell.reset_timeout_s:
         bad("mcu.clear_timeout_s", f"{cfg.mcu.clear_timeout_s} must be below cell.reset_timeout_s {cfg.cell.reset_timeout_s}")
     if cfg.journal.write_reserve_mb > cfg.journal.min_free_mb:

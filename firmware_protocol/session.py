@@ -191,6 +191,12 @@ class McuLink:
         return self.info
 
     @property
+    def connected(self) -> bool:
+        """The port open and the MCU heard within ``silence_timeout_s``: what a status display may call
+        connected (a link that reported its loss once stays open, and wanted, until it is closed)."""
+        return self._wanted and self.port.is_open and not self._silent_reported
+
+    @property
     def handshake_done(self) -> bool:
         return not self._hs_waiting and self._raw is not None and self._raw.boot_id == self._boot_id
 

@@ -243,7 +243,7 @@ class Cell:
             return "e-stop or guard not safe"
         if not self.io.push_rod_retracted:
             return "push rod not retracted"
-        if not self.mcu.is_open:
+        if not self.mcu.connected:
             return "motion controller not connected"
         if self.journal.behind(START_JOURNAL_LAG_S):  # a start adds writes: the last ones must be in
             return "the journal cannot be written"

@@ -58,6 +58,11 @@ class Mcu:
     def is_open(self) -> bool:
         return self._link is not None
 
+    @property
+    def connected(self) -> bool:
+        """Open, its port up and the MCU heard lately: the status map's "MCU connected", a start's need."""
+        return self._link is not None and self._link.connected
+
     def _wrap(self, exc: Exception) -> McuFault:
         return McuFault(getattr(exc, "code", "mcu_failed"), getattr(exc, "message", str(exc)))
 

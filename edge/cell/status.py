@@ -30,7 +30,7 @@ class StatusPublisher:
         inputs = (io.estop_ok, io.guard_closed, io.fixture_clamped, io.push_rod_retracted, io.push_rod_extended)
         if not (cell.io_ok and cell.interlocks.connected):  # a reading from a lost link is not shown as safe
             inputs = (False,) * len(inputs)
-        bits = sum(int(v) << i for i, v in enumerate((*inputs, cell.interlocks.connected, cell.mcu.is_open)))
+        bits = sum(int(v) << i for i, v in enumerate((*inputs, cell.interlocks.connected, cell.mcu.connected)))
         curve = curve_of(cell.state)
         if self.server is not None:
             packml, cell_state, fault_no = line_codes(cell.state, cell.last_fault, cell.boot_latch, cell.fault_before)

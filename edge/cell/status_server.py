@@ -23,8 +23,11 @@ from dataclasses import dataclass
 from pymodbus.constants import ExcCodes
 from pymodbus.exceptions import NoSuchIdException
 from pymodbus.pdu import ExceptionResponse
-from pymodbus.pdu.bit_message import ReadCoilsRequest, ReadDiscreteInputsRequest
-from pymodbus.pdu.register_message import ReadHoldingRegistersRequest, ReadInputRegistersRequest
+from pymodbus.pdu.bit_message import (ReadCoilsRequest, ReadDiscreteInputsRequest, WriteMultipleCoilsRequest,
+                                      WriteSingleCoilRequest)
+from pymodbus.pdu.register_message import (MaskWriteRegisterRequest, ReadHoldingRegistersRequest,
+                                           ReadInputRegistersRequest, ReadWriteMultipleRegistersRequest,
+                                           WriteMultipleRegistersRequest, WriteSingleRegisterRequest)
 from pymodbus.server import ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
@@ -89,6 +92,19 @@ class _ReadCoils(_NoBits, ReadCoilsRequest):
 
 class _ReadDiscrete(_NoBits, ReadDiscreteInputsRequest):
     pass
+
+
+class _NoWrite:
+    """Every write, for any unit id: exception 02 (pymodbus answers another unit's with 04 and a traceback in
+    the log, which any host on the line could then fill)."""
+
+    async def datastore_update(self, context, device_id: int):
+        return ExceptionResponse(self.function_code, ExcCodes.ILLEGAL_ADDRESS)
+
+
+_WRITES = [type(f"_No{base.__name__}", (_NoWrite, base), {}) for base in (
+    WriteSingleCoilRequest, WriteMultipleCoilsRequest, WriteSingleRegisterRequest, WriteMultipleRegistersRequest,
+    MaskWriteRegisterRequest, ReadWriteMultipleRegistersRequest)]
 
 
 MAX_CLIENTS = 16  # a line's SCADA, an HMI, a laptop: more connections than this are leaks or a flood
@@ -163,7 +179,7 @@ class StatusServer:
             device = SimDevice(id=self.device_id, action=self._fill, simdata=[
                 SimData(0, count=REGISTER_COUNT, values=0, datatype=DataType.REGISTERS, readonly=True)])
             self._server = _BoundedServer(device, address=(self.host, self.port),
-                                          custom_pdu=[_ReadHolding, _ReadInput, _ReadCoils, _ReadDiscrete])
+                                          custom_pdu=[_ReadHolding, _ReadInput, _ReadCoils, _ReadDiscrete, *_WRITES])
             self._loop = asyncio.get_running_loop()
             await self._server.serve_forever(background=True)
             self._ready.set()

@@ -77,6 +77,10 @@ class FakeMcu:
         self.reset_phase = ""
         self.polls = 0  # each poll is where the real link streams more of the job
 
+    @property
+    def connected(self) -> bool:
+        return self.is_open
+
     def poll(self, timeout_s: float) -> McuStatus:
         assert timeout_s == 0.0, "a tick never waits on the serial line"
         self.polls += 1

@@ -76,6 +76,9 @@ def test_any_accepted_string_renders_as_toml_that_reads_back(tmp_path):
     ({"motion": {"safe_z_mm": 2.0, "cut_height_mm": 3.0}}, "motion.safe_z_mm"),  # travel at the cutting height
     ({"mcu": {"clear_timeout_s": 5.0}, "cell": {"reset_timeout_s": 5.0}}, "mcu.clear_timeout_s"),
     ({"modbus": {"heartbeat_timeout_s": 0.2, "heartbeat_period_s": 0.1}}, "modbus.heartbeat_timeout_s"),
+    ({"modbus": {"inputs": {"start": 2500}}}, "modbus.inputs.start"),  # before: every poll refused, modbus_lost
+    ({"cell": {"startup_timeout_s": 120.0}}, "cell.startup_timeout_s"),  # past the unit's TimeoutStartSec
+    ({"motion": {"park_y_mm": -50.0}}, "motion.park_y_mm"),  # before: named as motion.park_x_mm
 ])
 def test_bad_values_are_refused_naming_the_key(data, key):
     with pytest.raises(ConfigError) as e:

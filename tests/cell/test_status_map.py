@@ -125,6 +125,19 @@ def test_a_read_for_another_unit_id_gets_gateway_target_failed(server, caplog):
     assert "Traceback" not in caplog.text
 
 
+@pytest.mark.parametrize("unit", [1, 7, 0])
+def test_every_write_for_any_unit_id_gets_illegal_data_address(server, caplog, unit):
+    """MODBUS.md: every write gets 02, a write for another unit id as well (before: 04 and a traceback
+    in the daemon's log per request)."""
+    writes = [b"\x05\x00\x00\xff\x00", b"\x06\x00\x00\x00\x01", b"\x0f\x00\x00\x00\x01\x01\x01",
+              b"\x10\x00\x00\x00\x01\x02\x00\x01", b"\x16\x00\x00\xff\xff\x00\x00",
+              b"\x17\x00\x00\x00\x01\x00\x00\x00\x01\x02\x00\x01"]
+    for pdu in writes:
+        assert _raw(server.port, pdu, unit=unit) == bytes([pdu[0] | 0x80, 2]), pdu
+    assert "Traceback" not in caplog.text
+    assert _raw(server.port, b"\x03\x00\x00\x00\x02")[:2] == b"\x03\x04"
+
+
 def test_the_map_has_no_coils_or_discrete_inputs(server):
     assert _raw(server.port, b"\x01\x00\x00\x00\x08") == b"\x81\x01"  # before: its registers' bits, as coils
     assert _raw(server.port, b"\x02\x00\x00\x00\x08") == b"\x82\x01"

@@ -444,3 +444,20 @@ def test_a_socket_port_whose_peer_drops_the_connect_gives_up_within_its_budget()
         for s in held:
             s.close()
         srv.close()
+
+
+def test_a_link_whose_mcu_fell_silent_is_not_connected_though_still_open(stepped):
+    """What the status map's "MCU connected" shows: the link reports the silence once and stays open."""
+    mcu = stepped()
+    link = cleared_link(mcu)
+    assert link.connected
+    with pytest.raises(McuError) as e:
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            link.poll(0.01)  # the MCU is never stepped again: silent
+    assert e.value.code == "link_timeout"
+    assert not link.connected
+    pump(link, mcu, 0.5)  # it speaks again
+    assert link.connected
+    link.close()
+    assert not link.connected
