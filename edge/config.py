@@ -47,7 +47,9 @@ class CellSection:
     name: str = _opt("cell-1", "name of this cell in logs and on the line")
     state_dir: str = _opt("/var/lib/edge-cell", "where the journal and the bundles live (systemd StateDirectory); an absolute path, as every path here")
     tick_hz: float = _opt(50.0, "main loop rate: interlocks are polled at this rate (at least 50 Hz)", lo=50.0, hi=1000.0)
-    startup_timeout_s: float = _opt(30.0, "how long to wait for the I/O and the MCU at start before exiting 1", lo=0.5, hi=600.0)
+    startup_timeout_s: float = _opt(30.0, "how long to wait for the I/O and the MCU at start before exiting 1 (at most "
+                                    f"{UNIT_START_LIMIT_S:g} s: the systemd unit's TimeoutStartSec=90 must outlast it)",
+                                    lo=0.5, hi=UNIT_START_LIMIT_S)
     reset_timeout_s: float = _opt(5.0, "after reset is pressed: the MCU's handshake and fault clear must finish within this", lo=0.5, hi=60.0)
     cut_deadline_factor: float = _opt(1.5, "a cut faults (cut_stalled) when it runs past this times the job's planned duration ...", lo=1.0, hi=10.0)
     cut_deadline_margin_s: float = _opt(5.0, "... plus this", lo=0.0, hi=600.0)
@@ -361,9 +363,6 @@ def _cross_checks(cfg: CellConfig) -> None:
         bad(f"modbus.inputs.{last}", f"address {inputs[last]} is {inputs[last] - inputs[first]} past "
             f"modbus.inputs.{first} {inputs[first]}: the inputs are read in one request of at most "
             f"{MAX_INPUT_SPAN} bits")
-    if cfg.cell.startup_timeout_s > UNIT_START_LIMIT_S:
-        bad("cell.startup_timeout_s", f"{cfg.cell.startup_timeout_s} s: above {UNIT_START_LIMIT_S:g} s the "
-            "systemd unit's TimeoutStartSec (90 s) kills the start before it can exit 1")
     if cfg.mcu.clear_timeout_s >= cfg.cell.reset_timeout_s:
         bad("mcu.clear_timeout_s", f"{cfg.mcu.clear_timeout_s} must be below cell.reset_timeout_s {cfg.cell.reset_timeout_s}")
     if cfg.journal.write_reserve_mb > cfg.journal.min_free_mb:
