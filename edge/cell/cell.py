@@ -113,6 +113,7 @@ class Cell:
         self._pump_mcu(in_fault)
         state = self.state
         spec.on_tick(self)
+        self.apply_outputs()  # the table's outputs are functions of the cell: what they read moves within a state
         if self.state == state and self.deadline is not None and self.clock() > self.deadline:
             raise spec.on_deadline(self)
 

@@ -43,7 +43,7 @@ class StateSpec:
     packml: str
     code: int                                   # the cell's state, Modbus register 1 (8, 9: status_server)
     needs: tuple[str, ...]                      # IoState fields that must read true
-    outputs: Callable[[object], Outputs]        # of the cell
+    outputs: Callable[[object], Outputs]        # of the cell, applied on entering and after every tick
     deadline_s: Optional[Callable[[object], float]]  # from entering the state (the whole cut for cut_G1..G5)
     on_enter: Optional[Callable[[object], None]]
     on_tick: Callable[[object], None]

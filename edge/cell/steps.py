@@ -37,7 +37,6 @@ def idle_outputs(cell) -> Outputs:
 
 
 def tick_idle(cell) -> None:
-    cell.apply_outputs()  # what makes the cell ready can change in idle (the guard, the rod, the MCU link)
     if not cell.io.start_pressed:
         return
     why = cell.not_ready_reason()
@@ -178,7 +177,6 @@ def tick_push_out(cell) -> None:
     if cell.phase == "extend" and io.push_rod_extended:
         cell.phase = "retract"
         cell.restart_deadline()
-        cell.apply_outputs()
     elif cell.phase == "retract" and io.push_rod_retracted and not io.push_rod_extended:
         cell.complete_cycle()
         cell.pushed_out()  # -> idle
